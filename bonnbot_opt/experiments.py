@@ -1,0 +1,86 @@
+"""Registry of named experiments (``bonnbot-opt experiment NAME``).
+
+An experiment is a function ``fn(options: ExperimentOptions) -> ExperimentResult`` registered with
+:func:`experiment`. Modules that define experiments are listed in ``EXPERIMENT_MODULES`` and are
+imported only when the registry is first read, so the CLI stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: Modules whose import registers experiments. A module that does not exist yet is skipped.
+EXPERIMENT_MODULES = (
+    "bonnbot_opt.sim.experiments",
+    "bonnbot_opt.perception.experiments",
+)
+
+
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """Options every experiment takes. ``out`` is the folder for CSV/PNG output."""
+
+    out: Path = Path("results")
+    quick: bool = False
+    seed: int = 0
+    config: Path | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+
+
+@dataclass
+class ExperimentResult:
+    """What an experiment produced: table rows (one dict per row), written files, a summary dict."""
+
+    name: str
+    rows: list[dict[str, Any]]
+    files: list[Path] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+    columns: list[str] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "experiment": self.name,
+            "results": self.rows,
+            "files": [str(f) for f in self.files],
+            **({"summary": self.summary} if self.summary else {}),
+        }
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    help: str
+    fn: Callable[[ExperimentOptions], ExperimentResult]
+
+
+_REGISTRY: dict[str, Experiment] = {}
+_loaded = False
+
+
+def experiment(name: str, help: str) -> Callable[[Callable[[ExperimentOptions], ExperimentResult]], Any]:
+    """Decorator: register ``fn`` as experiment ``name``."""
+
+    def deco(fn: Callable[[ExperimentOptions], ExperimentResult]) -> Callable[[ExperimentOptions], ExperimentResult]:
+        _REGISTRY[name] = Experiment(name, help, fn)
+        return fn
+
+    return deco
+
+
+def registry() -> dict[str, Experiment]:
+    """All registered experiments, importing ``EXPERIMENT_MODULES`` on first use."""
+    global _loaded
+    if not _loaded:
+        for mod in EXPERIMENT_MODULES:
+            try:
+                importlib.import_module(mod)
+            except ModuleNotFoundError as exc:
+                if exc.name != mod:  # a real missing dependency inside the module: surface it
+                    raise
+        _loaded = True
+    return dict(_REGISTRY)
