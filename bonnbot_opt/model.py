@@ -1,0 +1,449 @@
+"""The intervention-planning problem as data (DESIGN §1, §3).
+
+Frames: robot frame, ``x`` in the direction of travel (a weed's ``x`` is its distance in metres
+ahead of the first axis at plan time ``t = 0``), ``y`` across the tool (metres, the axes' stroke
+is ``[stroke_lo, stroke_hi]``). Times are seconds from plan time.
+
+Everything here is a frozen dataclass. ``Instance.from_dict`` validates every field and raises
+:class:`~bonnbot_opt.errors.InvalidInputError` (a ``ValueError``) naming the field and the rule.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bonnbot_opt.errors import InvalidInputError
+
+INSTANCE_SCHEMA = "bonnbot-opt/instance/v1"
+PLAN_SCHEMA = "bonnbot-opt/plan/v1"
+
+WeedId = str | int
+HeadId = str | int
+
+
+# --------------------------------------------------------------------------- validation helpers
+def _finite(value: Any, field_: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidInputError(field_, f"must be a finite number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InvalidInputError(field_, f"must be a finite number, got {value!r}")
+    return v
+
+
+def _positive(value: Any, field_: str) -> float:
+    v = _finite(value, field_)
+    if v <= 0:
+        raise InvalidInputError(field_, f"must be > 0, got {value!r}")
+    return v
+
+
+def _non_negative(value: Any, field_: str) -> float:
+    v = _finite(value, field_)
+    if v < 0:
+        raise InvalidInputError(field_, f"must be >= 0, got {value!r}")
+    return v
+
+
+def _ident(value: Any, field_: str) -> str | int:
+    if isinstance(value, bool) or not isinstance(value, str | int):
+        raise InvalidInputError(field_, f"must be a string or an integer, got {value!r}")
+    if isinstance(value, str) and not value:
+        raise InvalidInputError(field_, "must not be empty")
+    return value
+
+
+def _mapping(value: Any, field_: str, allowed: Sequence[str], required: Sequence[str]) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise InvalidInputError(field_, f"must be an object, got {type(value).__name__}")
+    unknown = [k for k in value if k not in allowed]
+    if unknown:
+        where = f"{field_}.{unknown[0]}" if field_ else str(unknown[0])
+        raise InvalidInputError(where, f"unknown key (allowed: {', '.join(allowed)})")
+    for k in required:
+        if k not in value:
+            raise InvalidInputError(f"{field_}.{k}" if field_ else k, "is required")
+    return value
+
+
+def _list(value: Any, field_: str) -> list[Any]:
+    if not isinstance(value, list | tuple):
+        raise InvalidInputError(field_, f"must be a list, got {type(value).__name__}")
+    return list(value)
+
+
+# --------------------------------------------------------------------------- instance
+@dataclass(frozen=True)
+class AxisLimits:
+    """Limits shared by every linear axis. ``a_max=None`` means unlimited (the paper's model)."""
+
+    stroke_lo: float = 0.0
+    stroke_hi: float = 1.3
+    v_max: float = 5.0
+    a_max: float | None = 10.0
+
+    def __post_init__(self) -> None:
+        lo = _finite(self.stroke_lo, "axis.stroke[0]")
+        hi = _finite(self.stroke_hi, "axis.stroke[1]")
+        if hi <= lo:
+            raise InvalidInputError("axis.stroke", f"must be [lo, hi] with lo < hi, got [{lo}, {hi}]")
+        _positive(self.v_max, "axis.v_max")
+        if self.a_max is not None:
+            if isinstance(self.a_max, bool) or not isinstance(self.a_max, int | float) or not (
+                math.isfinite(self.a_max) and self.a_max > 0
+            ):
+                raise InvalidInputError("axis.a_max", f"must be null or a positive number, got {self.a_max!r}")
+
+    @property
+    def width(self) -> float:
+        """Stroke length ``W = hi - lo`` (m)."""
+        return self.stroke_hi - self.stroke_lo
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"stroke": [self.stroke_lo, self.stroke_hi], "v_max": self.v_max, "a_max": self.a_max}
+
+    @classmethod
+    def from_dict(cls, d: Any, field_: str = "axis") -> AxisLimits:
+        d = _mapping(d, field_, ["stroke", "v_max", "a_max"], ["stroke", "v_max", "a_max"])
+        stroke = _list(d["stroke"], f"{field_}.stroke")
+        if len(stroke) != 2:
+            raise InvalidInputError(f"{field_}.stroke", f"must be [lo, hi], got {len(stroke)} numbers")
+        a_max = d["a_max"]  # checked in __post_init__
+        return cls(
+            _finite(stroke[0], f"{field_}.stroke[0]"),
+            _finite(stroke[1], f"{field_}.stroke[1]"),
+            _positive(d["v_max"], f"{field_}.v_max"),
+            float(a_max) if isinstance(a_max, int | float) and not isinstance(a_max, bool) else a_max,
+        )
+
+
+@dataclass(frozen=True)
+class Head:
+    """One spray head: its nozzle rides on its own linear axis.
+
+    ``y``: lateral position (m) where it rests from ``t_free`` (s) on; ``offset``: distance (m) of its
+    axis behind the first axis (``d_i``).
+    """
+
+    id: HeadId
+    y: float
+    offset: float = 0.0
+    t_free: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "y": self.y, "offset": self.offset, "t_free": self.t_free}
+
+
+@dataclass(frozen=True)
+class Weed:
+    """A target: ``x`` metres ahead of the first axis at plan time, ``y`` lateral (m)."""
+
+    id: WeedId
+    x: float
+    y: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "x": self.x, "y": self.y}
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One planning instance (DESIGN §1): robot speed γ (m/s), axis limits, spray time s (s), heads, weeds."""
+
+    robot_speed: float
+    axis: AxisLimits
+    spray_time: float
+    heads: tuple[Head, ...]
+    weeds: tuple[Weed, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "heads", tuple(self.heads))
+        object.__setattr__(self, "weeds", tuple(self.weeds))
+        _validate(self)
+
+    # ---- derived data (arrays in the order of ``weeds`` / ``heads``)
+    @property
+    def model(self) -> str:
+        """``"paper"`` when ``a_max`` is null and the spray time is 0, else ``"kinematic"``."""
+        return "paper" if self.axis.a_max is None and self.spray_time == 0 else "kinematic"
+
+    @cached_property
+    def weed_x(self) -> np.ndarray:
+        return np.array([w.x for w in self.weeds], dtype=float)
+
+    @cached_property
+    def weed_y(self) -> np.ndarray:
+        return np.array([w.y for w in self.weeds], dtype=float)
+
+    @cached_property
+    def head_y(self) -> np.ndarray:
+        return np.array([h.y for h in self.heads], dtype=float)
+
+    @cached_property
+    def head_offset(self) -> np.ndarray:
+        return np.array([h.offset for h in self.heads], dtype=float)
+
+    @cached_property
+    def head_t_free(self) -> np.ndarray:
+        return np.array([h.t_free for h in self.heads], dtype=float)
+
+    @cached_property
+    def weed_index(self) -> dict[WeedId, int]:
+        return {w.id: j for j, w in enumerate(self.weeds)}
+
+    @cached_property
+    def head_index(self) -> dict[HeadId, int]:
+        return {h.id: i for i, h in enumerate(self.heads)}
+
+    def passing_times(self) -> np.ndarray:
+        """``t[i, j] = (x_j + d_i) / γ``: when weed ``j`` passes head ``i`` (s), shape (H, n)."""
+        return (self.weed_x[None, :] + self.head_offset[:, None]) / self.robot_speed
+
+    def in_stroke(self) -> np.ndarray:
+        """Boolean mask of weeds inside the stroke (only those can be sprayed)."""
+        y = self.weed_y
+        return (y >= self.axis.stroke_lo) & (y <= self.axis.stroke_hi)
+
+    def with_weeds(self, weeds: Sequence[Weed]) -> Instance:
+        return Instance(self.robot_speed, self.axis, self.spray_time, self.heads, tuple(weeds))
+
+    def with_heads(self, heads: Sequence[Head]) -> Instance:
+        return Instance(self.robot_speed, self.axis, self.spray_time, tuple(heads), self.weeds)
+
+    # ---- JSON
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema": INSTANCE_SCHEMA,
+            "robot_speed": self.robot_speed,
+            "axis": self.axis.to_dict(),
+            "spray_time": self.spray_time,
+            "heads": [h.to_dict() for h in self.heads],
+            "weeds": [w.to_dict() for w in self.weeds],
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    @classmethod
+    def from_dict(cls, d: Any) -> Instance:
+        keys = ["schema", "robot_speed", "axis", "spray_time", "heads", "weeds"]
+        d = _mapping(d, "", keys, keys[1:])
+        if "schema" in d and d["schema"] != INSTANCE_SCHEMA:
+            raise InvalidInputError("schema", f"must be {INSTANCE_SCHEMA!r}, got {d['schema']!r}")
+        axis = AxisLimits.from_dict(d["axis"])
+        heads = []
+        for i, h in enumerate(_list(d["heads"], "heads")):
+            f = f"heads[{i}]"
+            h = _mapping(h, f, ["id", "y", "offset", "t_free"], ["id", "y", "offset", "t_free"])
+            heads.append(
+                Head(
+                    _ident(h["id"], f"{f}.id"),
+                    _finite(h["y"], f"{f}.y"),
+                    _non_negative(h["offset"], f"{f}.offset"),
+                    _non_negative(h["t_free"], f"{f}.t_free"),
+                )
+            )
+        weeds = []
+        for j, w in enumerate(_list(d["weeds"], "weeds")):
+            f = f"weeds[{j}]"
+            w = _mapping(w, f, ["id", "x", "y"], ["id", "x", "y"])
+            weeds.append(Weed(_ident(w["id"], f"{f}.id"), _finite(w["x"], f"{f}.x"), _finite(w["y"], f"{f}.y")))
+        return cls(
+            _positive(d["robot_speed"], "robot_speed"),
+            axis,
+            _non_negative(d["spray_time"], "spray_time"),
+            tuple(heads),
+            tuple(weeds),
+        )
+
+
+def _validate(inst: Instance) -> None:
+    """Rules that hold for an instance however it was built (from JSON or in Python)."""
+    _positive(inst.robot_speed, "robot_speed")
+    _non_negative(inst.spray_time, "spray_time")
+    if not isinstance(inst.axis, AxisLimits):
+        raise InvalidInputError("axis", "must be an AxisLimits")
+    if len(inst.heads) == 0:
+        raise InvalidInputError("heads", "must list at least one head")
+    seen: set[Any] = set()
+    lo, hi = inst.axis.stroke_lo, inst.axis.stroke_hi
+    for i, h in enumerate(inst.heads):
+        f = f"heads[{i}]"
+        _ident(h.id, f"{f}.id")
+        if h.id in seen:
+            raise InvalidInputError(f"{f}.id", f"must be unique, {h.id!r} appears twice")
+        seen.add(h.id)
+        y = _finite(h.y, f"{f}.y")
+        if not lo <= y <= hi:
+            raise InvalidInputError(f"{f}.y", f"must lie inside the stroke [{lo}, {hi}], got {y}")
+        _non_negative(h.offset, f"{f}.offset")
+        _non_negative(h.t_free, f"{f}.t_free")
+    seen = set()
+    for j, w in enumerate(inst.weeds):
+        f = f"weeds[{j}]"
+        _ident(w.id, f"{f}.id")
+        if w.id in seen:
+            raise InvalidInputError(f"{f}.id", f"must be unique, {w.id!r} appears twice")
+        seen.add(w.id)
+        _finite(w.x, f"{f}.x")
+        _finite(w.y, f"{f}.y")
+
+
+def load_instance(source: str | os.PathLike[str] | Mapping[str, Any]) -> Instance:
+    """An :class:`Instance` from a JSON file path or an already parsed dict (validated)."""
+    if isinstance(source, Mapping):
+        return Instance.from_dict(source)
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InvalidInputError("instance", f"file not found: {path}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError("instance", f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return Instance.from_dict(data)
+
+
+# --------------------------------------------------------------------------- plans
+@dataclass(frozen=True)
+class Route:
+    """The weeds one head sprays, in order, with their passing times ``t_ij`` (s).
+
+    ``cost`` is ``Σ (Δy)²`` (m²) and ``travel`` ``Σ |Δy|`` (m), first move from the head's ``y`` included.
+    """
+
+    head: HeadId
+    weeds: tuple[WeedId, ...] = ()
+    times: tuple[float, ...] = ()
+    cost: float = 0.0
+    travel: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "head": self.head,
+            "weeds": list(self.weeds),
+            "times": list(self.times),
+            "cost": self.cost,
+            "travel": self.travel,
+        }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A plan: one route per head (DESIGN §3 ``bonnbot-opt/plan/v1``).
+
+    ``sprayed`` counts the weeds in all routes, ``cost`` (m²) and ``travel`` (m) sum over routes,
+    ``unreachable`` lists weeds no head can reach (outside the stroke, already passed, or too far
+    for the first move), ``solve_time_s`` is the wall time of assignment plus routing.
+    """
+
+    routes: tuple[Route, ...]
+    sprayed: int
+    cost: float
+    travel: float
+    assign: str
+    solver: str
+    solve_time_s: float = 0.0
+    unreachable: tuple[WeedId, ...] = ()
+    stats: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def route_of(self, head: HeadId) -> Route:
+        for r in self.routes:
+            if r.head == head:
+                return r
+        raise KeyError(head)
+
+    @property
+    def objective(self) -> tuple[int, float]:
+        """``(sprayed, cost)``: the lexicographic objective (more sprayed, then less cost, is better)."""
+        return self.sprayed, self.cost
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {
+            "schema": PLAN_SCHEMA,
+            "routes": [r.to_dict() for r in self.routes],
+            "sprayed": self.sprayed,
+            "cost": self.cost,
+            "travel": self.travel,
+            "assign": self.assign,
+            "solver": self.solver,
+            "solve_time_s": self.solve_time_s,
+            "unreachable": list(self.unreachable),
+        }
+        if self.stats:
+            d["stats"] = self.stats
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    @classmethod
+    def from_dict(cls, d: Any) -> Plan:
+        keys = ["schema", "routes", "sprayed", "cost", "travel", "assign", "solver", "solve_time_s",
+                "unreachable", "stats"]
+        d = _mapping(d, "", keys, ["routes"])
+        if "schema" in d and d["schema"] != PLAN_SCHEMA:
+            raise InvalidInputError("schema", f"must be {PLAN_SCHEMA!r}, got {d['schema']!r}")
+        routes = []
+        for i, r in enumerate(_list(d["routes"], "routes")):
+            f = f"routes[{i}]"
+            r = _mapping(r, f, ["head", "weeds", "times", "cost", "travel"], ["head", "weeds"])
+            weeds = tuple(_ident(w, f"{f}.weeds[{k}]") for k, w in enumerate(_list(r["weeds"], f"{f}.weeds")))
+            times = tuple(
+                _finite(t, f"{f}.times[{k}]") for k, t in enumerate(_list(r.get("times", []), f"{f}.times"))
+            )
+            if "times" in r and len(times) != len(weeds):
+                raise InvalidInputError(f"{f}.times", f"must have one time per weed ({len(weeds)}), got {len(times)}")
+            routes.append(
+                Route(
+                    _ident(r["head"], f"{f}.head"),
+                    weeds,
+                    times,
+                    _non_negative(r.get("cost", 0.0), f"{f}.cost"),
+                    _non_negative(r.get("travel", 0.0), f"{f}.travel"),
+                )
+            )
+        sprayed = d.get("sprayed", sum(len(r.weeds) for r in routes))
+        if isinstance(sprayed, bool) or not isinstance(sprayed, int) or sprayed < 0:
+            raise InvalidInputError("sprayed", f"must be a non-negative integer, got {sprayed!r}")
+        unreachable = tuple(
+            _ident(w, f"unreachable[{k}]") for k, w in enumerate(_list(d.get("unreachable", []), "unreachable"))
+        )
+        stats = d.get("stats", {})
+        if not isinstance(stats, Mapping):
+            raise InvalidInputError("stats", "must be an object")
+        return cls(
+            tuple(routes),
+            sprayed,
+            _non_negative(d.get("cost", sum(r.cost for r in routes)), "cost"),
+            _non_negative(d.get("travel", sum(r.travel for r in routes)), "travel"),
+            str(d.get("assign", "")),
+            str(d.get("solver", "")),
+            _non_negative(d.get("solve_time_s", 0.0), "solve_time_s"),
+            unreachable,
+            dict(stats),
+        )
+
+
+def load_plan(source: str | os.PathLike[str] | Mapping[str, Any]) -> Plan:
+    """A :class:`Plan` from a JSON file path or a parsed dict."""
+    if isinstance(source, Mapping):
+        return Plan.from_dict(source)
+    path = Path(source)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InvalidInputError("plan", f"file not found: {path}") from None
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError("plan", f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return Plan.from_dict(data)

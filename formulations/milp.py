@@ -1,0 +1,139 @@
+"""The routing MILPs as solver-independent standard-form data.
+
+The route DAG becomes a network-flow model with one unit of flow per head (H = 1 gives the single-head
+route MILP, H > 1 the joint assignment + routing MILP). Nodes: each head, each weed split into
+``in``/``out``, and a sink. Binary variables, one per arc:
+
+* ``s[h, k]`` head ``h`` → ``in_k`` (first target, only where ``start_ok``), cost ``(y_k - y_h)²``;
+* ``e[j, k]`` ``out_j`` → ``in_k`` for every feasible DAG arc, cost ``(y_k - y_j)²``;
+* ``v[k]`` ``in_k`` → ``out_k`` (weed ``k`` is sprayed);
+* ``z[k]`` ``out_k`` → sink (route ends at ``k``), ``idle[h]`` head → sink (head unused).
+
+Flow conservation at every head (supply 1) and weed node is a network matrix, so the LP relaxation
+of phase 1 is integral.
+
+**The lexicographic objective, exactly, in two phases** (rather than a weighted sum, whose big weight
+would have to be traded against the solvers' tolerances): phase 1 maximises ``Σ v`` (the number of
+weeds sprayed); phase 2 fixes ``Σ v`` to phase 1's optimum and minimises the movement cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+
+
+@dataclass(frozen=True)
+class StandardFormMILP:
+    """``min c·x  s.t.  A_eq x = b_eq,  A_ub x ≤ b_ub,  lb ≤ x ≤ ub,  x_i ∈ ℤ where integrality[i]``."""
+
+    c: np.ndarray
+    A_eq: sp.csr_matrix
+    b_eq: np.ndarray
+    A_ub: sp.csr_matrix
+    b_ub: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    integrality: np.ndarray
+
+    @property
+    def n_vars(self) -> int:
+        return len(self.c)
+
+
+@dataclass(frozen=True)
+class RoutingMILP:
+    """The network-flow model of a :class:`RoutingGraph`; variables in the order ``s, e, v, z, idle``."""
+
+    graph: RoutingGraph
+    start_head: np.ndarray  # s variables: (head index in graph, node)
+    start_node: np.ndarray
+    arc_tail: np.ndarray  # e variables
+    arc_head: np.ndarray
+    cost: np.ndarray  # per variable (m²); 0 for v, z, idle
+    A_eq: sp.csr_matrix
+    b_eq: np.ndarray
+
+    @classmethod
+    def build(cls, graph: RoutingGraph) -> RoutingMILP:
+        n, h = graph.n, graph.n_heads
+        sh, sn = np.nonzero(graph.start_ok)
+        tails, heads, arc_cost = graph.arcs()
+        ns, ne = len(sh), len(tails)
+        off_e, off_v = ns, ns + ne
+        off_z, off_idle = off_v + n, off_v + 2 * n
+        nvar = off_idle + h
+        cost = np.zeros(nvar)
+        cost[:ns] = graph.start_cost[sh, sn]
+        cost[off_e:off_v] = arc_cost
+        # rows: heads (0..h-1), in_k (h..h+n-1), out_k (h+n..h+2n-1)
+        rows, cols, vals = [], [], []
+
+        def add(r: np.ndarray, c: np.ndarray, v: float) -> None:
+            rows.append(r)
+            cols.append(c)
+            vals.append(np.full(len(r), v))
+
+        var_s = np.arange(ns)
+        add(sh, var_s, 1.0)  # head: Σ s + idle = 1
+        add(h + sn, var_s, 1.0)  # in_k: Σ s + Σ e_in - v = 0
+        var_e = off_e + np.arange(ne)
+        add(h + heads, var_e, 1.0)
+        add(h + n + tails, var_e, -1.0)  # out_j: v - Σ e_out - z = 0
+        var_v = off_v + np.arange(n)
+        add(h + np.arange(n), var_v, -1.0)
+        add(h + n + np.arange(n), var_v, 1.0)
+        add(h + n + np.arange(n), off_z + np.arange(n), -1.0)
+        add(np.arange(h), off_idle + np.arange(h), 1.0)
+        A = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(h + 2 * n, nvar)
+        )
+        b = np.concatenate((np.ones(h), np.zeros(2 * n)))
+        return cls(graph, sh, sn, tails, heads, cost, A, b)
+
+    @property
+    def n_vars(self) -> int:
+        return len(self.cost)
+
+    @property
+    def visit_slice(self) -> slice:
+        off = len(self.start_head) + len(self.arc_tail)
+        return slice(off, off + self.graph.n)
+
+    def phase1(self) -> StandardFormMILP:
+        """Maximise the number of weeds sprayed (as ``min -Σ v``)."""
+        c = np.zeros(self.n_vars)
+        c[self.visit_slice] = -1.0
+        return self._model(c, sp.csr_matrix((0, self.n_vars)), np.zeros(0))
+
+    def phase2(self, count: int) -> StandardFormMILP:
+        """Least movement cost among plans that spray exactly ``count`` weeds."""
+        row = np.zeros((1, self.n_vars))
+        row[0, self.visit_slice] = 1.0
+        A_eq = sp.vstack([self.A_eq, sp.csr_matrix(row)]).tocsr()
+        b_eq = np.concatenate((self.b_eq, [float(count)]))
+        return StandardFormMILP(self.cost.copy(), A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
+                                np.zeros(self.n_vars), np.ones(self.n_vars), np.ones(self.n_vars, dtype=bool))
+
+    def _model(self, c: np.ndarray, A_ub: sp.csr_matrix, b_ub: np.ndarray) -> StandardFormMILP:
+        return StandardFormMILP(c, self.A_eq, self.b_eq, A_ub, b_ub, np.zeros(self.n_vars), np.ones(self.n_vars),
+                                np.ones(self.n_vars, dtype=bool))
+
+    def decode(self, x: np.ndarray) -> list[list[int]]:
+        """Paths (node indices) per head from a 0/1 solution vector."""
+        on = np.asarray(x) > 0.5
+        ns = len(self.start_head)
+        succ = {}
+        for t, hd in zip(self.arc_tail[on[ns:ns + len(self.arc_tail)]].tolist(),
+                         self.arc_head[on[ns:ns + len(self.arc_tail)]].tolist(), strict=True):
+            succ[t] = hd
+        paths: list[list[int]] = [[] for _ in range(self.graph.n_heads)]
+        for hh, k in zip(self.start_head[on[:ns]].tolist(), self.start_node[on[:ns]].tolist(), strict=True):
+            path = [k]
+            while path[-1] in succ:
+                path.append(succ[path[-1]])
+            paths[hh] = path
+        return paths

@@ -1,0 +1,184 @@
+"""``dag-dp``: the exact polynomial dynamic program on the route DAG (the production path).
+
+The best route ending at node ``k`` extends the best route ending at one of its predecessors ``j``::
+
+    V(k) = best over j of  V(j) + (1, (y_k - y_j)²),   or (1, (y_k - y_head)²) as a first target
+
+with ``best`` lexicographic (more weeds, then less cost). Adding the same vector to two values keeps
+their order, so optimal sub-structure holds and the DP is exact.
+
+Near predecessors (less than ``gap`` seconds before ``k``) are checked one by one. Far predecessors
+are all feasible; among them only those with the highest count matter, and the least
+``cost_j + (y_k - y_j)²`` over them is the lower envelope of the lines ``(cost_j + y_j²) - 2·y_j·y``
+evaluated at ``y_k`` — kept in a Li Chao tree over the nodes' distinct ``y`` (reset, in O(1) by a
+version stamp, whenever the far set's highest count rises). Time: O(n·(w + log n)) for a window of ``w``
+near predecessors, which is near-linear at a fixed weed density; memory O(n).
+"""
+
+from __future__ import annotations
+
+import math
+
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
+
+from bonnbot_opt.kinematics import FEAS_TOL
+
+_INF = math.inf
+
+
+class _LiChao:
+    """Minimum of lines ``a·y + b`` at a fixed, sorted set of query points; O(1) reset."""
+
+    def __init__(self, points: list[float]) -> None:
+        self.pts = points
+        size = 4 * max(1, len(points))
+        self.a = [0.0] * size
+        self.b = [0.0] * size
+        self.id = [-1] * size
+        self.stamp = [0] * size
+        self.version = 1
+
+    def reset(self) -> None:
+        self.version += 1
+
+    def insert(self, a: float, b: float, ident: int) -> None:
+        pts, version = self.pts, self.version
+        la, lb, lid, stamp = self.a, self.b, self.id, self.stamp
+        node, lo, hi = 1, 0, len(pts) - 1
+        while True:
+            if stamp[node] != version:
+                la[node], lb[node], lid[node], stamp[node] = a, b, ident, version
+                return
+            mid = (lo + hi) >> 1
+            xm = pts[mid]
+            if a * xm + b < la[node] * xm + lb[node]:
+                la[node], a = a, la[node]
+                lb[node], b = b, lb[node]
+                lid[node], ident = ident, lid[node]
+            if lo == hi:
+                return
+            xl, xh = pts[lo], pts[hi]
+            if a * xl + b < la[node] * xl + lb[node]:
+                node, hi = 2 * node, mid
+            elif a * xh + b < la[node] * xh + lb[node]:
+                node, lo = 2 * node + 1, mid + 1
+            else:
+                return
+
+    def query(self, pos: int) -> int:
+        """Index of the line lowest at ``pts[pos]`` (-1 when empty)."""
+        pts, version = self.pts, self.version
+        la, lb, lid, stamp = self.a, self.b, self.id, self.stamp
+        x = pts[pos]
+        node, lo, hi = 1, 0, len(pts) - 1
+        best, best_id = _INF, -1
+        while stamp[node] == version:
+            v = la[node] * x + lb[node]
+            if v < best:
+                best, best_id = v, lid[node]
+            if lo == hi:
+                break
+            mid = (lo + hi) >> 1
+            if pos <= mid:
+                node, hi = 2 * node, mid
+            else:
+                node, lo = 2 * node + 1, mid + 1
+        return best_id
+
+
+def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
+    """Optimal path (node indices) of head ``head`` (index into ``graph.heads``) through ``graph``."""
+    n = graph.n
+    if n == 0:
+        return []
+    inst = graph.instance
+    v_max, a_max, s = inst.axis.v_max, inst.axis.a_max, inst.spray_time
+    vv = v_max * v_max
+    ys = graph.y.tolist()
+    ts = graph.t0.tolist()
+    far = graph.far.tolist()
+    start_ok = graph.start_ok[head].tolist()
+    start_cost = graph.start_cost[head].tolist()
+    points = sorted(set(ys))
+    pos_of = {y: i for i, y in enumerate(points)}
+    pos = [pos_of[y] for y in ys]
+    tree = _LiChao(points)
+
+    count = [0] * n  # 0 = no feasible route ends here
+    cost = [_INF] * n
+    pred = [-1] * n
+    far_best = 0  # highest count among nodes in the far set (0: none)
+    inserted = 0
+    for k in range(n):
+        yk, tk = ys[k], ts[k]
+        while inserted < far[k]:
+            j = inserted
+            inserted += 1
+            c = count[j]
+            if c == 0 or c < far_best:
+                continue
+            if c > far_best:
+                far_best = c
+                tree.reset()
+            yj = ys[j]
+            tree.insert(-2.0 * yj, cost[j] + yj * yj, j)
+        if start_ok[k]:
+            bc, bcost, bp = 1, start_cost[k], -1
+        else:
+            bc, bcost, bp = 0, _INF, -1
+        if far_best:
+            j = tree.query(pos[k])
+            dy = yk - ys[j]
+            cc = cost[j] + dy * dy
+            c = far_best + 1
+            if c > bc or (c == bc and cc < bcost):
+                bc, bcost, bp = c, cc, j
+        for j in range(far[k], k):
+            c = count[j] + 1
+            if c == 1 or c < bc:
+                continue
+            dy = yk - ys[j]
+            d = dy if dy >= 0 else -dy
+            if a_max is None:
+                tau = d / v_max
+            elif d * a_max <= vv:
+                tau = 2.0 * math.sqrt(d / a_max)
+            else:
+                tau = d / v_max + v_max / a_max
+            if tau + s > tk - ts[j] + FEAS_TOL:
+                continue
+            cc = cost[j] + dy * dy
+            if c > bc or cc < bcost:
+                bc, bcost, bp = c, cc, j
+        count[k], cost[k], pred[k] = bc, bcost, bp
+
+    best_k, best_c, best_cost = -1, 0, 0.0
+    for k in range(n):
+        c = count[k]
+        if c > best_c or (c == best_c and c > 0 and cost[k] < best_cost):
+            best_k, best_c, best_cost = k, c, cost[k]
+    path = []
+    while best_k >= 0:
+        path.append(best_k)
+        best_k = pred[best_k]
+    return path[::-1]
+
+
+class DagDP:
+    info = SolverInfo(
+        name="dag-dp",
+        exact=True,
+        route=True,
+        joint=False,
+        max_weeds=None,
+        complexity="O(n (w + log n)), w = weeds within one all-pairs gap",
+        description="exact DP on the time-ordered DAG with a Li Chao envelope for far predecessors",
+    )
+
+    def solve(self, graph: RoutingGraph) -> GraphSolution:
+        check_size(self.info, graph)
+        return GraphSolution([best_route(graph, 0)] if graph.n_heads else [])
+
+
+register(DagDP())

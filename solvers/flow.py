@@ -1,0 +1,109 @@
+"""``flow``: the joint problem as a minimum-cost flow (OR-Tools ``SimpleMinCostFlow``).
+
+Network (the same as the MILP's, see :mod:`bonnbot_opt.formulations.milp`): a source with ``H``
+units, an arc of capacity 1 to each head, start arcs head → ``in_k``, ``in_k`` → ``out_k`` with
+capacity 1 (at most one head sprays a weed), DAG arcs ``out_j`` → ``in_k``, arcs ``out_k`` → sink and
+head → sink (an idle head). The flow is integral, so each unit traces one head's route.
+
+**Lexicographic objective by a weight proven large enough.** OR-Tools needs integer costs: movement
+costs are quantised as ``q(c) = round(c / W² · Q)`` (``W`` the stroke, so every arc costs at most
+``Q``), and each ``in_k → out_k`` arc gets the reward ``-M`` with ``M = n·Q + 1``. A route set has at
+most ``n`` arcs into weeds, so its quantised movement cost is at most ``n·Q < M``: spraying one more
+weed always outweighs any change of movement cost, and among plans with the most weeds the least
+quantised cost wins. ``Q`` is as large as OR-Tools' overflow check allows (costs times the number of
+nodes must fit in 63 bits, with a margin of 8): for 1000 weeds the quantum is about ``W²/10¹¹``, so
+the true cost of the returned plan is within ``n·W²/Q`` (≈ 10⁻⁸ m² there) of the optimum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
+
+from bonnbot_opt.errors import SolverError, SolverLimitError
+
+_INT63_MARGIN = 2**60
+
+
+def quantisation(n_weeds: int, n_nodes: int) -> int:
+    """Integer cost of a full-stroke move, ``Q``: the largest that keeps ``M·(nodes+1)`` below 2⁶⁰."""
+    q = (_INT63_MARGIN // (n_nodes + 1) - 1) // max(n_weeds, 1)
+    q = min(q, 2**40)
+    if q < 10**6:
+        raise SolverLimitError(f"solver: flow cannot quantise costs finely enough for {n_weeds} weeds")
+    return int(q)
+
+
+def solve_flow(graph: RoutingGraph) -> GraphSolution:
+    from ortools.graph.python import min_cost_flow
+
+    n, h = graph.n, graph.n_heads
+    if n == 0:
+        return GraphSolution([[] for _ in range(h)])
+    width2 = graph.instance.axis.width ** 2
+    source, sink = 0, 1
+    head_node = 2 + np.arange(h)
+    in_node = 2 + h + np.arange(n)
+    out_node = 2 + h + n + np.arange(n)
+    n_nodes = 2 + h + 2 * n
+    q = quantisation(n, n_nodes)
+    reward = n * q + 1
+
+    def quant(c: np.ndarray) -> np.ndarray:
+        return np.rint(np.asarray(c) / width2 * q).astype(np.int64)
+
+    sh, sn = np.nonzero(graph.start_ok)
+    tails, heads, arc_cost = graph.arcs()
+    blocks = [
+        (np.full(h, source), head_node, np.zeros(h, np.int64)),  # source -> head
+        (head_node, np.full(h, sink), np.zeros(h, np.int64)),  # idle head
+        (head_node[sh], in_node[sn], quant(graph.start_cost[sh, sn])),  # first targets
+        (in_node, out_node, np.full(n, -reward, np.int64)),  # spray weed k
+        (out_node[tails], in_node[heads], quant(arc_cost)),  # DAG arcs
+        (out_node, np.full(n, sink), np.zeros(n, np.int64)),  # route ends
+    ]
+    t = np.concatenate([b[0] for b in blocks]).astype(np.int64)
+    hd = np.concatenate([b[1] for b in blocks]).astype(np.int64)
+    cost = np.concatenate([b[2] for b in blocks]).astype(np.int64)
+    cap = np.ones(len(t), dtype=np.int64)
+    smcf = min_cost_flow.SimpleMinCostFlow()
+    arcs = smcf.add_arcs_with_capacity_and_unit_cost(t, hd, cap, cost)
+    smcf.set_nodes_supplies(np.array([source, sink], np.int64), np.array([h, -h], np.int64))
+    status = smcf.solve()
+    if status != smcf.OPTIMAL:
+        raise SolverError(f"flow: OR-Tools min_cost_flow ended with status {status}")
+    flows = smcf.flows(arcs)
+    used = flows > 0
+    # successor of each head node / out node along the flow
+    succ = dict(zip(t[used].tolist(), hd[used].tolist(), strict=True))
+    paths: list[list[int]] = []
+    first_in, first_out = 2 + h, 2 + h + n
+    for i in range(h):
+        path: list[int] = []
+        node = succ.get(int(head_node[i]))
+        while node is not None and first_in <= node < first_out:
+            k = node - first_in
+            path.append(k)
+            node = succ.get(int(out_node[k]))
+        paths.append(path)
+    return GraphSolution(paths, {"arcs": int(len(t)), "quantum_m2": width2 / q})
+
+
+class Flow:
+    info = SolverInfo(
+        name="flow",
+        exact=True,
+        route=True,
+        joint=True,
+        max_weeds=None,
+        complexity="min-cost flow on O(n²) arcs (OR-Tools cost scaling)",
+        description="joint assignment + routing as a min-cost flow of H units with unit node capacities",
+    )
+
+    def solve(self, graph: RoutingGraph) -> GraphSolution:
+        check_size(self.info, graph)
+        return solve_flow(graph)
+
+
+register(Flow())
