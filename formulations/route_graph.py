@@ -68,8 +68,8 @@ class RoutingGraph:
         """
         head_idx = np.arange(len(instance.heads)) if heads is None else np.asarray(heads, dtype=int)
         cand = np.arange(len(instance.weeds)) if weeds is None else np.asarray(weeds, dtype=int)
-        reach = kinematics.start_feasibility(instance)[head_idx][:, cand] if cand.size else np.zeros((len(head_idx), 0), bool)
-        keep = reach.any(axis=0) if len(head_idx) else np.zeros(cand.size, bool)
+        reach = kinematics.start_feasibility(instance)[np.ix_(head_idx, cand)]
+        keep = reach.any(axis=0)
         cand, reach = cand[keep], reach[:, keep]
         order = np.lexsort((cand, instance.weed_x[cand]))
         cand, reach = cand[order], reach[:, order]

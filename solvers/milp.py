@@ -8,6 +8,8 @@ set to zero so that the optimum is proven, not approximated.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Callable
 
@@ -24,9 +26,35 @@ TIME_LIMIT_S = 300.0
 Backend = Callable[[StandardFormMILP], np.ndarray]
 
 
+_highs_banner_swallowed = False
+
+
+def _swallow_highs_banner() -> None:
+    """HiGHS prints a banner on stdout (from C++) when the first ``Highs`` object of a process is made,
+    whatever its options; that would corrupt ``--format json`` output. Make that first object here with
+    file descriptor 1 pointed at /dev/null."""
+    global _highs_banner_swallowed
+    if _highs_banner_swallowed:
+        return
+    import highspy
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    _highs_banner_swallowed = True
+
+
 def solve_cvxpy_highs(model: StandardFormMILP) -> np.ndarray:
     """Solve ``model`` with cvxpy's HiGHS interface; returns ``x``."""
     import cvxpy as cp
+
+    _swallow_highs_banner()
 
     x = cp.Variable(model.n_vars, boolean=True)
     cons = [model.A_eq @ x == model.b_eq]
