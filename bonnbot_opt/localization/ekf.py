@@ -1,0 +1,285 @@
+"""EKF fusion of wheel odometry with GNSS position and dual-antenna heading.
+
+State ``[x, y, yaw, k]``: position (m, world/ENU), heading (rad, counter-clockwise from ``x``) and the
+odometry scale ``k`` (true distance = ``k`` × reported distance; ``k < 1`` when the wheels slip).
+Motion model: mid-point unicycle driven by the odometry increments ``(ds, dtheta)``; ``k`` is a random
+walk, so the filter learns the slip from GNSS and odometry-only drift disappears.
+
+Updates: GNSS position (2-D) and heading (1-D), each gated by its Mahalanobis distance (the normalised
+innovation squared, NIS) against the χ² quantile ``gate_prob``; a rejected fix leaves the state alone.
+During outages the filter only predicts (its covariance grows).
+
+Two back-ends with the same equations (Joseph-form update): ``filterpy`` (the reference, filterpy's
+:class:`~filterpy.kalman.ExtendedKalmanFilter`) and ``fast`` (plain numpy without filterpy's per-call
+copies; the back-end of the benchmark's throughput figure). Tests check they agree to 1e-9.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.stats import chi2
+
+from bonnbot_opt.localization.sensors import GnssLog, OdometryLog, wrap_angle
+
+log = logging.getLogger(__name__)
+
+_H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+_H_YAW = np.array([[0.0, 0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """Noise model (SI units). Odometry noise: ``sigma_ds_frac·|ds| + sigma_ds_min`` per increment and
+    ``sigma_dtheta`` rad/sqrt(s); ``scale_rw`` (1/sqrt(s)) is the random walk of ``k``."""
+
+    sigma_ds_frac: float = 0.02
+    sigma_ds_min: float = 2e-4
+    sigma_dtheta: float = 0.003
+    scale_rw: float = 0.025
+    sigma_pos: float = 0.04 / math.sqrt(2.0)
+    sigma_heading: float = math.radians(0.3)
+    gate_prob: float = 0.999
+    init_sigma_pos: float = 0.02
+    init_sigma_yaw: float = math.radians(0.5)
+    init_sigma_scale: float = 0.1
+    use_heading: bool = True
+
+    @property
+    def gate_pos(self) -> float:
+        return float(chi2.ppf(self.gate_prob, 2))
+
+    @property
+    def gate_yaw(self) -> float:
+        return float(chi2.ppf(self.gate_prob, 1))
+
+
+class _FilterpyModel(ExtendedKalmanFilter):
+    """filterpy's EKF with the unicycle as its non-linear state transition."""
+
+    def predict_x(self, u: tuple[float, float] = (0.0, 0.0)) -> None:  # type: ignore[override]
+        ds, dth = u
+        x = self.x
+        k = x[3, 0]
+        mid = x[2, 0] + 0.5 * dth
+        x[0, 0] += k * ds * math.cos(mid)
+        x[1, 0] += k * ds * math.sin(mid)
+        x[2, 0] = wrap_angle(x[2, 0] + dth)
+
+
+def _jacobians(x: np.ndarray, ds: float, dth: float, dt: float, cfg: EkfConfig) -> tuple[np.ndarray, np.ndarray]:
+    """State Jacobian ``F`` and process noise ``Q`` of one odometry increment at state ``x``."""
+    k = x[3]
+    mid = x[2] + 0.5 * dth
+    c, s = math.cos(mid), math.sin(mid)
+    F = np.array([[1.0, 0.0, -k * ds * s, ds * c],
+                  [0.0, 1.0, k * ds * c, ds * s],
+                  [0.0, 0.0, 1.0, 0.0],
+                  [0.0, 0.0, 0.0, 1.0]])
+    sds = cfg.sigma_ds_frac * abs(ds) + (cfg.sigma_ds_min if ds != 0.0 else 0.0)
+    sth2 = cfg.sigma_dtheta ** 2 * dt
+    vds = sds * sds
+    # G = d f / d (ds, dth): columns [k c, k s, 0, 0] and [-k ds s / 2, k ds c / 2, 1, 0]
+    g1 = (k * c, k * s)
+    g2 = (-0.5 * k * ds * s, 0.5 * k * ds * c)
+    Q = np.zeros((4, 4))
+    Q[0, 0] = vds * g1[0] ** 2 + sth2 * g2[0] ** 2
+    Q[0, 1] = Q[1, 0] = vds * g1[0] * g1[1] + sth2 * g2[0] * g2[1]
+    Q[1, 1] = vds * g1[1] ** 2 + sth2 * g2[1] ** 2
+    Q[0, 2] = Q[2, 0] = sth2 * g2[0]
+    Q[1, 2] = Q[2, 1] = sth2 * g2[1]
+    Q[2, 2] = sth2
+    Q[3, 3] = cfg.scale_rw ** 2 * dt
+    return F, Q
+
+
+class PoseEKF:
+    """Odometry + GNSS EKF (see module doc). ``x0 = (x, y, yaw)`` in m/rad, ``k0`` the initial scale."""
+
+    def __init__(self, cfg: EkfConfig = EkfConfig(), x0: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 k0: float = 1.0, backend: str = "filterpy") -> None:
+        if backend not in ("filterpy", "fast"):
+            raise ValueError(f"backend: expected 'filterpy' or 'fast', got {backend!r}")
+        self.cfg = cfg
+        self.backend = backend
+        self._gate_pos = cfg.gate_pos
+        self._gate_yaw = cfg.gate_yaw
+        P0 = np.diag([cfg.init_sigma_pos ** 2, cfg.init_sigma_pos ** 2, cfg.init_sigma_yaw ** 2,
+                      cfg.init_sigma_scale ** 2])
+        x = np.array([x0[0], x0[1], x0[2], k0], dtype=float)
+        self._R_pos = np.eye(2) * cfg.sigma_pos ** 2
+        self._R_yaw = np.array([[cfg.sigma_heading ** 2]])
+        if backend == "filterpy":
+            self._f = _FilterpyModel(dim_x=4, dim_z=2)
+            self._f.x = x.reshape(4, 1)
+            self._f.P = P0
+        else:
+            self._x = x
+            self._P = P0
+        self.last_nis = float("nan")
+
+    # -- state access
+    @property
+    def x(self) -> np.ndarray:
+        """State ``[x, y, yaw, k]`` (a copy)."""
+        return self._f.x[:, 0].copy() if self.backend == "filterpy" else self._x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """State covariance (a copy)."""
+        return self._f.P.copy() if self.backend == "filterpy" else self._P.copy()
+
+    # -- time update
+    def predict(self, ds: float, dtheta: float, dt: float) -> None:
+        """Apply one odometry increment: ``ds`` (m, reported), ``dtheta`` (rad) over ``dt`` (s)."""
+        if self.backend == "filterpy":
+            F, Q = _jacobians(self._f.x[:, 0], ds, dtheta, dt, self.cfg)
+            self._f.F = F
+            self._f.Q = Q
+            self._f.predict(u=(ds, dtheta))
+            return
+        x = self._x
+        F, Q = _jacobians(x, ds, dtheta, dt, self.cfg)
+        k = x[3]
+        mid = x[2] + 0.5 * dtheta
+        x[0] += k * ds * math.cos(mid)
+        x[1] += k * ds * math.sin(mid)
+        x[2] = (x[2] + dtheta + math.pi) % (2 * math.pi) - math.pi
+        self._P = F @ self._P @ F.T + Q
+
+    # -- measurement updates
+    def update_position(self, zx: float, zy: float, sigma: float | None = None) -> bool:
+        """GNSS position update (m, world); returns False (and changes nothing) when gated out."""
+        R = self._R_pos if sigma is None else np.eye(2) * sigma ** 2
+        x, P = (self._f.x[:, 0], self._f.P) if self.backend == "filterpy" else (self._x, self._P)
+        y = np.array([zx - x[0], zy - x[1]])
+        S = P[:2, :2] + R
+        det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+        nis = (S[1, 1] * y[0] * y[0] - 2 * S[0, 1] * y[0] * y[1] + S[0, 0] * y[1] * y[1]) / det
+        self.last_nis = nis
+        if nis > self._gate_pos:
+            return False
+        if self.backend == "filterpy":
+            self._f.update(np.array([[zx], [zy]]), lambda _x: _H_POS, lambda s: _H_POS @ s, R=R)
+            return True
+        self._joseph(_H_POS, y, S, R)
+        return True
+
+    def update_heading(self, z_yaw: float, sigma: float | None = None) -> bool:
+        """Dual-antenna heading update (rad); returns False when gated out."""
+        R = self._R_yaw if sigma is None else np.array([[sigma ** 2]])
+        x, P = (self._f.x[:, 0], self._f.P) if self.backend == "filterpy" else (self._x, self._P)
+        y = wrap_angle(z_yaw - x[2])
+        S = P[2, 2] + R[0, 0]
+        nis = y * y / S
+        self.last_nis = nis
+        if nis > self._gate_yaw:
+            return False
+        if self.backend == "filterpy":
+            self._f.update(np.array([[z_yaw]]), lambda _x: _H_YAW, lambda s: _H_YAW @ s, R=R,
+                           residual=lambda a, b: wrap_angle(a - b))
+            self._f.x[2, 0] = wrap_angle(self._f.x[2, 0])
+            return True
+        self._joseph(_H_YAW, np.array([y]), np.array([[S]]), R)
+        self._x[2] = wrap_angle(self._x[2])
+        return True
+
+    def _joseph(self, H: np.ndarray, y: np.ndarray, S: np.ndarray, R: np.ndarray) -> None:
+        PHT = self._P @ H.T
+        K = PHT @ np.linalg.inv(S)
+        self._x = self._x + K @ y
+        IKH = np.eye(4) - K @ H
+        self._P = IKH @ self._P @ IKH.T + K @ R @ K.T
+
+
+@dataclass
+class EkfResult:
+    """The fused pose stream at the odometry times ``t`` (s): ``x, y, yaw`` (m, rad), scale ``k``,
+    covariance ``P`` (n, 4, 4); per GNSS epoch: position NIS and whether it was accepted (NaN / False
+    when the fix came before the first odometry sample), and the same for heading."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    k: np.ndarray
+    P: np.ndarray
+    nis_pos: np.ndarray
+    accepted_pos: np.ndarray
+    nis_yaw: np.ndarray
+    accepted_yaw: np.ndarray
+
+    def poses(self) -> np.ndarray:
+        return np.column_stack([self.x, self.y, self.yaw])
+
+
+def run_ekf(odom: OdometryLog, gnss: GnssLog | None, cfg: EkfConfig = EkfConfig(), *,
+            backend: str = "filterpy", k0: float = 1.0) -> EkfResult:
+    """Fuse ``odom`` and ``gnss`` in time order; returns the pose at every odometry time.
+
+    The filter starts at the first odometry pose. A GNSS epoch between two odometry samples is applied
+    after predicting with the matching fraction of that odometry increment (linear in time)."""
+    n = len(odom.t)
+    ekf = PoseEKF(cfg, (float(odom.x[0]), float(odom.y[0]), float(odom.yaw[0])), k0=k0, backend=backend)
+    out_x = np.empty((n, 4))
+    out_P = np.empty((n, 4, 4))
+    out_x[0], out_P[0] = ekf.x, ekf.P
+    m = 0 if gnss is None else len(gnss.t)
+    nis_p = np.full(m, np.nan)
+    acc_p = np.zeros(m, bool)
+    nis_h = np.full(m, np.nan)
+    acc_h = np.zeros(m, bool)
+    g = 0
+    gt = gnss.t if gnss is not None else np.zeros(0)
+    while g < m and gt[g] <= odom.t[0]:
+        g += 1
+    for i in range(1, n):
+        t_prev, t_i = float(odom.t[i - 1]), float(odom.t[i])
+        ds, dth = float(odom.ds[i]), float(odom.dtheta[i])
+        span = t_i - t_prev
+        done = 0.0  # fraction of this increment already applied
+        while g < m and gt[g] <= t_i:
+            assert gnss is not None
+            f = (float(gt[g]) - t_prev) / span if span > 0 else 1.0
+            if f > done:
+                ekf.predict(ds * (f - done), dth * (f - done), span * (f - done))
+                done = f
+            if gnss.quality[g] > 0 and np.isfinite(gnss.x[g]):
+                acc_p[g] = ekf.update_position(float(gnss.x[g]), float(gnss.y[g]))
+                nis_p[g] = ekf.last_nis
+            if cfg.use_heading and np.isfinite(gnss.heading[g]):
+                acc_h[g] = ekf.update_heading(float(gnss.heading[g]))
+                nis_h[g] = ekf.last_nis
+            g += 1
+        if done < 1.0:
+            ekf.predict(ds * (1.0 - done), dth * (1.0 - done), span * (1.0 - done))
+        out_x[i], out_P[i] = ekf.x, ekf.P
+    rej = int(np.sum(~acc_p & np.isfinite(nis_p)))
+    if rej:
+        log.info("EKF gated out %d of %d GNSS position fixes", rej, int(np.isfinite(nis_p).sum()))
+    return EkfResult(t=np.asarray(odom.t, float), x=out_x[:, 0], y=out_x[:, 1], yaw=out_x[:, 2], k=out_x[:, 3],
+                     P=out_P, nis_pos=nis_p, accepted_pos=acc_p, nis_yaw=nis_h, accepted_yaw=acc_h)
+
+
+# ------------------------------------------------------------------------------------------ consistency
+
+
+def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Normalised estimation error squared per sample: ``err`` (n, d), ``P`` (n, d, d)."""
+    sol = np.linalg.solve(P, err[..., None])[..., 0]
+    return np.einsum("ij,ij->i", err, sol)
+
+
+def pose_errors(res: EkfResult, tx: np.ndarray, ty: np.ndarray, tyaw: np.ndarray) -> np.ndarray:
+    """``(n, 3)`` estimate − truth in ``x, y, yaw`` (yaw wrapped)."""
+    return np.column_stack([res.x - tx, res.y - ty, wrap_angle(res.yaw - tyaw)])
+
+
+def chi2_interval(dof: int, runs: int, conf: float = 0.95) -> tuple[float, float]:
+    """Two-sided ``conf`` interval of the average of ``runs`` independent χ²(``dof``) samples."""
+    a = (1.0 - conf) / 2.0
+    return float(chi2.ppf(a, dof * runs) / runs), float(chi2.ppf(1 - a, dof * runs) / runs)
