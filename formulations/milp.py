@@ -110,12 +110,16 @@ class RoutingMILP:
         return self._model(c, sp.csr_matrix((0, self.n_vars)), np.zeros(0))
 
     def phase2(self, count: int) -> StandardFormMILP:
-        """Least movement cost among plans that spray exactly ``count`` weeds."""
+        """Least movement cost among plans that spray exactly ``count`` weeds.
+
+        The objective is scaled so that a full-stroke move costs 1000: cost differences between
+        nearly equal plans then stand well clear of the solvers' absolute optimality tolerances.
+        """
         row = np.zeros((1, self.n_vars))
         row[0, self.visit_slice] = 1.0
         A_eq = sp.vstack([self.A_eq, sp.csr_matrix(row)]).tocsr()
         b_eq = np.concatenate((self.b_eq, [float(count)]))
-        return StandardFormMILP(self.cost.copy(), A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
+        return StandardFormMILP(self.cost * (1e3 / self.graph.instance.axis.width**2), A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
                                 np.zeros(self.n_vars), np.ones(self.n_vars), np.ones(self.n_vars, dtype=bool))
 
     def _model(self, c: np.ndarray, A_ub: sp.csr_matrix, b_ub: np.ndarray) -> StandardFormMILP:

@@ -95,9 +95,14 @@ def check_size(info: SolverInfo, graph: RoutingGraph) -> None:
         )
 
 
+_builtin_loaded = False
+
+
 def _load_builtin() -> None:
-    if _REGISTRY:
+    global _builtin_loaded
+    if _builtin_loaded:
         return
+    _builtin_loaded = True
     import importlib
 
     for module in ("brute", "subset_dp", "dag_dp", "milp", "flow"):  # import order = display order

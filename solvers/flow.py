@@ -10,9 +10,11 @@ costs are quantised as ``q(c) = round(c / W² · Q)`` (``W`` the stroke, so ever
 ``Q``), and each ``in_k → out_k`` arc gets the reward ``-M`` with ``M = n·Q + 1``. A route set has at
 most ``n`` arcs into weeds, so its quantised movement cost is at most ``n·Q < M``: spraying one more
 weed always outweighs any change of movement cost, and among plans with the most weeds the least
-quantised cost wins. ``Q`` is as large as OR-Tools' overflow check allows (costs times the number of
-nodes must fit in 63 bits, with a margin of 8): for 1000 weeds the quantum is about ``W²/10¹¹``, so
-the true cost of the returned plan is within ``n·W²/Q`` (≈ 10⁻⁸ m² there) of the optimum.
+quantised cost wins. ``Q`` is as large as OR-Tools' cost-range check allows (see :func:`quantisation`): for 100 weeds the
+quantum is about ``W²/2·10¹¹``, for 1000 weeds ``W²/3·10⁸``. Each arc's cost is rounded by at most half
+a quantum, so the true cost of the returned plan is within ``n·W²/Q`` of the optimum (≈ 10⁻¹⁰ m² for
+100 weeds, ≈ 6·10⁻⁶ m² for 1000 weeds, where a lane's cost is tens of m²); ``stats["quantum_m2"]``
+reports it.
 """
 
 from __future__ import annotations
@@ -23,14 +25,19 @@ from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, regi
 
 from bonnbot_opt.errors import SolverError, SolverLimitError
 
-_INT63_MARGIN = 2**60
+_INT63 = 2**63 - 1
 
 
 def quantisation(n_weeds: int, n_nodes: int) -> int:
-    """Integer cost of a full-stroke move, ``Q``: the largest that keeps ``M·(nodes+1)`` below 2⁶⁰."""
-    q = (_INT63_MARGIN // (n_nodes + 1) - 1) // max(n_weeds, 1)
+    """Integer cost of a full-stroke move, ``Q``, as large as OR-Tools' cost-range check allows.
+
+    Measured on ortools 9.15: ``SimpleMinCostFlow`` answers ``BAD_COST_RANGE`` once the largest cost
+    magnitude exceeds about ``2⁶³ / (nodes + 1)²``; the largest magnitude here is the reward
+    ``M = n·Q + 1``, and a margin of 8 is kept.
+    """
+    q = (_INT63 // (8 * (n_nodes + 1) ** 2) - 1) // max(n_weeds, 1)
     q = min(q, 2**40)
-    if q < 10**6:
+    if q < 10**4:
         raise SolverLimitError(f"solver: flow cannot quantise costs finely enough for {n_weeds} weeds")
     return int(q)
 

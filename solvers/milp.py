@@ -23,6 +23,16 @@ from bonnbot_opt.errors import SolverError
 #: Time limit (s) of one MILP phase; hitting it is an error (the result would not be proven optimal).
 TIME_LIMIT_S = 300.0
 
+#: HiGHS options: no MIP gap, and the tightest feasibility tolerances HiGHS accepts (its defaults,
+#: 1e-7, let it stop at a vertex whose cost is 1e-7 relative above the optimum).
+HIGHS_OPTIONS = {
+    "mip_rel_gap": 0.0,
+    "mip_abs_gap": 1e-12,
+    "primal_feasibility_tolerance": 1e-10,
+    "dual_feasibility_tolerance": 1e-10,
+    "mip_feasibility_tolerance": 1e-10,
+}
+
 Backend = Callable[[StandardFormMILP], np.ndarray]
 
 
@@ -62,8 +72,7 @@ def solve_cvxpy_highs(model: StandardFormMILP) -> np.ndarray:
         cons.append(model.A_ub @ x <= model.b_ub)
     prob = cp.Problem(cp.Minimize(model.c @ x), cons)
     try:
-        prob.solve(solver=cp.HIGHS, mip_rel_gap=0.0, mip_abs_gap=1e-12, time_limit=TIME_LIMIT_S,
-                   output_flag=False)
+        prob.solve(solver=cp.HIGHS, time_limit=TIME_LIMIT_S, output_flag=False, **HIGHS_OPTIONS)
     except cp.error.SolverError as exc:
         raise SolverError(f"milp-highs: HiGHS failed: {exc}") from exc
     if prob.status not in (cp.OPTIMAL,):

@@ -1,0 +1,112 @@
+"""``plan``, ``verify``, ``solvers`` and ``gen-instance``: the formal core from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table, read_json, write_text_atomic
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="plan the routes of an instance", description="Solve INSTANCE.json and print the plan.")
+    p.add_argument("instance", help="instance JSON (bonnbot-opt/instance/v1); - for stdin")
+    p.add_argument("--assign", default="joint", choices=["distance", "static", "dynamic", "joint"],
+                   help="target assignment strategy (default: joint)")
+    p.add_argument("--solver", default=None, help="solver (default: flow for joint, dag-dp otherwise); see `solvers`")
+    p.add_argument("-o", "--output", default=None, help="also write the plan JSON to this file")
+    p.add_argument("--no-verify", action="store_true", help="skip the independent check of the plan")
+    add_format_argument(p, default="json")
+    p.set_defaults(func=_plan)
+
+    v = sub.add_parser("verify", help="check a plan against its instance",
+                       description="Re-derive feasibility and the objective of PLAN.json from INSTANCE.json alone.")
+    v.add_argument("instance")
+    v.add_argument("plan")
+    add_format_argument(v)
+    v.set_defaults(func=_verify)
+
+    s = sub.add_parser("solvers", help="list the solvers", description="Every registered solver and its limits.")
+    add_format_argument(s)
+    s.set_defaults(func=_solvers)
+
+    g = sub.add_parser("gen-instance", help="write a random instance",
+                       description="A random instance: uniform weeds of a given density over the stroke.")
+    g.add_argument("--weeds", type=int, default=20, help="number of weeds (default 20)")
+    g.add_argument("--heads", type=int, default=4, help="number of heads (default 4)")
+    g.add_argument("--density", type=float, default=40.0, help="weeds per m² (default 40)")
+    g.add_argument("--model", choices=["paper", "kinematic"], default="paper", help="axis model (default paper)")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--speed", type=float, default=0.5, help="robot speed γ in m/s (default 0.5)")
+    g.add_argument("-o", "--output", default=None, help="file to write (default: stdout)")
+    g.set_defaults(func=_gen)
+
+
+def _plan(args: argparse.Namespace) -> int:
+    import bonnbot_opt
+
+    inst = bonnbot_opt.load_instance(read_json(args.instance, "instance"))
+    result = bonnbot_opt.plan(inst, assign=args.assign, solver=args.solver)
+    if not args.no_verify:
+        bonnbot_opt.verify(inst, result).raise_if_invalid()
+    text = dump_json(result.to_dict())
+    if args.output:
+        write_text_atomic(args.output, text)
+    if args.format == "json":
+        sys.stdout.write(text)
+    else:
+        rows = [
+            {"head": r.head, "weeds": len(r.weeds), "cost_m2": r.cost, "travel_m": r.travel,
+             "route": " ".join(map(str, r.weeds))}
+            for r in result.routes
+        ]
+        sys.stdout.write(format_table(rows))
+        print(f"sprayed {result.sprayed} of {len(inst.weeds)} ({len(result.unreachable)} unreachable), "
+              f"cost {result.cost:.6g} m², travel {result.travel:.4g} m, {result.assign}/{result.solver} "
+              f"in {result.solve_time_s * 1e3:.3f} ms")
+    return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    import bonnbot_opt
+
+    inst = bonnbot_opt.load_instance(read_json(args.instance, "instance"))
+    plan = bonnbot_opt.load_plan(read_json(args.plan, "plan"))
+    report = bonnbot_opt.verify(inst, plan)
+    if args.format == "json":
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        if report.ok:
+            print(f"ok: {report.sprayed} weeds sprayed, cost {report.cost:.6g} m², travel {report.travel:.4g} m")
+        for e in report.errors:
+            print(f"error: {e}")
+    return 0 if report.ok else 1
+
+
+def _solvers(args: argparse.Namespace) -> int:
+    from bonnbot_opt.solvers import available_solvers
+
+    rows = [i.to_dict() for i in available_solvers()]
+    if args.format == "json":
+        print(json.dumps(rows, indent=2))
+    else:
+        sys.stdout.write(format_table(rows, ["name", "exact", "route", "joint", "max_weeds", "complexity"]))
+    return 0
+
+
+def _gen(args: argparse.Namespace) -> int:
+    from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.generate import random_instance
+
+    if args.heads < 1:
+        raise InvalidInputError("--heads", f"must be >= 1, got {args.heads}")
+    if not args.speed > 0:
+        raise InvalidInputError("--speed", f"must be > 0 m/s, got {args.speed}")
+    inst = random_instance(args.weeds, args.heads, args.density, args.model, args.seed, robot_speed=args.speed)
+    text = inst.to_json()
+    if args.output:
+        write_text_atomic(args.output, text)
+    else:
+        sys.stdout.write(text)
+    return 0
