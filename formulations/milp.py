@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 
 
@@ -119,7 +120,8 @@ class RoutingMILP:
         row[0, self.visit_slice] = 1.0
         A_eq = sp.vstack([self.A_eq, sp.csr_matrix(row)]).tocsr()
         b_eq = np.concatenate((self.b_eq, [float(count)]))
-        return StandardFormMILP(self.cost * (1e3 / self.graph.instance.axis.width**2), A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
+        scaled = self.cost * (1e3 / self.graph.instance.axis.width**2)
+        return StandardFormMILP(scaled, A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
                                 np.zeros(self.n_vars), np.ones(self.n_vars), np.ones(self.n_vars, dtype=bool))
 
     def _model(self, c: np.ndarray, A_ub: sp.csr_matrix, b_ub: np.ndarray) -> StandardFormMILP:

@@ -11,9 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from bonnbot_opt.formulations.route_graph import RoutingGraph
-
 from bonnbot_opt.errors import InvalidInputError, SolverLimitError
+from bonnbot_opt.formulations.route_graph import RoutingGraph
 
 
 @dataclass(frozen=True)

@@ -17,11 +17,11 @@ import math
 from functools import lru_cache
 
 import numpy as np
+
+from bonnbot_opt.errors import SolverLimitError
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
 from bonnbot_opt.solvers.subset_dp import pair_matrices
-
-from bonnbot_opt.errors import SolverLimitError
 
 MAX_ROUTE_WEEDS = 10
 MAX_JOINT_WEEDS = 8

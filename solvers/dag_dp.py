@@ -20,9 +20,8 @@ from __future__ import annotations
 import math
 
 from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
-
 from bonnbot_opt.kinematics import FEAS_TOL
+from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
 
 _INF = math.inf
 

@@ -10,20 +10,20 @@ costs are quantised as ``q(c) = round(c / W² · Q)`` (``W`` the stroke, so ever
 ``Q``), and each ``in_k → out_k`` arc gets the reward ``-M`` with ``M = n·Q + 1``. A route set has at
 most ``n`` arcs into weeds, so its quantised movement cost is at most ``n·Q < M``: spraying one more
 weed always outweighs any change of movement cost, and among plans with the most weeds the least
-quantised cost wins. ``Q`` is as large as OR-Tools' cost-range check allows (see :func:`quantisation`): for 100 weeds the
-quantum is about ``W²/2·10¹¹``, for 1000 weeds ``W²/3·10⁸``. Each arc's cost is rounded by at most half
-a quantum, so the true cost of the returned plan is within ``n·W²/Q`` of the optimum (≈ 10⁻¹⁰ m² for
-100 weeds, ≈ 6·10⁻⁶ m² for 1000 weeds, where a lane's cost is tens of m²); ``stats["quantum_m2"]``
-reports it.
+quantised cost wins. ``Q`` is as large as OR-Tools' cost-range check allows (see
+:func:`quantisation`): for 100 weeds the quantum is about ``W²/2·10¹¹``, for 1000 weeds ``W²/3·10⁸``.
+Each arc's cost is rounded by at most half a quantum, so the true cost of the returned plan is within
+``n·W²/Q`` of the optimum (≈ 10⁻¹⁰ m² for 100 weeds, ≈ 6·10⁻⁶ m² for 1000 weeds, where a lane's
+cost is tens of m²); ``stats["quantum_m2"]`` reports the quantum.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
 
 from bonnbot_opt.errors import SolverError, SolverLimitError
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
 
 _INT63 = 2**63 - 1
 

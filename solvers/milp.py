@@ -14,11 +14,11 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
+from bonnbot_opt.errors import SolverError
 from bonnbot_opt.formulations.milp import RoutingMILP, StandardFormMILP
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
-
-from bonnbot_opt.errors import SolverError
 
 #: Time limit (s) of one MILP phase; hitting it is an error (the result would not be proven optimal).
 TIME_LIMIT_S = 300.0

@@ -9,10 +9,10 @@ over all sets of one size at a time; memory ``2ⁿ · n`` floats, hence the limi
 from __future__ import annotations
 
 import numpy as np
-from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
 
 from bonnbot_opt import kinematics
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
 
 
 def pair_matrices(graph: RoutingGraph) -> tuple[np.ndarray, np.ndarray]:

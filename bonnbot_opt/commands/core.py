@@ -10,7 +10,8 @@ from bonnbot_opt.commands._common import add_format_argument, dump_json, format_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="plan the routes of an instance", description="Solve INSTANCE.json and print the plan.")
+    p = sub.add_parser("plan", help="plan the routes of an instance",
+                       description="Solve INSTANCE.json and print the plan.")
     p.add_argument("instance", help="instance JSON (bonnbot-opt/instance/v1); - for stdin")
     p.add_argument("--assign", default="joint", choices=["distance", "static", "dynamic", "joint"],
                    help="target assignment strategy (default: joint)")

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 import bonnbot_opt
 from bonnbot_opt.model import Instance
+from bonnbot_opt.solvers.flow import quantisation
 
 REL = 1e-9
 
@@ -31,8 +32,9 @@ def same(a: tuple[int, float], b: tuple[int, float], quantum: float = 0.0) -> bo
 
 
 def flow_quantum(inst: Instance) -> float:
-    # n arcs, each rounded by at most half a quantum of W²/Q (solvers/flow.py); Q >= 2**40 / ... here
-    return len(inst.weeds) * inst.axis.width**2 / 1e9
+    """The flow solver's documented bound on its cost error: ``n·W²/Q`` (solvers/flow.py)."""
+    n = len(inst.weeds)
+    return n * inst.axis.width**2 / quantisation(n, 2 * n + len(inst.heads) + 2)
 
 
 @settings(max_examples=1500)
