@@ -1,1 +1,35 @@
-"""dryve."""
+"""igus dryve D1 driver (Modbus TCP gateway, CiA 402) and its emulator.
+
+Layers, bottom up: :mod:`.transport` (TCP, timeouts, reconnect) → :mod:`.protocol` (the 0x2B/0x0D
+gateway telegram) → :mod:`.od` (object dictionary, unit conversion) → :mod:`.cia402` (state
+machine) → :mod:`.axis` (homing, profile position, cyclic synchronous position, the :class:`Axis`
+API). :mod:`.emulator` serves simulated drives (:mod:`.drive_model`) over the same protocol;
+:mod:`.errors` holds the typed errors.
+"""
+
+from .axis import Axis, AxisState, FollowHandle, Segment
+from .cia402 import State
+from .drive_model import AxisConfig, DriveModel
+from .emulator import DryveEmulator, EmulatorThread, run_in_thread
+from .errors import (
+    ConfigurationError,
+    DriveFaultError,
+    DryveConnectionError,
+    DryveError,
+    DryveTimeoutError,
+    FollowingError,
+    GatewayExceptionError,
+    HomingError,
+    MotionTimeoutError,
+    NotEnabledError,
+    NotHomedError,
+    ProtocolError,
+)
+from .od import Units
+
+__all__ = [
+    "Axis", "AxisConfig", "AxisState", "ConfigurationError", "DriveFaultError", "DriveModel",
+    "DryveConnectionError", "DryveEmulator", "DryveError", "DryveTimeoutError", "EmulatorThread",
+    "FollowHandle", "FollowingError", "GatewayExceptionError", "HomingError", "MotionTimeoutError",
+    "NotEnabledError", "NotHomedError", "ProtocolError", "Segment", "State", "Units", "run_in_thread",
+]
