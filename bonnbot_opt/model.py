@@ -300,8 +300,8 @@ def _validate(inst: Instance) -> None:
 
 def load_instance(source: str | os.PathLike[str] | Mapping[str, Any]) -> Instance:
     """An :class:`Instance` from a JSON file path or an already parsed dict (validated)."""
-    if isinstance(source, Mapping):
-        return Instance.from_dict(source)
+    if not isinstance(source, str | os.PathLike):
+        return Instance.from_dict(source)  # a dict, or anything else: from_dict names what is wrong
     path = Path(source)
     try:
         text = path.read_text(encoding="utf-8")
@@ -437,7 +437,7 @@ class Plan:
 
 def load_plan(source: str | os.PathLike[str] | Mapping[str, Any]) -> Plan:
     """A :class:`Plan` from a JSON file path or a parsed dict."""
-    if isinstance(source, Mapping):
+    if not isinstance(source, str | os.PathLike):
         return Plan.from_dict(source)
     path = Path(source)
     try:

@@ -128,6 +128,17 @@ class RoutingGraph:
         costs = (self.y[heads] - self.y[tails]) ** 2
         return tails, heads, costs
 
+    def pair_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Dense ``(F, C)``, ``n × n``: ``F[j, k]`` is the arc ``j → k`` feasible, for every ordered pair
+        ``j ≠ k`` in either time order (so a solver using them does not rely on the sort), and
+        ``C[j, k] = (y_k - y_j)²``. Only for the small-``n`` reference solvers."""
+        inst = self.instance
+        dy = self.y[None, :] - self.y[:, None]
+        dt = self.t0[None, :] - self.t0[:, None]
+        feas = kinematics.pair_feasible(dy, dt, inst.axis, inst.spray_time)
+        np.fill_diagonal(feas, False)
+        return feas, dy * dy
+
     def path_value(self, head: int, path: Sequence[int]) -> tuple[int, float]:
         """``(count, cost)`` of visiting nodes ``path`` with head position ``head`` (index into ``heads``)."""
         if not path:

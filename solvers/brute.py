@@ -21,7 +21,6 @@ import numpy as np
 from bonnbot_opt.errors import SolverLimitError
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
-from bonnbot_opt.solvers.subset_dp import pair_matrices
 
 MAX_ROUTE_WEEDS = 10
 MAX_JOINT_WEEDS = 8
@@ -41,7 +40,7 @@ def _permutations(m: int) -> np.ndarray:
 def _prefix_table(graph: RoutingGraph, head: int) -> dict[int, tuple[float, tuple[int, ...]]]:
     """For every set ``S`` that some feasible route visits exactly: least cost and that route."""
     n = graph.n
-    feas, cost = pair_matrices(graph)
+    feas, cost = graph.pair_matrices()
     start_ok = graph.start_ok[head]
     start_cost = graph.start_cost[head]
     table: dict[int, tuple[float, tuple[int, ...]]] = {0: (0.0, ())}

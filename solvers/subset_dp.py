@@ -10,26 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonnbot_opt import kinematics
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
-
-
-def pair_matrices(graph: RoutingGraph) -> tuple[np.ndarray, np.ndarray]:
-    """Feasibility ``F[j, k]`` of every ordered pair ``j ≠ k`` (in either time order) and costs ``C[j, k]``."""
-    inst = graph.instance
-    dy = graph.y[None, :] - graph.y[:, None]
-    dt = graph.t0[None, :] - graph.t0[:, None]
-    feas = kinematics.pair_feasible(dy, dt, inst.axis, inst.spray_time)
-    np.fill_diagonal(feas, False)
-    return feas, dy * dy
 
 
 def best_route_subsets(graph: RoutingGraph, head: int = 0) -> list[int]:
     n = graph.n
     if n == 0:
         return []
-    feas, cost = pair_matrices(graph)
+    feas, cost = graph.pair_matrices()
     step = np.where(feas, cost, np.inf)  # step[j, k]: cost of j -> k, inf if infeasible
     size = 1 << n
     dp = np.full((size, n), np.inf)
