@@ -1,0 +1,227 @@
+"""Multi-plant trackers for counting: dynamic radius (DR) and IoU, as in the group's tracker (DESIGN §4).
+
+Each track keeps its last matched box as four ground points in the world frame (back-projected with the
+pose estimate of that frame and the camera model). In a new frame the tracks are re-projected with the
+new pose estimate — so the pose *change* between frames (odometry alone, or the EKF) moves them — and
+matched to the detections by linear assignment (:func:`scipy.optimize.linear_sum_assignment`):
+
+- ``dr``: cost = distance between box centres / radius, radius = min (or max) of the track's box width
+  and height; a pair is allowed when the cost is at most ``dr_gate`` (1: the centre lies within the radius);
+- ``iou``: cost = 1 − IoU of the re-projected track box and the detection box; allowed when IoU ≥ ``iou_min``.
+
+A track is born tentative, counts once it has been matched in ``min_hits`` frames, and ends after
+``max_age`` frames unseen (or at once when its re-projection leaves the image). Its class is the
+score-weighted majority of its detections' labels; its world position is the mean of the world box
+centres of the detections that did not touch the image border.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.perception.camera import PinholeCamera
+from bonnbot_opt.perception.detectors import Detection
+
+_BIG = 1e6
+
+
+@dataclass
+class Track:
+    """A tracked plant. ``corners_w`` (4, 2): world corners (m) of its last box; ``hits``/``misses``
+    in frames; ``votes`` label → summed score; ``first``/``last`` frame numbers."""
+
+    id: int
+    corners_w: np.ndarray
+    first: int
+    last: int
+    hits: int = 1
+    misses: int = 0
+    confirmed: bool = False
+    ended: bool = False
+    votes: dict[str, float] = field(default_factory=dict)
+    _centres: list[tuple[float, float]] = field(default_factory=list)
+    _interior: list[bool] = field(default_factory=list)
+    _obs: list[tuple[int, float, float]] = field(default_factory=list)  # (frame, u, v) of each detection
+
+    @property
+    def label(self) -> str:
+        return max(self.votes.items(), key=lambda kv: kv[1])[0] if self.votes else "weed"
+
+    @property
+    def world_xy(self) -> tuple[float, float]:
+        """Estimated plant position (m, world): mean centre of its interior detections."""
+        c = np.asarray(self._centres)
+        inner = np.asarray(self._interior, bool)
+        if inner.any():
+            c = c[inner]
+        m = c.mean(axis=0)
+        return float(m[0]), float(m[1])
+
+    def world_xy_with(self, camera: PinholeCamera, poses: np.ndarray) -> tuple[float, float]:
+        """Plant position (m) with other poses ``poses[frame] = (x, y, yaw)`` (e.g. the EKF's absolute
+        poses when the tracker ran on relative motion): mean of the interior detections' centres."""
+        obs = np.asarray(self._obs, float)
+        inner = np.asarray(self._interior, bool)
+        if inner.any():
+            obs = obs[inner]
+        pts = [camera.image_to_world(np.array([[u, v]]), tuple(poses[int(f)]))[0] for f, u, v in obs]
+        m = np.mean(pts, axis=0)
+        return float(m[0]), float(m[1])
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU of boxes ``a`` (n, 4) and ``b`` (m, 4) in ``(x0, y0, x1, y1)``."""
+    ix0 = np.maximum(a[:, None, 0], b[None, :, 0])
+    iy0 = np.maximum(a[:, None, 1], b[None, :, 1])
+    ix1 = np.minimum(a[:, None, 2], b[None, :, 2])
+    iy1 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(ix1 - ix0, 0, None) * np.clip(iy1 - iy0, 0, None)
+    aa = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    bb = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter / np.maximum(aa[:, None] + bb[None, :] - inter, 1e-9)
+
+
+class Tracker:
+    """DR or IoU tracker over a sequence of frames (see module doc). Poses are ``(x, y, yaw)`` (m, rad)."""
+
+    def __init__(self, camera: PinholeCamera, method: str = "dr", *, min_hits: int = 3, max_age: int = 10,
+                 radius: str = "min", dr_gate: float = 1.0, iou_min: float = 0.3) -> None:
+        if method not in ("dr", "iou"):
+            raise InvalidInputError("tracker", f"expected 'dr' or 'iou', got {method!r}")
+        if radius not in ("min", "max"):
+            raise InvalidInputError("radius", f"expected 'min' or 'max', got {radius!r}")
+        if min_hits < 1 or max_age < 0:
+            raise InvalidInputError("min_hits/max_age", "min_hits >= 1 and max_age >= 0")
+        self.camera = camera
+        self.method = method
+        self.min_hits = min_hits
+        self.max_age = max_age
+        self.radius = radius
+        self.dr_gate = dr_gate
+        self.iou_min = iou_min
+        self.reset()
+
+    def reset(self) -> None:
+        self.active: list[Track] = []
+        self.finished: list[Track] = []
+        self._next_id = 0
+        self._frame = -1
+
+    # -- geometry
+    def _box_to_world(self, box: Sequence[float], pose: tuple[float, float, float]) -> np.ndarray:
+        x0, y0, x1, y1 = box
+        return self.camera.image_to_world(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float), pose)
+
+    def predicted_boxes(self, pose: tuple[float, float, float]) -> np.ndarray:
+        """Active tracks' boxes re-projected into the frame at ``pose``: ``(n, 4)`` pixels, unclipped."""
+        if not self.active:
+            return np.zeros((0, 4))
+        pts = np.concatenate([t.corners_w for t in self.active])
+        uv = self.camera.world_to_image(pts, pose).reshape(-1, 4, 2)
+        return np.column_stack([uv[..., 0].min(1), uv[..., 1].min(1), uv[..., 0].max(1), uv[..., 1].max(1)])
+
+    # -- one frame
+    def update(self, detections: Sequence[Detection], pose: tuple[float, float, float],
+               frame: int | None = None) -> list[Track]:
+        """Advance one frame with ``detections`` and the pose estimate; returns the tracks matched now.
+        ``frame`` is the caller's frame number (default: a running count), kept with each detection."""
+        self._frame += 1
+        f = self._frame if frame is None else int(frame)
+        W, H = self.camera.width, self.camera.height
+        pred = self.predicted_boxes(pose)
+        clipped = pred.copy()
+        if len(pred):
+            clipped[:, [0, 2]] = np.clip(pred[:, [0, 2]], 0, W)
+            clipped[:, [1, 3]] = np.clip(pred[:, [1, 3]], 0, H)
+            gone = (clipped[:, 2] - clipped[:, 0] < 1) | (clipped[:, 3] - clipped[:, 1] < 1)
+            if gone.any():  # re-projected out of the image: ends now
+                keep = []
+                for t, g in zip(self.active, gone, strict=True):
+                    if g:
+                        t.ended = True
+                        self.finished.append(t)
+                    else:
+                        keep.append(t)
+                self.active = keep
+                pred, clipped = pred[~gone], clipped[~gone]
+        dets = list(detections)
+        db = np.array([d.box for d in dets], float).reshape(-1, 4)
+        matches: list[tuple[int, int]] = []
+        if len(self.active) and len(dets):
+            if self.method == "dr":
+                pc = 0.5 * (clipped[:, :2] + clipped[:, 2:])
+                dc = 0.5 * (db[:, :2] + db[:, 2:])
+                w = pred[:, 2] - pred[:, 0]
+                h = pred[:, 3] - pred[:, 1]
+                r = np.minimum(w, h) if self.radius == "min" else np.maximum(w, h)
+                dist = np.hypot(pc[:, None, 0] - dc[None, :, 0], pc[:, None, 1] - dc[None, :, 1])
+                cost = dist / np.maximum(r, 1.0)[:, None]
+                ok = cost <= self.dr_gate
+            else:
+                iou = box_iou(clipped, db)
+                cost = 1.0 - iou
+                ok = iou >= self.iou_min
+            cost = np.where(ok, cost, _BIG)
+            rows, cols = linear_sum_assignment(cost)
+            matches = [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if ok[i, j]]
+        matched_t = {i for i, _ in matches}
+        matched_d = {j for _, j in matches}
+        now: list[Track] = []
+        for i, j in matches:
+            t = self.active[i]
+            self._observe(t, dets[j], pose, f)
+            t.hits += 1
+            t.misses = 0
+            if t.hits >= self.min_hits:
+                t.confirmed = True
+            now.append(t)
+        keep = []
+        for i, t in enumerate(self.active):
+            if i in matched_t:
+                keep.append(t)
+                continue
+            t.misses += 1
+            if t.misses > self.max_age:
+                t.ended = True
+                self.finished.append(t)
+            else:
+                keep.append(t)
+        self.active = keep
+        for j, d in enumerate(dets):
+            if j in matched_d:
+                continue
+            t = Track(id=self._next_id, corners_w=np.zeros((4, 2)), first=f, last=f)
+            self._next_id += 1
+            self._observe(t, d, pose, f)
+            t.confirmed = self.min_hits <= 1
+            self.active.append(t)
+            now.append(t)
+        return now
+
+    def _observe(self, t: Track, d: Detection, pose: tuple[float, float, float], f: int) -> None:
+        t.corners_w = self._box_to_world(d.box, pose)
+        t.last = f
+        t.votes[d.label] = t.votes.get(d.label, 0.0) + d.score
+        t._centres.append(tuple(t.corners_w.mean(axis=0)))
+        x0, y0, x1, y1 = d.box
+        t._obs.append((f, 0.5 * (x0 + x1), 0.5 * (y0 + y1)))
+        t._interior.append(x0 > 0 and y0 > 0 and x1 < self.camera.width and y1 < self.camera.height)
+
+    # -- results
+    def all_tracks(self) -> list[Track]:
+        return self.finished + self.active
+
+    def confirmed_tracks(self) -> list[Track]:
+        return [t for t in self.all_tracks() if t.confirmed]
+
+    def counts(self) -> dict[str, int]:
+        """Number of confirmed tracks per class (``crop``, ``weed``)."""
+        out = {"crop": 0, "weed": 0}
+        for t in self.confirmed_tracks():
+            out[t.label] = out.get(t.label, 0) + 1
+        return out
