@@ -11,7 +11,8 @@ Near predecessors (less than ``gap`` seconds before ``k``) are checked one by on
 are all feasible; among them only those with the highest count matter, and the least
 ``cost_j + (y_k - y_j)²`` over them is the lower envelope of the lines ``(cost_j + y_j²) - 2·y_j·y``
 evaluated at ``y_k`` — kept in a Li Chao tree over the nodes' distinct ``y`` (reset, in O(1) by a
-version stamp, whenever the far set's highest count rises). Time: O(n·(w + log n)) for a window of ``w``
+version stamp, whenever the far set's highest count rises; while a single node holds the top count
+no tree is needed at all, which is the common case on sparse rows). Time: O(n·(w + log n)) for a window of ``w``
 near predecessors, which is near-linear at a fixed weed density; memory O(n).
 """
 
@@ -99,15 +100,14 @@ def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
     far = graph.far.tolist()
     start_ok = graph.start_ok[head].tolist()
     start_cost = graph.start_cost[head].tolist()
-    points = sorted(set(ys))
-    pos_of = {y: i for i, y in enumerate(points)}
-    pos = [pos_of[y] for y in ys]
-    tree = _LiChao(points)
+    tree: _LiChao | None = None  # built on first need: most far sets of top count hold one node
+    pos: list[int] = []
 
     count = [0] * n  # 0 = no feasible route ends here
     cost = [_INF] * n
     pred = [-1] * n
     far_best = 0  # highest count among nodes in the far set (0: none)
+    far_single = -1  # the far set's only node of count far_best, while there is only one
     inserted = 0
     for k in range(n):
         yk, tk = ys[k], ts[k]
@@ -118,16 +118,26 @@ def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
             if c == 0 or c < far_best:
                 continue
             if c > far_best:
-                far_best = c
+                far_best, far_single = c, j
+                continue
+            if far_single >= 0:  # a second line of the top count: move to the envelope
+                if tree is None:
+                    points = sorted(set(ys))
+                    pos_of = {y: i for i, y in enumerate(points)}
+                    pos = [pos_of[y] for y in ys]
+                    tree = _LiChao(points)
                 tree.reset()
+                yj = ys[far_single]
+                tree.insert(-2.0 * yj, cost[far_single] + yj * yj, far_single)
+                far_single = -1
             yj = ys[j]
-            tree.insert(-2.0 * yj, cost[j] + yj * yj, j)
+            tree.insert(-2.0 * yj, cost[j] + yj * yj, j)  # type: ignore[union-attr]
         if start_ok[k]:
             bc, bcost, bp = 1, start_cost[k], -1
         else:
             bc, bcost, bp = 0, _INF, -1
         if far_best:
-            j = tree.query(pos[k])
+            j = far_single if far_single >= 0 else tree.query(pos[k])  # type: ignore[union-attr]
             dy = yk - ys[j]
             cc = cost[j] + dy * dy
             c = far_best + 1
