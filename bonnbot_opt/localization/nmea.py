@@ -106,7 +106,7 @@ def to_sentences(gnss: GnssLog, ltp: LocalTangentPlane = LocalTangentPlane(), *,
     lat, lon, alt = ltp.to_geodetic(gnss.x, gnss.y, np.zeros(len(gnss.t)))
     out: list[str] = []
     for i in range(len(gnss.t)):
-        ts = (start + _dt.timedelta(seconds=float(gnss.t[i]))).strftime("%H%M%S.%f")[:9]
+        ts = (start + _dt.timedelta(seconds=float(gnss.t[i]))).strftime("%H%M%S.%f")[:10]
         la, ns = _dm(float(lat[i]), True)
         lo, ew = _dm(float(lon[i]), False)
         q = int(gnss.quality[i])

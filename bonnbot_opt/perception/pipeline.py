@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 LOCALIZATIONS = ("odometry", "ekf", "ekf-posterior", "truth")
 
 
-def row_poses(row: SyntheticRow, localization: str, *, ekf_config: EkfConfig = EkfConfig(),
+def row_poses(row: SyntheticRow, localization: str, *, ekf_config: EkfConfig | None = None,
               backend: str = "filterpy") -> tuple[np.ndarray, np.ndarray]:
     """Poses ``(tracking, world)``, each ``(n_frames, 3)`` = ``[x, y, yaw]`` (m, rad, world frame).
 
@@ -55,7 +55,7 @@ def row_poses(row: SyntheticRow, localization: str, *, ekf_config: EkfConfig = E
         p = row.odometry.poses()
         return p, p
     if localization in ("ekf", "ekf-posterior"):
-        res = run_ekf(row.odometry, row.gnss, ekf_config, backend=backend)
+        res = run_ekf(row.odometry, row.gnss, ekf_config or EkfConfig(), backend=backend)
         world = res.poses()
         if localization == "ekf-posterior":
             return world, world
