@@ -44,6 +44,7 @@ class EkfConfig:
     sigma_pos: float = 0.04 / math.sqrt(2.0)
     sigma_heading: float = math.radians(0.3)
     gate_prob: float = 0.999
+    gating: bool = True
     init_sigma_pos: float = 0.02
     init_sigma_yaw: float = math.radians(0.5)
     init_sigma_scale: float = 0.1
@@ -106,8 +107,8 @@ class PoseEKF:
             raise ValueError(f"backend: expected 'filterpy' or 'fast', got {backend!r}")
         self.cfg = cfg
         self.backend = backend
-        self._gate_pos = cfg.gate_pos
-        self._gate_yaw = cfg.gate_yaw
+        self._gate_pos = cfg.gate_pos if cfg.gating else math.inf
+        self._gate_yaw = cfg.gate_yaw if cfg.gating else math.inf
         P0 = np.diag([cfg.init_sigma_pos ** 2, cfg.init_sigma_pos ** 2, cfg.init_sigma_yaw ** 2,
                       cfg.init_sigma_scale ** 2])
         x = np.array([x0[0], x0[1], x0[2], k0], dtype=float)
