@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -271,7 +272,9 @@ class Sb20Dataset:
                 if isinstance(r["counts"], str):
                     r["counts"] = r["counts"].encode("ascii")
                 rles.append(r)
-        m = mask_utils.decode(rles)
+        with warnings.catch_warnings():  # pycocotools' numpy-2 copy= deprecation notice
+            warnings.simplefilter("ignore", DeprecationWarning)
+            m = mask_utils.decode(rles)
         return np.moveaxis(m, -1, 0).astype(bool)
 
     def pose_at(self, i: int) -> tuple[float, float, float]:

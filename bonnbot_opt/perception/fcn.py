@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import os
+import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -93,7 +94,7 @@ class FcnDetector:
             meta = dict(blob["meta"])
             model = SmallFCN(width=int(meta.get("width", 16)))
             model.load_state_dict(blob["state_dict"])
-        except (KeyError, RuntimeError, ValueError, TypeError, EOFError) as exc:
+        except (KeyError, RuntimeError, ValueError, TypeError, EOFError, pickle.UnpicklingError) as exc:
             raise InvalidInputError(str(p), f"not fcn weights from train-detector ({type(exc).__name__})") from None
         return cls(model, meta, camera, **kw)
 

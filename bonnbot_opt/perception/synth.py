@@ -522,24 +522,29 @@ class SyntheticRow:
 @dataclass
 class GroundTruthCounter:
     """Accumulates which plants the camera saw: a plant counts when its stem projected inside the image
-    in some frame and its visible area reached ``min_area_px`` in some frame."""
+    in some frame and it was visible with at least ``min_area_px`` pixels in at least ``min_frames``
+    frames (a plant glimpsed once, e.g. under a leaf, is not countable by any tracker)."""
 
     width: int
     height: int
     min_area_px: int = 30
+    min_frames: int = 3
     max_area: dict[int, int] = field(default_factory=dict)
+    frames_seen: dict[int, int] = field(default_factory=dict)
     stem_seen: set[int] = field(default_factory=set)
     category: dict[int, int] = field(default_factory=dict)
 
     def add(self, objects: list[FrameObject]) -> None:
         for o in objects:
             self.max_area[o.index] = max(self.max_area.get(o.index, 0), o.area)
+            if o.area >= self.min_area_px:
+                self.frames_seen[o.index] = self.frames_seen.get(o.index, 0) + 1
             self.category[o.index] = o.category_id
             if 0 <= o.stem[0] < self.width and 0 <= o.stem[1] < self.height:
                 self.stem_seen.add(o.index)
 
     def counted(self) -> list[int]:
-        return sorted(i for i in self.stem_seen if self.max_area.get(i, 0) >= self.min_area_px)
+        return sorted(i for i in self.stem_seen if self.frames_seen.get(i, 0) >= self.min_frames)
 
     def counts(self) -> dict[str, int]:
         out = dict.fromkeys(CLASSES, 0)

@@ -16,8 +16,10 @@ from bonnbot_opt.localization.sensors import (
 )
 
 
-def _run(seed: int, gnss_cfg: GnssConfig = GnssConfig(), length: float = 15.0, ekf_cfg: EkfConfig = EkfConfig(),
+def _run(seed: int, gnss_cfg: GnssConfig | None = None, length: float = 15.0, ekf_cfg: EkfConfig | None = None,
          backend: str = "filterpy"):
+    gnss_cfg = gnss_cfg or GnssConfig()
+    ekf_cfg = ekf_cfg or EkfConfig()
     rng = np.random.default_rng(seed)
     traj = simulate_trajectory(length, 0.5, rng=rng)
     times = np.arange(0.0, traj.t[-1], 1 / 15)

@@ -1,0 +1,35 @@
+"""CLI: synth-dataset writes a loadable SB20-layout set; the monitoring experiment runs, prints
+{"results": [...]} with the {DR, IoU} x {odometry, EKF} rows, and writes CSV + PNG; bad options exit 2."""
+
+from __future__ import annotations
+
+import json
+
+from bonnbot_opt.cli import main
+from bonnbot_opt.perception.dataset import load_dataset
+
+
+def test_synth_dataset_cli(tmp_path, capsys):
+    rc = main(["synth-dataset", str(tmp_path), "--quick", "--name", "q", "--max-frames", "6", "--format", "json"])
+    assert rc == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["frames"] == 6
+    assert len(load_dataset(tmp_path / "q")) == 6
+    assert main(["synth-dataset", str(tmp_path), "--size", "640by360"]) == 2
+    assert main(["synth-dataset", str(tmp_path), "--length", "-3"]) == 2
+    assert "length_m" in capsys.readouterr().err
+
+
+def test_monitoring_experiment_json(tmp_path, capsys):
+    rc = main(["experiment", "monitoring", "--quick", "--format", "json", "--out", str(tmp_path),
+               "--set", "length_m=2", "--set", "detectors=oracle"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    res = out["results"]
+    assert {(r["tracker"], r["localization"]) for r in res} == {(t, loc) for t in ("dr", "iou")
+                                                               for loc in ("odometry", "ekf")}
+    for r in res:
+        assert r["nae_pct"] >= 0 and "r2" in r and r["paper_nae_pct"] > 0
+    for f in ("monitoring.csv", "monitoring_rows.csv", "monitoring_tracks.png"):
+        assert (tmp_path / f).stat().st_size > 100
+    assert main(["experiment", "monitoring", "--quick", "--set", "detectors=yolo", "--out", str(tmp_path)]) == 2
