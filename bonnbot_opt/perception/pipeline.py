@@ -181,3 +181,53 @@ def track_summary(tracks: Sequence[Track]) -> list[dict[str, Any]]:
     """Plain dicts (id, label, x, y, hits, first, last) for CSV/JSON output."""
     return [{"id": t.id, "label": t.label, "x": round(t.world_xy[0], 4), "y": round(t.world_xy[1], 4),
              "hits": t.hits, "first": t.first, "last": t.last} for t in tracks]
+
+
+def dataset_poses(ds: Any, localization: str, *, ekf_config: EkfConfig | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Like :func:`row_poses` for a loaded SB20-layout data set (``poseDict.csv`` odometry, and for
+    ``ekf`` the set's ``gnss.nmea``), sampled at the image time stamps."""
+    ts = ds.timestamps
+    od = ds.poses
+    idx = np.clip(np.searchsorted(od.t, ts), 0, len(od.t) - 1)
+    if localization == "odometry":
+        p = od.poses()[idx]
+        return p, p
+    if localization in ("ekf", "ekf-posterior"):
+        if ds.gnss is None:
+            raise InvalidInputError("localization", f"ekf needs GNSS (gnss.nmea) in {ds.root}")
+        res = run_ekf(od, ds.gnss, ekf_config or EkfConfig())
+        world = res.poses()[idx]
+        if localization == "ekf-posterior":
+            return world, world
+        ds_corr = od.ds.copy()
+        ds_corr[1:] *= res.k[:-1]
+        x, y, yaw = integrate_odometry(ds_corr, od.dtheta, (res.x[0], res.y[0], res.yaw[0]))
+        return np.column_stack([x, y, yaw])[idx], world
+    raise InvalidInputError("localization", f"expected odometry, ekf or ekf-posterior, got {localization!r}")
+
+
+def process_dataset(ds: Any, detector: Detector | str = "exg", *, trackers: Sequence[str] = ("dr",),
+                    localizations: Sequence[str] = ("odometry", "ekf"), tracker_kw: dict[str, Any] | None = None,
+                    images: Sequence[int] | None = None, row_spacing_m: float | None = None
+                    ) -> dict[tuple[str, str], Tracker]:
+    """Run detector + trackers over a loaded SB20-layout data set (synthetic or real) in time order.
+
+    Returns the trackers per ``(tracker, localization)``; ``tracker.counts()`` gives the counts and
+    ``track.world_xy_with(ds.camera, world_poses)`` the plant positions. ``row_spacing_m`` (for ``exg``)
+    defaults to the set's ``params.yaml`` ``row.crop_lines_y`` spacing, else 0.75 m."""
+    if isinstance(detector, str):
+        if detector == "exg":
+            lines = (ds.params.get("row") or {}).get("crop_lines_y") or []
+            spacing = row_spacing_m or (float(np.median(np.diff(lines))) if len(lines) > 1 else 0.75)
+            detector = ExgDetector(ds.camera, row_spacing_m=spacing)
+        else:
+            detector = make_detector(detector, ds.camera)
+    poses = {loc: dataset_poses(ds, loc) for loc in localizations}
+    trs = {(m, loc): Tracker(ds.camera, m, **dict(tracker_kw or {})) for m in trackers for loc in localizations}
+    for i in images if images is not None else range(len(ds)):
+        dets = detector.detect(ds.rgb(i))
+        for (_m, loc), tr in trs.items():
+            p = poses[loc][0][i]
+            tr.update(dets, (float(p[0]), float(p[1]), float(p[2])), frame=i)
+    return trs

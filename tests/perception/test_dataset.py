@@ -108,3 +108,18 @@ def test_cli_reports_bad_data_in_one_line(copy, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("bonnbot-opt: error:") and "file_name" in err and "\n" not in err
     assert main(["train-detector", str(copy / "nope")]) == 2
+
+
+def test_pipeline_runs_on_a_loaded_data_set(dataset_dir):
+    """The same detector + tracker + EKF chain runs on a data set read from disk (as it would on SB20):
+    odometry from poseDict.csv, GNSS replayed from gnss.nmea."""
+    from bonnbot_opt.perception.pipeline import dataset_poses, process_dataset
+
+    path, row = dataset_dir
+    ds = load_dataset(path)
+    trs = process_dataset(ds, "exg", trackers=("dr", "iou"))
+    assert set(trs) == {(m, loc) for m in ("dr", "iou") for loc in ("odometry", "ekf")}
+    assert trs[("dr", "ekf")].counts()["crop"] > 0
+    track, world = dataset_poses(ds, "ekf")
+    x, y, _ = row.trajectory.at(row.frame_times[: len(ds)])
+    assert np.hypot(world[:, 0] - x, world[:, 1] - y).max() < 0.1
