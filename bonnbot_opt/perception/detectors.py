@@ -83,13 +83,19 @@ class ExgDetector:
 
     ``row_spacing_m`` is the crop-line spacing (corn 0.75, sugar beet 0.5); ``band_m`` the half-width of
     the crop band around each line; components of at least ``crop_min_area_m2`` inside a band are crops
-    (``crop_edge_area_m2`` when they touch the top or bottom edge, i.e. are entering or leaving)."""
+    (``crop_edge_area_m2`` when they touch the top or bottom edge, i.e. are entering or leaving).
+
+    Overlapping crops merge into one component; a crop component longer along the row than 1.2 ×
+    ``crop_spacing_m`` (the in-row plant spacing; None disables this) is split at the valleys between
+    the peaks of its vegetation profile along a 4 cm strip on the crop line (the stems, where the
+    leaves meet), peaks at least 0.6 × the spacing apart."""
 
     name = "exg"
 
     def __init__(self, camera: PinholeCamera | None = None, *, row_spacing_m: float = 0.75, band_m: float = 0.09,
                  min_area_px: int = 30, crop_min_area_m2: float = 0.0035, crop_edge_area_m2: float = 0.0008,
-                 otsu_clamp: tuple[float, float] = (0.08, 0.35), smoothing: float = 0.8) -> None:
+                 otsu_clamp: tuple[float, float] = (0.08, 0.35), smoothing: float = 0.8,
+                 crop_spacing_m: float | None = 0.16) -> None:
         self.camera = camera or PinholeCamera.d455()
         self.row_spacing_m = row_spacing_m
         self.band_m = band_m
@@ -98,6 +104,7 @@ class ExgDetector:
         self.crop_edge_area_m2 = crop_edge_area_m2
         self.otsu_clamp = otsu_clamp
         self.smoothing = smoothing
+        self.crop_spacing_m = crop_spacing_m
         self._offset: float | None = None  # running estimate of the crop-line column phase (px)
         self._k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
         self._k5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
@@ -162,9 +169,40 @@ class ExgDetector:
             edge = y <= 0 or y + h >= H
             crop = near and (area_m2 >= self.crop_min_area_m2 or (edge and area_m2 >= self.crop_edge_area_m2))
             score = min(1.0, 0.5 + area_m2 / (2 * self.crop_min_area_m2)) if crop else min(1.0, 0.4 + a / 400)
-            out.append(Detection((float(x), float(y), float(x + w), float(y + h)), "crop" if crop else "weed",
-                                 score, float(a)))
+            d = Detection((float(x), float(y), float(x + w), float(y + h)), "crop" if crop else "weed", score, float(a))
+            if crop and self.crop_spacing_m and h > 1.2 * self.crop_spacing_m * cam.fy / cam.height_m:
+                out.extend(self._split(d, lab == i, lines))
+            else:
+                out.append(d)
         return out
+
+    def _split(self, d: Detection, comp: np.ndarray, lines: np.ndarray) -> list[Detection]:
+        """Split a merged crop component along the row (see class doc)."""
+        from scipy.ndimage import gaussian_filter1d
+        from scipy.signal import find_peaks
+
+        cam = self.camera
+        ppm = cam.fx / cam.height_m
+        sp = float(self.crop_spacing_m or 0.0) * ppm
+        x0, y0, x1, y1 = (int(v) for v in d.box)
+        lu = float(lines[np.argmin(np.abs(lines - 0.5 * (x0 + x1)))])
+        s0, s1 = int(max(x0, lu - 0.02 * ppm)), int(min(x1, lu + 0.02 * ppm))
+        sub = comp[y0:y1, x0:x1]
+        if s1 <= s0:
+            return [d]
+        prof = gaussian_filter1d(comp[y0:y1, s0:s1].sum(axis=1).astype(float), 0.015 * ppm)
+        peaks, _ = find_peaks(prof, distance=max(1.0, 0.6 * sp), prominence=0.15 * max(prof.max(), 1e-9))
+        if len(peaks) < 2:
+            return [d]
+        cuts = [0] + [int((a + b) / 2) for a, b in zip(peaks[:-1], peaks[1:], strict=True)] + [y1 - y0]
+        out = []
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            ys, xs = np.nonzero(sub[a:b])
+            if len(ys) < self.min_area_px:
+                continue
+            out.append(Detection((float(x0 + xs.min()), float(y0 + a + ys.min()), float(x0 + xs.max() + 1),
+                                  float(y0 + a + ys.max() + 1)), "crop", d.score, float(len(ys))))
+        return out or [d]
 
 
 # ------------------------------------------------------------------------------------------- registry

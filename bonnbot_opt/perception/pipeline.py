@@ -78,6 +78,8 @@ def default_detector(row: SyntheticRow, name: str = "exg", **kw: Any) -> Detecto
                                  seed=row.config.seed + 7919, **kw)
     if name == "exg":
         spacing = float(np.median(np.diff(row.crop_rows_y))) if len(row.crop_rows_y) > 1 else 0.75
+        in_row = row.config.crop_spacing_m or (0.16 if row.config.crop == "corn" else 0.20)
+        kw.setdefault("crop_spacing_m", in_row)
         return ExgDetector(row.camera, row_spacing_m=kw.pop("row_spacing_m", spacing), **kw)
     return make_detector(name, row.camera, **kw)
 
@@ -218,9 +220,11 @@ def process_dataset(ds: Any, detector: Detector | str = "exg", *, trackers: Sequ
     defaults to the set's ``params.yaml`` ``row.crop_lines_y`` spacing, else 0.75 m."""
     if isinstance(detector, str):
         if detector == "exg":
-            lines = (ds.params.get("row") or {}).get("crop_lines_y") or []
+            info = ds.params.get("row") or {}
+            lines = info.get("crop_lines_y") or []
             spacing = row_spacing_m or (float(np.median(np.diff(lines))) if len(lines) > 1 else 0.75)
-            detector = ExgDetector(ds.camera, row_spacing_m=spacing)
+            detector = ExgDetector(ds.camera, row_spacing_m=spacing,
+                                   crop_spacing_m=0.20 if info.get("crop") == "sugar_beet" else 0.16)
         else:
             detector = make_detector(detector, ds.camera)
     poses = {loc: dataset_poses(ds, loc) for loc in localizations}

@@ -12,9 +12,9 @@ from bonnbot_opt.perception.detectors import ExgDetector, SimulatedDetector, ava
 from bonnbot_opt.perception.pipeline import process_row
 
 # Floors (IoU >= 0.5 one-to-one matching, every 3rd frame of a 3 m row, wind 0.5, lighting changes).
-# Measured: sugar beet P 0.90 R 0.80 (crop R 0.90); corn P 0.84 R 0.53 (overlapping corn plants merge
-# into one component, which the classical detector cannot split).
-FLOORS = {"sugar_beet": (0.80, 0.70, 0.80), "corn": (0.75, 0.45, 0.30)}
+# Measured: sugar beet P 0.90 R 0.80 (crop R 0.90); corn P 0.85 R 0.66 (crop R 0.62: overlapping corn
+# plants merge into one component, which the along-row split separates only in part).
+FLOORS = {"sugar_beet": (0.80, 0.70, 0.80), "corn": (0.75, 0.55, 0.50)}
 
 
 @pytest.mark.parametrize("which", ["beet_row", "corn_row"])
