@@ -1,0 +1,302 @@
+"""The paper's two planning experiments, re-run on the simulator (``bonnbot-opt experiment figure|table``).
+
+``figure`` — the simulated study: λ ∈ {3, 5, 10, 20, 40} weeds/m² × H ∈ {1, 2, 4, 8} × {distance, static,
+dynamic, joint} on 3 rows × 20 m uniform lanes, γ = 0.5 m/s, v_max = 5 m/s, for both planning models, plus the
+offline bound. Every strategy and every H of one (model, λ, seed) sees the same field. Writes ``figure.csv``
+(one row per run), ``figure_summary.csv`` (mean and std over seeds) and ``figure.png`` (loss against density,
+one line per H and strategy, one panel per model).
+
+``table`` — H = 4 on three non-uniform 3-row × 20 m lanes standing in for the paper's real rows (we do not have
+the CN20/SB20 maps here; these are synthetic stand-ins of low, medium and high density, not the real rows):
+``low`` (row-correlated, λ = 4, for CN20), ``medium`` (clustered, λ = 10, for SB20-S1) and ``high`` (clustered,
+λ = 25, for SB20-S2). Loss (%) and travel (mean ± std over heads, pooled over seeds) per strategy, plus joint and
+the bound, for both models. Writes ``table.csv`` and ``table.png``.
+
+Options: ``--quick`` (shorter lanes, fewer cells, one seed), ``--seed`` (first seed), ``--config`` (platform
+TOML; the experiment's own grid values win), ``--set`` with the experiment keys ``seeds`` (number of seeds,
+default 3), ``workers`` (local processes, default all cores) and ``length`` (lane length, m), or any config key.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.experiments import ExperimentOptions, ExperimentResult, experiment
+from bonnbot_opt.sim.platform import SimConfig, load_config, parse_value
+from bonnbot_opt.sim.sweep import map_local, progress_bar
+
+log = logging.getLogger(__name__)
+
+STRATEGIES = ("distance", "static", "dynamic", "joint")
+PAPER_NAMES = {"static": "SD", "distance": "D", "dynamic": "DD", "joint": "joint", "bound": "bound"}
+DENSITIES = (3.0, 5.0, 10.0, 20.0, 40.0)
+HEADS = (1, 2, 4, 8)
+MODELS = ("paper", "kinematic")
+EXPERIMENT_KEYS = ("seeds", "workers", "length")
+
+#: The table's stand-in fields: name, the paper's row it stands in for, and the [field] keys.
+TABLE_FIELDS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("low", "CN20", {"kind": "rows", "density": 4.0, "row_fraction": 0.7, "row_sigma": 0.06}),
+    ("medium", "SB20-S1", {"kind": "clustered", "density": 10.0, "cluster_mean": 8.0, "cluster_sigma": 0.12}),
+    ("high", "SB20-S2", {"kind": "clustered", "density": 25.0, "cluster_mean": 15.0, "cluster_sigma": 0.1}),
+)
+
+
+def _split_options(options: ExperimentOptions) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(experiment keys, config overrides) from ``--set``."""
+    exp, over = {}, {}
+    for k, v in options.overrides.items():
+        (exp if k in EXPERIMENT_KEYS else over)[k] = v
+    out: dict[str, Any] = {}
+    for k, v in exp.items():
+        val = parse_value(v) if isinstance(v, str) else v
+        if k in ("seeds", "workers"):
+            if isinstance(val, bool) or not isinstance(val, int) or val < 1:
+                raise InvalidInputError(f"--set {k}", f"must be an integer >= 1, got {v!r}")
+        else:
+            if isinstance(val, bool) or not isinstance(val, int | float) or not val > 0:
+                raise InvalidInputError(f"--set {k}", f"must be a length > 0 m, got {v!r}")
+            val = float(val)
+        out[k] = val
+    return out, over
+
+
+def _base(options: ExperimentOptions, over: Mapping[str, Any]) -> SimConfig:
+    return load_config(options.config, over)
+
+
+def _cell(task: dict[str, Any]) -> list[dict[str, Any]]:
+    """One (config, seed) cell: the bound and every strategy on the same field. Runs in a worker."""
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import offline_bound, run_metrics
+    from bonnbot_opt.sim.platform import from_dict
+    from bonnbot_opt.sim.simulator import simulate
+
+    cfg = from_dict(task["config"])
+    fld = make_field(cfg.field, tuple(cfg.platform.stroke), cfg.run.seed)
+    bound = offline_bound(cfg, fld)
+    chi = fld.chi2_uniformity()
+    tag = {k: v for k, v in task.items() if k != "config"}
+    rows = []
+    for a in task["strategies"]:
+        m = run_metrics(simulate(cfg, fld, assign=a), bound)
+        rows.append({**tag, **m, "chi2_p": chi.p_value})
+    b = bound.to_dict()
+    rows.append({**tag, "assign": "bound", "model": cfg.platform.model, "heads": cfg.platform.heads,
+                 "weeds": fld.n_weeds, "loss_pct": bound.loss_pct, "target_loss_pct": bound.target_loss_pct,
+                 "sprays": bound.plan.sprayed, "travel_mean_m": b["bound_travel_mean_m"],
+                 "travel_std_m": b["bound_travel_std_m"], "travel_per_head_m": [float(t) for t in bound.travel],
+                 "crop_hits": bound.crop_hits, "plan_time_max_s": bound.solve_s, "chi2_p": chi.p_value,
+                 **b})
+    for r in rows:
+        r.pop("strategies", None)
+    return rows
+
+
+def _run_cells(tasks: list[dict[str, Any]], workers: int | None, progress: bool, desc: str) -> list[dict[str, Any]]:
+    # biggest first: better balance across processes
+    order = sorted(range(len(tasks)), key=lambda i: -tasks[i]["_cost"])
+    sorted_tasks = [tasks[i] for i in order]
+    rows: list[dict[str, Any]] = []
+    bar = progress_bar(len(tasks), 0, desc, progress)
+    try:
+        for _, cell_rows in map_local(_cell, sorted_tasks, workers):
+            rows.extend(cell_rows)
+            bar.update(1)
+    finally:
+        bar.close()
+    for r in rows:
+        r.pop("_cost", None)
+    return rows
+
+
+def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cols = list(columns or [])
+    if not cols:
+        for r in rows:
+            for k in r:
+                if k not in cols:
+                    cols.append(k)
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([json.dumps(v) if isinstance(v, list) else ("" if v is None else v) for v in
+                        (r.get(c) for c in cols)])
+    return path
+
+
+def _mean_std(vals: Sequence[float]) -> tuple[float, float]:
+    a = np.asarray(vals, dtype=float)
+    return (float(a.mean()), float(a.std())) if len(a) else (float("nan"), float("nan"))
+
+
+# --------------------------------------------------------------------------- figure
+@experiment("figure", "the paper's simulated study: loss vs weed density per H and strategy, both models, "
+            "with the offline bound")
+def figure(options: ExperimentOptions) -> ExperimentResult:
+    exp, over = _split_options(options)
+    base = _base(options, over)
+    seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 3)))]
+    densities = (3.0, 40.0) if options.quick else DENSITIES
+    heads = (1, 4) if options.quick else HEADS
+    length = float(exp.get("length", 5.0 if options.quick else 20.0))
+    tasks = []
+    for model in MODELS:
+        for lam in densities:
+            for h in heads:
+                for seed in seeds:
+                    cfg = base.replace(platform={"model": model, "heads": h},
+                                       field={"kind": "uniform", "density": lam, "length": length},
+                                       run={"seed": seed})
+                    tasks.append({"model": model, "density": lam, "heads": h, "seed": seed,
+                                  "strategies": STRATEGIES, "config": cfg.to_dict(), "_cost": lam * h ** 0.5})
+    rows = _run_cells(tasks, exp.get("workers"), options.progress, "figure")
+    rows.sort(key=lambda r: (MODELS.index(r["model"]), r["heads"], r["density"], r["assign"], r["seed"]))
+    out = Path(options.out)
+    files = [_write_csv(out / "figure.csv", rows, _FIGURE_COLUMNS)]
+    summary = _summarise(rows, ("model", "heads", "assign", "density"))
+    files.append(_write_csv(out / "figure_summary.csv", summary))
+    from bonnbot_opt.sim.plots import plot_figure
+
+    files.append(plot_figure(summary, out / "figure.png", MODELS))
+    table = []
+    for model in MODELS:
+        for h in heads:
+            for a in (*STRATEGIES, "bound"):
+                r = {"model": model, "H": h, "strategy": PAPER_NAMES[a]}
+                for s in summary:
+                    if s["model"] == model and s["heads"] == h and s["assign"] == a:
+                        r[f"λ={s['density']:g}"] = round(s["loss_pct"], 2)
+                table.append(r)
+    checks = _figure_checks(summary, heads, densities)
+    return ExperimentResult("figure", table, files, {"seeds": seeds, "lane_m": length, "runs": len(rows),
+                                                      "checks": checks},
+                            ["model", "H", "strategy", *[f"λ={d:g}" for d in densities]])
+
+
+_FIGURE_COLUMNS = ["model", "density", "heads", "assign", "seed", "weeds", "loss_pct", "target_loss_pct",
+                   "bound_loss_pct", "bound_target_loss_pct", "gap_pct", "target_gap_pct", "sprays",
+                   "collateral_hits", "crop_hits", "travel_mean_m", "travel_std_m", "travel_per_head_m",
+                   "plan_frames", "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "wall_s", "chi2_p"]
+
+
+def _summarise(rows: Sequence[Mapping[str, Any]], by: Sequence[str]) -> list[dict[str, Any]]:
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in by), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        loss, loss_sd = _mean_std([r["loss_pct"] for r in rs])
+        tl, _ = _mean_std([r["target_loss_pct"] for r in rs])
+        bl, _ = _mean_std([r["bound_loss_pct"] for r in rs])
+        btl, _ = _mean_std([r["bound_target_loss_pct"] for r in rs])
+        travel = [t for r in rs for t in r["travel_per_head_m"]]
+        tm, ts = _mean_std(travel)
+        p95 = max(r.get("plan_time_p95_s") or 0.0 for r in rs)
+        out.append({**dict(zip(by, key, strict=True)), "seeds": len(rs),
+                    "weeds_mean": _mean_std([r["weeds"] for r in rs])[0],
+                    "loss_pct": loss, "loss_std": loss_sd, "target_loss_pct": tl, "bound_loss_pct": bl,
+                    "bound_target_loss_pct": btl, "gap_pct": loss - bl, "target_gap_pct": tl - btl,
+                    "travel_mean_m": tm, "travel_std_m": ts, "plan_time_p95_max_s": p95,
+                    "crop_hits_mean": _mean_std([r["crop_hits"] for r in rs])[0]})
+    return out
+
+
+def _figure_checks(summary: Sequence[Mapping[str, Any]], heads: Sequence[int],
+                   densities: Sequence[float]) -> dict[str, Any]:
+    """Facts worth stating in a report, computed from the summary (nothing is asserted here)."""
+    def loss(model: str, h: int, a: str, lam: float) -> float:
+        for s in summary:
+            if (s["model"], s["heads"], s["assign"], s["density"]) == (model, h, a, lam):
+                return float(s["loss_pct"])
+        return float("nan")
+
+    out: dict[str, Any] = {}
+    hmax, lmax = max(heads), max(densities)
+    for model in MODELS:
+        out[f"{model}: loss at H={hmax}, λ={lmax:g}"] = {PAPER_NAMES[a]: round(loss(model, hmax, a, lmax), 2)
+                                                        for a in (*STRATEGIES, "bound")}
+        out[f"{model}: largest joint − bound gap (pp)"] = round(max(
+            loss(model, h, "joint", lam) - loss(model, h, "bound", lam) for h in heads for lam in densities), 3)
+        out[f"{model}: largest target-level gap of joint (pp)"] = round(max(
+            float(s["target_gap_pct"]) for s in summary if s["model"] == model and s["assign"] == "joint"), 3)
+    return out
+
+
+# --------------------------------------------------------------------------- table
+@experiment("table", "H = 4 on three non-uniform stand-in fields (low/medium/high density): loss and travel per "
+            "strategy, plus joint and the bound, both models")
+def table(options: ExperimentOptions) -> ExperimentResult:
+    exp, over = _split_options(options)
+    base = _base(options, over)
+    seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 3)))]
+    length = float(exp.get("length", 5.0 if options.quick else 20.0))
+    tasks = []
+    for model in MODELS:
+        for name, paper_row, fkeys in TABLE_FIELDS:
+            for seed in seeds:
+                cfg = base.replace(platform={"model": model, "heads": 4}, field={**fkeys, "length": length},
+                                   run={"seed": seed})
+                tasks.append({"model": model, "field": name, "stands_in_for": paper_row, "seed": seed,
+                              "strategies": STRATEGIES, "config": cfg.to_dict(), "_cost": fkeys["density"]})
+    rows = _run_cells(tasks, exp.get("workers"), options.progress, "table")
+    rows.sort(key=lambda r: (MODELS.index(r["model"]), [f[0] for f in TABLE_FIELDS].index(r["field"]),
+                             r["assign"], r["seed"]))
+    out = Path(options.out)
+    files = [_write_csv(out / "table.csv", rows, ["model", "field", "stands_in_for", "assign", "seed",
+                                                   *_FIGURE_COLUMNS[5:]])]
+    summary = _summarise(rows, ("model", "field", "assign"))
+    table_rows = []
+    for model in MODELS:
+        for name, paper_row, _ in TABLE_FIELDS:
+            rs = [r for r in rows if r["model"] == model and r["field"] == name and r["assign"] == "joint"]
+            chi_p = float(np.mean([r["chi2_p"] for r in rs])) if rs else float("nan")
+            row: dict[str, Any] = {"model": model, "field": f"{name} ({paper_row})",
+                                   "λ": round(float(np.mean([r["weeds"] for r in rs])) / (length * 1.3), 1),
+                                   "chi2 p": f"{chi_p:.1e}"}
+            for a in ("static", "distance", "dynamic", "joint", "bound"):
+                s = next(s for s in summary if (s["model"], s["field"], s["assign"]) == (model, name, a))
+                row[f"{PAPER_NAMES[a]} %"] = round(s["loss_pct"], 1)
+                row[f"{PAPER_NAMES[a]} m"] = f"{s['travel_mean_m']:.1f}±{s['travel_std_m']:.1f}"
+            table_rows.append(row)
+    files.append(_write_csv(out / "table_summary.csv", summary))
+    files.append(_plot_table(summary, out / "table.png"))
+    cols = ["model", "field", "λ", "chi2 p"] + [f"{PAPER_NAMES[a]} {u}" for a in
+                                               ("static", "distance", "dynamic", "joint", "bound") for u in ("%", "m")]
+    return ExperimentResult("table", table_rows, files, {"seeds": seeds, "lane_m": length, "runs": len(rows),
+                                                          "note": "synthetic stand-ins, not the CN20/SB20 rows"}, cols)
+
+
+def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    from bonnbot_opt.sim.plots import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), squeeze=False)
+    names = [f[0] for f in TABLE_FIELDS]
+    strategies = ("static", "distance", "dynamic", "joint", "bound")
+    for ax, model in zip(axes[0], MODELS, strict=True):
+        for k, a in enumerate(strategies):
+            vals = [next(float(s["loss_pct"]) for s in summary if (s["model"], s["field"], s["assign"]) ==
+                         (model, n, a)) for n in names]
+            ax.bar(np.arange(len(names)) + (k - 2) * 0.16, vals, width=0.16, label=PAPER_NAMES[a])
+        ax.set_xticks(np.arange(len(names)))
+        ax.set_xticklabels([f"{n} ({p})" for n, p, _ in TABLE_FIELDS])
+        ax.set_ylabel("loss (%)")
+        ax.set_title(f"H = 4, {model} model (synthetic stand-ins)")
+        ax.legend(fontsize=7)
+        ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,146 @@
+"""Per-run metrics and the offline bound.
+
+Two losses are reported, because a spray's footprint can hit more than its target:
+
+* ``loss_pct`` — the field's truth: % of the lane's weeds that no spray footprint covered (hit test of a
+  disc of ``footprint`` diameter at every spray against every weed's true position);
+* ``target_loss_pct`` — the planner's objective: % of the lane's weeds that were not a spray's target.
+
+The **offline bound** is the joint optimum (:func:`bonnbot_opt.plan`, ``assign="joint"``) over the whole lane
+with every weed known from ``t = 0`` at its detected position, for the same platform and the same initial head
+states. Every online run's sprays form a feasible plan of that same instance (each commitment is a feasible
+move from the previous one), so ``target_loss_pct ≥ bound_target_loss_pct`` holds as a theorem, and the tests
+check it. For the hit-based loss the bound's plan is put through the same hit test (``bound_loss_pct``); that
+comparison is not a theorem (collateral hits differ between plans) and is reported as measured.
+
+Travel is ``Σ |Δy|`` per head over the run (m); ``travel_mean_m`` and ``travel_std_m`` are the mean and the
+population standard deviation over the heads (the paper's table reports them so).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from bonnbot_opt.model import Instance, Plan, Weed
+from bonnbot_opt.planner import build_plan
+from bonnbot_opt.planner import plan as core_plan
+from bonnbot_opt.sim.fields import Field
+from bonnbot_opt.sim.platform import SimConfig
+from bonnbot_opt.sim.simulator import RunResult, detections
+
+#: Metric keys that are wall-clock measurements (they differ between identical runs).
+TIMING_KEYS = ("plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "plan_time_mean_s", "wall_s",
+               "bound_solve_s")
+
+
+def full_instance(config: SimConfig, fld: Field) -> Instance:
+    """Every weed of ``fld`` at its detected position, robot-frame at ``t = 0`` (ids = field indices)."""
+    p = config.platform
+    axis, spray = p.axis()
+    det = detections(fld, config.camera, tuple(p.stroke), float(p.robot_speed), config.run.seed)
+    x0 = -float(config.camera.gap)
+    weeds = tuple(Weed(j, float(x - x0), float(y)) for j, (x, y) in enumerate(det.xy.tolist()))
+    return Instance(float(p.robot_speed), axis, spray, tuple(p.initial_heads()), weeds)
+
+
+def hits(fld: Field, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean masks (weeds hit, crops hit) of discs of ``radius`` (m) at ``centres`` ((k, 2), lane frame)."""
+    wh = np.zeros(fld.n_weeds, dtype=bool)
+    ch = np.zeros(len(fld.crops), dtype=bool)
+    if len(centres):
+        tree = cKDTree(centres)
+        if fld.n_weeds:
+            wh = np.array([bool(x) for x in tree.query_ball_point(fld.weeds, radius, return_length=True)])
+        if len(fld.crops):
+            ch = np.array([bool(x) for x in tree.query_ball_point(fld.crops, radius, return_length=True)])
+    return wh.astype(bool).reshape(fld.n_weeds), ch.astype(bool).reshape(len(fld.crops))
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The offline bound's plan and its figures (see the module docstring)."""
+
+    plan: Plan
+    weeds: int
+    loss_pct: float
+    target_loss_pct: float
+    travel: np.ndarray
+    crop_hits: int
+    solve_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"bound_sprays": self.plan.sprayed, "bound_loss_pct": self.loss_pct,
+                "bound_target_loss_pct": self.target_loss_pct, "bound_travel_mean_m": float(self.travel.mean()),
+                "bound_travel_std_m": float(self.travel.std()), "bound_crop_hits": self.crop_hits,
+                "bound_solve_s": self.solve_s}
+
+
+def offline_bound(config: SimConfig, fld: Field) -> Bound:
+    """The joint optimum with every weed known from the start (exact flow; the DAG DP for one head)."""
+    inst = full_instance(config, fld)
+    t0 = time.perf_counter()
+    p = core_plan(inst, assign="joint", solver="dag-dp" if len(inst.heads) == 1 else None)
+    solve = time.perf_counter() - t0
+    ids = [w for r in p.routes for w in r.weeds]
+    # lane positions of the targets: back from the robot frame at t = 0 (first axis at lane x0 = -gap)
+    det_xy = np.column_stack((inst.weed_x - float(config.camera.gap), inst.weed_y))
+    centres = det_xy[np.asarray(ids, dtype=np.int64)] if ids else np.zeros((0, 2))
+    wh, ch = hits(fld, centres, float(config.platform.footprint) / 2)
+    n = fld.n_weeds
+    return Bound(p, n, _pct(n - int(wh.sum()), n), _pct(n - p.sprayed, n), np.array([r.travel for r in p.routes]),
+                 int(ch.sum()), solve)
+
+
+def _pct(k: int, n: int) -> float:
+    return 100.0 * k / n if n else 0.0
+
+
+def executed_plan(result: RunResult) -> tuple[Instance, Plan]:
+    """The run's sprays as a :class:`~bonnbot_opt.model.Plan` of :func:`full_instance`, for the verifier."""
+    inst = full_instance(result.config, result.field)
+    paths: dict[int, list[int]] = {i: [] for i in range(result.n_heads)}
+    order = np.lexsort((result.sprays[:, 1], result.sprays[:, 2])) if len(result.sprays) else []
+    for k in order:
+        paths[int(result.sprays[k, 0])].append(int(result.sprays[k, 1]))
+    return inst, build_plan(inst, paths, assign=result.assign, solver="online", unreachable=None)
+
+
+def run_metrics(result: RunResult, bound: Bound | None = None) -> dict[str, Any]:
+    """The figures of one run (names carry their units); with ``bound``, also the bound and the gaps."""
+    n = result.field.n_weeds
+    hit = int(result.weed_hit.sum())
+    sprays = len(result.sprays)
+    travel = result.travel_per_head()
+    pt = np.asarray(result.plan_times, dtype=float)
+    out: dict[str, Any] = {
+        "assign": result.assign,
+        "model": result.config.platform.model,
+        "heads": result.n_heads,
+        "weeds": n,
+        "hit": hit,
+        "loss_pct": _pct(n - hit, n),
+        "sprays": sprays,
+        "target_loss_pct": _pct(n - sprays, n),
+        "collateral_hits": result.collateral,
+        "crop_hits": int(result.crop_hit.sum()),
+        "travel_mean_m": float(travel.mean()),
+        "travel_std_m": float(travel.std()),
+        "travel_per_head_m": [float(t) for t in travel],
+        "frames": result.frames,
+        "plan_frames": len(pt),
+        "plan_time_p50_s": float(np.percentile(pt, 50)) if len(pt) else 0.0,
+        "plan_time_p95_s": float(np.percentile(pt, 95)) if len(pt) else 0.0,
+        "plan_time_max_s": float(pt.max()) if len(pt) else 0.0,
+        "plan_time_mean_s": float(pt.mean()) if len(pt) else 0.0,
+        "wall_s": result.wall_s,
+    }
+    if bound is not None:
+        out.update(bound.to_dict())
+        out["gap_pct"] = out["loss_pct"] - bound.loss_pct
+        out["target_gap_pct"] = out["target_loss_pct"] - bound.target_loss_pct
+    return out

@@ -1,0 +1,355 @@
+"""The simulated platform and run configuration: a TOML file with CLI overrides, BonnBot-I defaults.
+
+A config has four sections (every key optional; the defaults are the paper's values, DESIGN §4)::
+
+    [platform]              # the tool
+    robot_speed = 0.5       # γ, m/s
+    model = "paper"         # "paper": a_max unlimited, no spray time; "kinematic": a_max and spray_time apply
+    v_max = 5.0             # ϑ, m/s
+    a_max = 10.0            # m/s² (kinematic model only)
+    spray_time = 0.011      # s, valve on–off (kinematic model only)
+    stroke = [0.0, 1.3]     # m, lateral range of every axis (= the lane's width)
+    heads = 4               # number of linear axes
+    head_offsets = []       # m behind the first axis; empty: evenly over workspace_depth
+    workspace_depth = 0.36  # m along x over which the axes are mounted
+    min_axis_spacing = 0.04 # m between neighbouring axes (carriage width; an assumption)
+    footprint = 0.05        # m, diameter of the spray footprint on the ground
+
+    [camera]                # the detector stand-in
+    length = 0.78           # m of lane in one view (along x)
+    width = 1.4             # m across, centred on the stroke
+    gap = 0.33              # m between the view's lower edge and the first axis
+    latency = 0.1           # s from capture to detections
+    frame_rate = 15.0       # Hz, also the planning rate
+    detect_prob = 1.0       # probability that a weed is detected
+    position_noise = 0.0    # m, std of the detected position (x and y)
+
+    [field]                 # see bonnbot_opt.sim.fields.FieldSpec
+    kind = "uniform"
+    density = 10.0
+    rows = 3
+    length = 20.0
+
+    [run]
+    assign = "joint"        # distance | static | dynamic | joint
+    seed = 0
+    reuse_plans = true      # skip replanning while nothing new is known (proven equal; see simulator)
+    bound = true            # also compute the offline bound
+
+The camera gap is not in the paper's text; 0.33 m is our reading of its platform figure (axes 0.72 m behind
+the camera's optical centre, minus half the 0.78 m view) and is marked as an assumption wherever reported.
+
+Overrides are ``KEY=VALUE`` strings; ``KEY`` is ``section.key`` or a bare key that exists in one section only
+(``heads=8``, ``field.length=5``); ``VALUE`` is read as a TOML value, else taken as a string. Every bad value
+raises :class:`~bonnbot_opt.errors.InvalidInputError` naming ``section.key`` and the rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bonnbot_opt.assignment import STRATEGIES
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.model import AxisLimits, Head
+from bonnbot_opt.sim.fields import FieldSpec
+
+MODELS = ("paper", "kinematic")
+
+
+def _num(value: Any, name: str, *, lo: float | None = None, hi: float | None = None, strict: bool = False,
+         unit: str = "") -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InvalidInputError(name, f"must be a finite number, got {value!r}")
+    u = f" {unit}" if unit else ""
+    if lo is not None and (value <= lo if strict else value < lo):
+        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {value!r}")
+    if hi is not None and value > hi:
+        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Platform:
+    """The tool (robot frame: offsets are metres behind the first axis, ``y`` in stroke coordinates)."""
+
+    robot_speed: float = 0.5
+    model: str = "paper"
+    v_max: float = 5.0
+    a_max: float = 10.0
+    spray_time: float = 0.011
+    stroke: tuple[float, float] = (0.0, 1.3)
+    heads: int = 4
+    head_offsets: tuple[float, ...] = ()
+    workspace_depth: float = 0.36
+    min_axis_spacing: float = 0.04
+    footprint: float = 0.05
+
+    def validate(self) -> Platform:
+        _num(self.robot_speed, "platform.robot_speed", lo=0.0, strict=True, unit="m/s")
+        if self.model not in MODELS:
+            raise InvalidInputError("platform.model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
+        _num(self.v_max, "platform.v_max", lo=0.0, strict=True, unit="m/s")
+        _num(self.a_max, "platform.a_max", lo=0.0, strict=True, unit="m/s²")
+        _num(self.spray_time, "platform.spray_time", lo=0.0, unit="s")
+        if not isinstance(self.stroke, tuple | list) or len(self.stroke) != 2:
+            raise InvalidInputError("platform.stroke", f"must be [lo, hi] in m, got {self.stroke!r}")
+        lo = _num(self.stroke[0], "platform.stroke[0]")
+        hi = _num(self.stroke[1], "platform.stroke[1]")
+        if hi <= lo:
+            raise InvalidInputError("platform.stroke", f"must be [lo, hi] with lo < hi, got [{lo}, {hi}]")
+        if isinstance(self.heads, bool) or not isinstance(self.heads, int) or self.heads < 1:
+            raise InvalidInputError("platform.heads", f"must be an integer >= 1, got {self.heads!r}")
+        _num(self.workspace_depth, "platform.workspace_depth", lo=0.0, unit="m")
+        _num(self.min_axis_spacing, "platform.min_axis_spacing", lo=0.0, unit="m")
+        _num(self.footprint, "platform.footprint", lo=0.0, strict=True, unit="m")
+        offs = self.offsets()  # checks that the heads fit the work-space
+        if len(offs) > 1:
+            gaps = np.diff(np.sort(offs))
+            if gaps.min() < self.min_axis_spacing - 1e-12:
+                raise InvalidInputError(
+                    "platform.heads",
+                    f"{self.heads} heads do not fit the {self.workspace_depth:g} m work-space: neighbouring axes "
+                    f"are {gaps.min():.4g} m apart, less than min_axis_spacing {self.min_axis_spacing:g} m")
+        return self
+
+    def offsets(self) -> np.ndarray:
+        """Offsets ``d_i`` (m behind the first axis) of the heads, in head order."""
+        if self.head_offsets:
+            offs = [_num(o, f"platform.head_offsets[{k}]") for k, o in enumerate(self.head_offsets)]
+            if len(offs) != self.heads:
+                raise InvalidInputError("platform.head_offsets",
+                                        f"must list one offset per head ({self.heads}), got {len(offs)}")
+            for k, o in enumerate(offs):
+                if not 0.0 <= o <= self.workspace_depth:
+                    raise InvalidInputError(f"platform.head_offsets[{k}]",
+                                            f"must lie in the work-space [0, {self.workspace_depth:g}] m, got {o}")
+            return np.array(offs, dtype=float)
+        return np.linspace(0.0, self.workspace_depth, self.heads) if self.heads > 1 else np.zeros(1)
+
+    def axis(self) -> tuple[AxisLimits, float]:
+        """Axis limits and spray time (s) of the planning model (``paper``: unlimited a, s = 0)."""
+        lo, hi = float(self.stroke[0]), float(self.stroke[1])
+        if self.model == "paper":
+            return AxisLimits(lo, hi, float(self.v_max), None), 0.0
+        return AxisLimits(lo, hi, float(self.v_max), float(self.a_max)), float(self.spray_time)
+
+    def initial_heads(self) -> list[Head]:
+        """Heads at rest at ``t = 0``, each at the centre of its static sub-section (ids ``0..H-1``)."""
+        lo, hi = float(self.stroke[0]), float(self.stroke[1])
+        w = (hi - lo) / self.heads
+        return [Head(i, float(lo + (i + 0.5) * w), float(d), 0.0) for i, d in enumerate(self.offsets())]
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The detector stand-in: a nadir view ``length`` (along x) × ``width`` (across) metres, ``gap`` m ahead."""
+
+    length: float = 0.78
+    width: float = 1.4
+    gap: float = 0.33
+    latency: float = 0.1
+    frame_rate: float = 15.0
+    detect_prob: float = 1.0
+    position_noise: float = 0.0
+
+    def validate(self) -> Camera:
+        _num(self.length, "camera.length", lo=0.0, strict=True, unit="m")
+        _num(self.width, "camera.width", lo=0.0, strict=True, unit="m")
+        _num(self.gap, "camera.gap", lo=0.0, unit="m")
+        _num(self.latency, "camera.latency", lo=0.0, unit="s")
+        _num(self.frame_rate, "camera.frame_rate", lo=0.0, strict=True, unit="Hz")
+        _num(self.detect_prob, "camera.detect_prob", lo=0.0, hi=1.0)
+        _num(self.position_noise, "camera.position_noise", lo=0.0, unit="m")
+        return self
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What to run: the assignment strategy, the seed, and two switches."""
+
+    assign: str = "joint"
+    seed: int = 0
+    reuse_plans: bool = True
+    bound: bool = True
+
+    def validate(self) -> RunSpec:
+        if self.assign not in STRATEGIES:
+            raise InvalidInputError("run.assign", f"must be one of {', '.join(STRATEGIES)}, got {self.assign!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InvalidInputError("run.seed", f"must be an integer >= 0, got {self.seed!r}")
+        for k in ("reuse_plans", "bound"):
+            if not isinstance(getattr(self, k), bool):
+                raise InvalidInputError(f"run.{k}", f"must be true or false, got {getattr(self, k)!r}")
+        return self
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything one simulated run needs."""
+
+    platform: Platform = dataclasses.field(default_factory=Platform)
+    camera: Camera = dataclasses.field(default_factory=Camera)
+    field: FieldSpec = dataclasses.field(default_factory=FieldSpec)
+    run: RunSpec = dataclasses.field(default_factory=RunSpec)
+
+    def validate(self) -> SimConfig:
+        self.platform.validate()
+        self.camera.validate()
+        self.field.validate()
+        self.run.validate()
+        return self
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain nested dict (TOML/JSON friendly)."""
+        out: dict[str, dict[str, Any]] = {}
+        for name in SECTIONS:
+            sec = dataclasses.asdict(getattr(self, name))
+            out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in sec.items()}
+        return out
+
+    def replace(self, **sections: Mapping[str, Any]) -> SimConfig:
+        """A copy with keys of sections replaced, e.g. ``cfg.replace(platform={"heads": 8})`` (validated)."""
+        return from_dict(_merge(self.to_dict(), {k: dict(v) for k, v in sections.items()}))
+
+
+SECTIONS: dict[str, type] = {"platform": Platform, "camera": Camera, "field": FieldSpec, "run": RunSpec}
+
+
+def _merge(base: dict[str, dict[str, Any]], over: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    out = {k: dict(v) for k, v in base.items()}
+    for sec, vals in over.items():
+        out.setdefault(sec, {}).update(vals)
+    return out
+
+
+def _coerce(cls: type, name: str, key: str, value: Any) -> Any:
+    """Coerce a TOML value to the dataclass field's type (lists to tuples, ints to floats for float fields)."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[key]
+    default = f.default if f.default is not dataclasses.MISSING else None
+    where = f"{name}.{key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InvalidInputError(where, f"must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InvalidInputError(where, f"must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InvalidInputError(where, f"must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InvalidInputError(where, f"must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple):
+            raise InvalidInputError(where, f"must be a list, got {value!r}")
+        return tuple(value)
+    return value
+
+
+def from_dict(data: Mapping[str, Any]) -> SimConfig:
+    """A validated :class:`SimConfig` from a nested dict (sections as in the module docstring)."""
+    if not isinstance(data, Mapping):
+        raise InvalidInputError("config", "must be a table of sections")
+    sections: dict[str, Any] = {}
+    for sec, vals in data.items():
+        if sec not in SECTIONS:
+            raise InvalidInputError(str(sec), f"unknown section (allowed: {', '.join(SECTIONS)})")
+        cls = SECTIONS[sec]
+        if not isinstance(vals, Mapping):
+            raise InvalidInputError(sec, "must be a table")
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        kw = {}
+        for k, v in vals.items():
+            if k not in allowed:
+                raise InvalidInputError(f"{sec}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
+            kw[k] = _coerce(cls, sec, k, v)
+        sections[sec] = cls(**kw)
+    return SimConfig(**sections).validate()
+
+
+def parse_value(text: str) -> Any:
+    """A CLI override value: a TOML value when it parses (``8``, ``0.5``, ``true``, ``[0, 1.3]``), else the string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def resolve_key(key: str) -> tuple[str, str]:
+    """``section.key`` for an override key given as ``section.key`` or a bare key unique to one section."""
+    key = key.strip()
+    if "." in key:
+        sec, k = key.split(".", 1)
+        if sec not in SECTIONS:
+            raise InvalidInputError(key, f"unknown section {sec!r} (allowed: {', '.join(SECTIONS)})")
+        if k not in {f.name for f in dataclasses.fields(SECTIONS[sec])}:
+            allowed = ", ".join(f.name for f in dataclasses.fields(SECTIONS[sec]))
+            raise InvalidInputError(key, f"unknown key (allowed: {allowed})")
+        return sec, k
+    owners = [s for s, cls in SECTIONS.items() if key in {f.name for f in dataclasses.fields(cls)}]
+    if not owners:
+        raise InvalidInputError(key, "unknown config key")
+    if len(owners) > 1:
+        raise InvalidInputError(key, f"ambiguous key, write one of: {', '.join(f'{s}.{key}' for s in owners)}")
+    return owners[0], key
+
+
+def overrides_to_dict(overrides: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """``{"heads": "8", "field.length": 5}`` → ``{"platform": {"heads": 8}, "field": {"length": 5}}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for key, value in overrides.items():
+        sec, k = resolve_key(str(key))
+        out.setdefault(sec, {})[k] = parse_value(value) if isinstance(value, str) else value
+    return out
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InvalidInputError("config", f"file not found: {p}") from None
+    except IsADirectoryError:
+        raise InvalidInputError("config", f"is a directory: {p}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InvalidInputError("config", f"{p}: not valid TOML ({exc})") from None
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None,
+                extra_sections: tuple[str, ...] = ()) -> SimConfig:
+    """The paper's defaults, then the TOML file at ``path`` (if any), then ``overrides``; validated.
+
+    ``extra_sections`` are top-level tables that another reader handles (``sweep``) and are skipped here.
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        data = {k: v for k, v in read_toml(path).items() if k not in extra_sections}
+    for sec, vals in data.items():
+        if sec not in SECTIONS:
+            allowed = ", ".join((*SECTIONS, *extra_sections))
+            raise InvalidInputError(str(sec), f"unknown section (allowed: {allowed})")
+        if not isinstance(vals, Mapping):
+            raise InvalidInputError(str(sec), "must be a table ([section] with keys)")
+    data = _merge(SimConfig().to_dict(), data)
+    if overrides:
+        data = _merge(data, overrides_to_dict(overrides))
+    return from_dict(data)
+
+
+def default_config() -> SimConfig:
+    """The paper's defaults (γ = 0.5 m/s, ϑ = 5 m/s, 4 heads over 0.36 m, 3 rows × 20 m, λ = 10)."""
+    return SimConfig().validate()

@@ -1,0 +1,345 @@
+"""The online weeding loop (receding horizon), written as explicit steps in the style of do-mpc.
+
+Clocks and frames
+-----------------
+Simulation time ``t`` (s) starts at 0. The robot drives at ``γ``; its first axis is at lane ``x = x0 + γ·t``
+with ``x0 = −camera.gap``, so at ``t = 0`` the camera sees the lane's first segment ``[0, camera.length]``.
+Head ``i`` sits ``d_i`` metres behind the first axis, so lane point ``x`` passes it at
+``T_i(x) = (x − x0 + d_i) / γ``. Planning runs once per camera frame, at ``t_f = f / frame_rate``.
+
+Each frame (:meth:`Simulator.make_step`) runs five steps in order:
+
+1. :meth:`~Simulator.field_step` — the robot advances; the pose is the lane ``x`` of the first axis.
+2. :meth:`~Simulator.detector_step` — the detector stand-in. The camera captures non-overlapping segments
+   of ``camera.length`` metres; segment ``k`` (lane ``x ∈ [k·L, (k+1)·L)``) is in view when the first axis is
+   at ``k·L − gap``, and its weeds become known ``latency`` seconds later (at the first frame at or after
+   that): the paper's "set of detected weeds". A weed is detected with probability ``detect_prob`` (when
+   it lies inside the view's width) at its true position plus Gaussian noise ``position_noise`` (drawn once
+   per weed, from the run's seed, so every strategy sees the same detections).
+3. :meth:`~Simulator.planner_step` — for the dividing strategies (``distance``, ``static``, ``dynamic``) each
+   new batch is divided among the heads once, with the heads' committed positions, and the batch's weeds no
+   head can reach are dropped; then every head's route over its own pending weeds is re-planned with the
+   exact DAG DP from its committed state. For ``joint`` all pending weeds of all batches are re-planned
+   jointly (exact min-cost flow; the DAG DP when there is one head). The planner sees a robot-frame
+   :class:`~bonnbot_opt.model.Instance` built at ``t_f``: weed ``x`` = lane ``x`` − first axis, head ``y`` =
+   its committed rest position, head ``t_free`` = ``max(0, committed free time − t_f)``.
+4. :meth:`~Simulator.heads_step` — a head commits to the first target of its route only when it must start
+   moving to it: when the latest start ``T − τ(|Δy|)`` falls before the next frame. Committing starts a
+   rest-to-rest move (:mod:`bonnbot_opt.sim.motion`) at ``max(t_f, free time)``; the committed state becomes
+   ``(y_target, T + spray_time)``. Several targets can be committed in one frame.
+5. :meth:`~Simulator.valves_step` — every committed target whose passing time falls before the next frame
+   is sprayed at that time; the footprint (a disc of ``footprint`` diameter) is tested against every weed
+   and every crop of the field (a spray can also hit a neighbour weed, or a crop).
+
+Replanning only when something changed
+--------------------------------------
+With ``reuse_plans`` (the default) the planner solves only in frames where a new batch arrived, and otherwise
+keeps the previous plan minus what was committed. This is exact, not a heuristic: let ``P`` be optimal at
+frame ``f`` and ``C`` the prefixes committed from it. Every plan ``Q`` feasible at frame ``f+1`` (from the
+committed states, over the remaining weeds) extended by ``C`` is feasible at ``f`` (a head's later free time
+only tightens its first move, and a committed head's first move in ``Q`` is the pair move after its last
+commitment), and the objective is additive, so ``value(Q) ≤ value(P) − value(C) = value(P − C)``. ``P − C`` is
+itself feasible at ``f+1`` because every first target not committed has its latest start after ``t_{f+1}``.
+Hence ``P − C`` is optimal at ``f+1`` and the result equals replanning every frame, up to ties between
+equally good plans (and the flow solver's documented cost quantum); ``tests/sim`` runs both and compares.
+Set ``run.reuse_plans = false`` to replan every frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from bonnbot_opt import assignment, kinematics
+from bonnbot_opt.model import Head, Instance, Weed
+from bonnbot_opt.planner import plan as core_plan
+from bonnbot_opt.sim.fields import Field, make_field
+from bonnbot_opt.sim.motion import Move, make_move
+from bonnbot_opt.sim.platform import Camera, SimConfig
+
+log = logging.getLogger(__name__)
+
+UNKNOWN, PENDING, COMMITTED, DROPPED = 0, 1, 2, 3
+#: A target is committed when its latest start is less than this (s) after the next frame: the next frame's
+#: plan then always has a strictly positive slack for every uncommitted first move.
+COMMIT_MARGIN_S = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class Detections:
+    """What the detector stand-in will report, drawn once per field and seed (lane frame, m and s).
+
+    ``xy``: detected position of every weed (true position + noise; ``y`` clipped to the stroke);
+    ``detected``: whether it is ever detected; ``available``: when the planner can first use it (s).
+    """
+
+    xy: np.ndarray
+    detected: np.ndarray
+    available: np.ndarray
+    segment: np.ndarray
+
+
+def detections(fld: Field, camera: Camera, stroke: tuple[float, float], robot_speed: float, seed: int) -> Detections:
+    """The detector stand-in's output for ``fld`` (see the module docstring, step 2)."""
+    n = fld.n_weeds
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xDE7EC7]))
+    noise = rng.normal(0.0, camera.position_noise, (n, 2)) if camera.position_noise > 0 else np.zeros((n, 2))
+    draw = rng.random(n)
+    xy = fld.weeds + noise
+    xy[:, 1] = np.clip(xy[:, 1], stroke[0], stroke[1])
+    centre = 0.5 * (stroke[0] + stroke[1])
+    in_view = np.abs(fld.weeds[:, 1] - centre) <= camera.width / 2 + 1e-12
+    detected = in_view & (draw < camera.detect_prob)
+    segment = np.floor(np.maximum(fld.weeds[:, 0], 0.0) / camera.length).astype(np.int64)
+    available = segment * camera.length / robot_speed + camera.latency
+    return Detections(xy, detected, available, segment)
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced. Times in s (simulation clock), positions in the lane frame (m)."""
+
+    config: SimConfig
+    assign: str
+    field: Field
+    detections: Detections
+    heads0: list[Head]
+    sprays: np.ndarray  # (k, 3): head, weed (field index), passing time T
+    moves: list[Move]
+    weed_hit: np.ndarray  # bool per field weed
+    crop_hit: np.ndarray  # bool per crop
+    collateral: int  # weeds hit that were not a spray's target
+    plan_times: list[float]  # wall time (s) of the planner step in every frame in which it solved
+    frames: int
+    wall_s: float
+    x0: float
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_heads(self) -> int:
+        return len(self.heads0)
+
+    def travel_per_head(self) -> np.ndarray:
+        """``Σ |Δy|`` (m) of every head over the run."""
+        out = np.zeros(self.n_heads)
+        for m in self.moves:
+            out[m.head] += abs(m.y_to - m.y_from)
+        return out
+
+    def moves_of(self, head: int) -> list[Move]:
+        return [m for m in self.moves if m.head == head]
+
+
+class Simulator:
+    """One online run of ``assign`` on ``field`` (made from ``config.field`` and the seed when not given).
+
+    Use :meth:`run`, or drive it frame by frame with :meth:`make_step` (``True`` while frames remain).
+    """
+
+    def __init__(self, config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
+                 reuse_plans: bool | None = None) -> None:
+        config.validate()
+        self.config = config
+        p, cam = config.platform, config.camera
+        self.assign = assignment.check_strategy(assign or config.run.assign)
+        self.reuse = config.run.reuse_plans if reuse_plans is None else bool(reuse_plans)
+        self.field = fld if fld is not None else make_field(config.field, tuple(p.stroke), config.run.seed)
+        self.axis, self.spray_time = p.axis()
+        self.gamma = float(p.robot_speed)
+        self.heads0 = p.initial_heads()
+        self.n_heads = len(self.heads0)
+        self.offsets = np.array([h.offset for h in self.heads0])
+        self.x0 = -float(cam.gap)
+        self.fps = float(cam.frame_rate)
+        self.det = detections(self.field, cam, tuple(p.stroke), self.gamma, config.run.seed)
+        n = self.field.n_weeds
+        self.state = np.full(n, UNKNOWN, dtype=np.int8)
+        self.owner = np.full(n, -1, dtype=np.int64)
+        self.routes: list[list[int]] = [[] for _ in range(self.n_heads)]
+        self.y_c = np.array([h.y for h in self.heads0], dtype=float)
+        self.tfree_c = np.zeros(self.n_heads)
+        self.queue: list[deque[tuple[float, int]]] = [deque() for _ in range(self.n_heads)]
+        self.moves: list[Move] = []
+        self.sprays: list[tuple[int, int, float]] = []
+        self.weed_hit = np.zeros(n, dtype=bool)
+        self.crop_hit = np.zeros(len(self.field.crops), dtype=bool)
+        self.targeted = np.zeros(n, dtype=bool)
+        self.radius = float(p.footprint) / 2
+        self._weed_tree = cKDTree(self.field.weeds) if n else None
+        self._crop_tree = cKDTree(self.field.crops) if len(self.field.crops) else None
+        det_idx = np.nonzero(self.det.detected)[0]
+        self._arrivals = det_idx[np.lexsort((det_idx, self.det.available[det_idx]))]
+        self._next_arrival = 0
+        self._new = np.zeros(0, dtype=np.int64)
+        self.plan_times: list[float] = []
+        self.solves = 0
+        self.frame = 0
+        self.now = 0.0
+        self.robot_x = self.x0
+        # the last head passes the lane's end at t_end; one frame more lets the valves finish
+        self.t_end = (self.field.length - self.x0 + float(self.offsets.max())) / self.gamma
+        self._joint_solver = "dag-dp" if self.n_heads == 1 else None
+
+    # ------------------------------------------------------------------ helpers
+    def passing_time(self, weed: int, head: int) -> float:
+        """When the detected position of ``weed`` passes head ``head`` (s, simulation clock)."""
+        return float((self.det.xy[weed, 0] - self.x0 + self.offsets[head]) / self.gamma)
+
+    def instance(self, weeds: np.ndarray, heads: list[int] | None = None) -> Instance:
+        """The robot-frame instance at the current frame: ``weeds`` (field indices, used as ids) and the heads'
+        committed states (ids = head indices)."""
+        heads = list(range(self.n_heads)) if heads is None else heads
+        hs = [Head(i, float(self.y_c[i]), float(self.offsets[i]), max(0.0, float(self.tfree_c[i] - self.now)))
+              for i in heads]
+        xs = self.det.xy[weeds, 0] - self.robot_x
+        ys = self.det.xy[weeds, 1]
+        ws = [Weed(int(j), float(x), float(y)) for j, x, y in zip(weeds.tolist(), xs.tolist(), ys.tolist(),
+                                                                  strict=True)]
+        return Instance(self.gamma, self.axis, self.spray_time, tuple(hs), tuple(ws))
+
+    @property
+    def done(self) -> bool:
+        return self.now > self.t_end and not any(self.queue)
+
+    # ------------------------------------------------------------------ the steps
+    def field_step(self) -> None:
+        """Advance the robot: the first axis is at lane ``x = x0 + γ·t``."""
+        self.now = self.frame / self.fps
+        self.robot_x = self.x0 + self.gamma * self.now
+
+    def detector_step(self) -> np.ndarray:
+        """Release every batch whose detections are available by now; returns the new weeds' indices."""
+        start = self._next_arrival
+        arr, avail = self._arrivals, self.det.available
+        k = start
+        while k < len(arr) and avail[arr[k]] <= self.now + 1e-12:
+            k += 1
+        self._next_arrival = k
+        self._new = arr[start:k]
+        self.state[self._new] = PENDING
+        return self._new
+
+    def planner_step(self) -> None:
+        """Assign the new batch (dividing strategies) and re-plan the routes (see the module docstring)."""
+        new = self._new
+        pending = self.state == PENDING
+        if not pending.any():
+            self.routes = [[] for _ in range(self.n_heads)]
+            return
+        if self.reuse and new.size == 0:
+            return
+        t0 = time.perf_counter()
+        if self.assign == "joint":
+            self._plan_joint(np.nonzero(pending)[0])
+        else:
+            if new.size:
+                self._assign_batch(new)
+            self._plan_divided()
+        self.plan_times.append(time.perf_counter() - t0)
+        self.solves += 1
+
+    def heads_step(self) -> None:
+        """Commit every first target whose move must start before the next frame, and start its move."""
+        nxt = (self.frame + 1) / self.fps
+        v, a = self.axis.v_max, self.axis.a_max
+        for i in range(self.n_heads):
+            route = self.routes[i]
+            while route:
+                j = route[0]
+                t_target = self.passing_time(j, i)
+                y = float(self.det.xy[j, 1])
+                tau = kinematics.move_time_scalar(y - self.y_c[i], v, a)
+                latest = t_target - tau
+                if latest >= nxt + COMMIT_MARGIN_S:
+                    break
+                start = max(self.now, float(self.tfree_c[i]))
+                if start > latest + kinematics.FEAS_TOL:  # cannot happen for a plan from the core; keep honest
+                    raise RuntimeError(f"head {i}: target {j} committed {start - latest:.3g} s too late")
+                self.moves.append(make_move(i, j, min(start, latest), float(self.y_c[i]), y, t_target, v, a))
+                self.y_c[i] = y
+                self.tfree_c[i] = t_target + self.spray_time
+                self.state[j] = COMMITTED
+                self.queue[i].append((t_target, j))
+                route.pop(0)
+
+    def valves_step(self) -> None:
+        """Spray every committed target passing before the next frame and test the footprint."""
+        nxt = (self.frame + 1) / self.fps
+        for i in range(self.n_heads):
+            q = self.queue[i]
+            while q and q[0][0] < nxt:
+                t_target, j = q.popleft()
+                self.sprays.append((i, j, t_target))
+                self.targeted[j] = True
+                centre = self.det.xy[j]
+                if self._weed_tree is not None:
+                    self.weed_hit[self._weed_tree.query_ball_point(centre, self.radius)] = True
+                if self._crop_tree is not None:
+                    self.crop_hit[self._crop_tree.query_ball_point(centre, self.radius)] = True
+
+    def make_step(self) -> bool:
+        """Run one frame (all five steps); ``False`` once the run is over."""
+        if self.done:
+            return False
+        self.field_step()
+        self.detector_step()
+        self.planner_step()
+        self.heads_step()
+        self.valves_step()
+        self.frame += 1
+        return True
+
+    def run(self) -> RunResult:
+        """Run every frame to the end of the lane and return the record."""
+        t0 = time.perf_counter()
+        while self.make_step():
+            pass
+        wall = time.perf_counter() - t0
+        sprays = np.array(self.sprays, dtype=float).reshape(-1, 3)
+        log.info("%s: %d frames, %d solves, %d sprays in %.3f s", self.assign, self.frame, self.solves,
+                 len(sprays), wall)
+        return RunResult(self.config, self.assign, self.field, self.det, self.heads0, sprays, self.moves,
+                         self.weed_hit.copy(), self.crop_hit.copy(), int((self.weed_hit & ~self.targeted).sum()),
+                         list(self.plan_times),
+                         self.frame, wall, self.x0, {"solves": self.solves, "reuse_plans": self.reuse})
+
+    # ------------------------------------------------------------------ planning
+    def _plan_joint(self, pending: np.ndarray) -> None:
+        inst = self.instance(pending)
+        p = core_plan(inst, assign="joint", solver=self._joint_solver)
+        self.routes = [list(r.weeds) for r in p.routes]
+        if p.unreachable:  # reachability only shrinks as committed states advance: these are lost for good
+            self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
+
+    def _assign_batch(self, new: np.ndarray) -> None:
+        inst = self.instance(new)
+        reach = kinematics.start_feasibility(inst).any(axis=0)
+        groups = assignment.divide(inst, self.assign, np.nonzero(reach)[0])
+        for i, g in enumerate(groups):
+            self.owner[new[g]] = i
+        self.state[new[~reach]] = DROPPED
+
+    def _plan_divided(self) -> None:
+        pending = self.state == PENDING
+        for i in range(self.n_heads):
+            mine = np.nonzero(pending & (self.owner == i))[0]
+            if mine.size == 0:
+                self.routes[i] = []
+                continue
+            inst = self.instance(mine, [i])
+            p = core_plan(inst, assign="joint", solver="dag-dp")
+            self.routes[i] = list(p.routes[0].weeds)
+            if p.unreachable:
+                self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
+
+
+def simulate(config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
+             reuse_plans: bool | None = None) -> RunResult:
+    """Run one online simulation (see :class:`Simulator`)."""
+    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans).run()

@@ -1,0 +1,497 @@
+"""Sweeps: a grid of configurations × seeds, run on local processes or a Dask cluster, appended row by row.
+
+A sweep file is a platform config (see :mod:`bonnbot_opt.sim.platform`) with one more section::
+
+    [sweep]
+    output = "results/sweep.csv"   # .csv: one file, a line per run; .parquet: a folder, a file per run
+    seeds = 3                      # or a list of seeds, e.g. [0, 4, 7]
+    workers = 2                    # local processes (default: every core this process may use)
+
+    [sweep.grid]                   # every combination of these values is run with every seed
+    platform.heads = [1, 2, 4, 8]
+    field.density = [3, 10, 40]
+    run.assign = ["distance", "static", "dynamic", "joint"]
+
+Each run is one :func:`run_task`: the base config with the grid point's values, a field drawn from the seed,
+the online run and (unless ``run.bound = false``) the offline bound; it returns one flat row. The row's ``key``
+is a hash of the whole resolved config (base + grid point) and the seed, so a sweep that is interrupted and
+started again skips every run whose row is already in the output and runs the rest: no row is lost and none is
+written twice. Rows are written the moment their run finishes (CSV: one ``write`` of a complete line, then flush
+and fsync; a partial last line left by a kill is cut off on resume; Parquet: one file per row, written to a
+temporary name and renamed).
+
+Executors: local processes (a ``forkserver`` pool; ``workers = 1`` runs in this process), an existing Dask
+scheduler (``scheduler = "tcp://HOST:PORT"``: its workers need ``bonnbot-opt`` installed) or a
+``distributed.LocalCluster`` started here on 127.0.0.1. All give the same rows (timing columns aside).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import logging
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.sim.platform import SECTIONS, _merge, from_dict, read_toml, resolve_key
+
+log = logging.getLogger(__name__)
+
+#: Metric columns of a sweep row, in order (after ``key``, the grid's columns and ``seed``).
+METRIC_COLUMNS = (
+    "assign", "model", "heads", "weeds", "hit", "loss_pct", "sprays", "target_loss_pct", "collateral_hits",
+    "crop_hits", "travel_mean_m", "travel_std_m", "travel_per_head_m", "frames", "plan_frames",
+    "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "plan_time_mean_s", "wall_s",
+    "bound_sprays", "bound_loss_pct", "bound_target_loss_pct", "bound_travel_mean_m", "bound_travel_std_m",
+    "bound_crop_hits", "bound_solve_s", "gap_pct", "target_gap_pct", "chi2_p", "density_observed",
+)
+
+
+# --------------------------------------------------------------------------- parallel map (local processes)
+def default_workers() -> int:
+    """Cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(workers: int):
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("forkserver")
+    try:
+        ctx.set_forkserver_preload(["bonnbot_opt.sim.sweep", "bonnbot_opt.sim.metrics"])
+    except (ValueError, RuntimeError):  # pragma: no cover - already started
+        pass
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
+def map_local(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | None = None) -> Iterator[tuple[int, Any]]:
+    """``(index, fn(task))`` for every task, in completion order, on ``workers`` local processes.
+
+    ``workers = 1`` (or a single task) runs in this process. On ``KeyboardInterrupt`` the pending tasks are
+    cancelled and the pool is shut down before the exception propagates.
+    """
+    workers = default_workers() if workers is None else int(workers)
+    if workers <= 1 or len(tasks) <= 1:
+        for i, t in enumerate(tasks):
+            yield i, fn(t)
+        return
+    from concurrent.futures import as_completed
+
+    pool = _pool(min(workers, len(tasks)))
+    try:
+        futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
+        for f in as_completed(futs):
+            yield futs[f], f.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def progress_bar(total: int, initial: int = 0, desc: str = "", enabled: bool = True):
+    """A tqdm bar on stderr showing done/total, elapsed and the estimated time left."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not enabled, file=sys.stderr,
+                dynamic_ncols=True, smoothing=0.1)
+
+
+# --------------------------------------------------------------------------- one run
+_BOUND_CACHE: dict[str, Any] = {}
+
+
+def run_config(cfg_dict: Mapping[str, Any]) -> dict[str, Any]:
+    """One online run (and the bound, cached per process for runs that differ only in ``run.assign``).
+
+    ``cfg_dict`` is a full config dict; returns the metrics of :func:`bonnbot_opt.sim.metrics.run_metrics`
+    plus the field's χ² p-value and observed density.
+    """
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import offline_bound, run_metrics
+    from bonnbot_opt.sim.simulator import simulate
+
+    cfg = from_dict(cfg_dict)
+    fld = make_field(cfg.field, tuple(cfg.platform.stroke), cfg.run.seed)
+    bound = None
+    if cfg.run.bound:
+        d = cfg.to_dict()
+        d["run"] = {"seed": cfg.run.seed}
+        bkey = json.dumps(d, sort_keys=True)
+        bound = _BOUND_CACHE.get(bkey)
+        if bound is None:
+            bound = offline_bound(cfg, fld)
+            if len(_BOUND_CACHE) > 64:
+                _BOUND_CACHE.clear()
+            _BOUND_CACHE[bkey] = bound
+    result = simulate(cfg, fld)
+    m = run_metrics(result, bound)
+    chi = fld.chi2_uniformity()
+    m["chi2_p"] = chi.p_value
+    m["density_observed"] = fld.observed_density
+    return m
+
+
+@dataclass(frozen=True)
+class Task:
+    """One sweep run: the grid point (``section.key`` → value), the seed, the resolved config and its key."""
+
+    key: str
+    params: dict[str, Any]
+    seed: int
+    config: dict[str, Any]
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """The sweep row of ``task`` (executed in a worker)."""
+    m = run_config(task.config)
+    row: dict[str, Any] = {"key": task.key, **task.params, "seed": task.seed}
+    for c in METRIC_COLUMNS:
+        v = m.get(c)
+        row[c] = json.dumps(v) if isinstance(v, list) else v
+    return row
+
+
+def task_key(config: Mapping[str, Any], seed: int) -> str:
+    """Stable 16-hex-digit key of a resolved config and a seed."""
+    blob = json.dumps({"config": config, "seed": seed}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- sweep files
+@dataclass
+class SweepSpec:
+    """A parsed sweep file."""
+
+    base: dict[str, dict[str, Any]]
+    grid: dict[str, list[Any]]
+    seeds: list[int]
+    output: Path
+    workers: int | None = None
+    scheduler: str | None = None
+    tasks: list[Task] = field(default_factory=list)
+
+    @property
+    def columns(self) -> list[str]:
+        return ["key", *self.grid, "seed", *METRIC_COLUMNS]
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def load_sweep(path: str | os.PathLike[str], *, output: str | os.PathLike[str] | None = None) -> SweepSpec:
+    """Parse and validate a sweep file (every task's config is built and checked up front)."""
+    path = Path(path)
+    data = read_toml(path)
+    raw = data.pop("sweep", None)
+    if raw is None:
+        raise InvalidInputError("sweep", f"{path} has no [sweep] section")
+    if not isinstance(raw, Mapping):
+        raise InvalidInputError("sweep", "must be a table")
+    allowed = ("output", "seeds", "workers", "scheduler", "grid")
+    for k in raw:
+        if k not in allowed:
+            raise InvalidInputError(f"sweep.{k}", f"unknown key (allowed: {', '.join(allowed)})")
+    base_cfg = from_dict(_merge(_default_dict(), _check_sections(data)))
+    base = base_cfg.to_dict()
+    grid_raw = raw.get("grid", {})
+    if not isinstance(grid_raw, Mapping):
+        raise InvalidInputError("sweep.grid", "must be a table of KEY = [values]")
+    grid: dict[str, list[Any]] = {}
+    for k, v in _flatten(grid_raw).items():
+        sec, key = resolve_key(k)
+        name = f"{sec}.{key}"
+        if name == "run.seed":
+            raise InvalidInputError("sweep.grid.run.seed", "use sweep.seeds for seeds")
+        if not isinstance(v, list) or not v:
+            raise InvalidInputError(f"sweep.grid.{name}", f"must be a non-empty list of values, got {v!r}")
+        if name in grid:
+            raise InvalidInputError(f"sweep.grid.{name}", "is given twice")
+        grid[name] = list(v)
+    seeds_raw = raw.get("seeds", 1)
+    if isinstance(seeds_raw, bool) or not isinstance(seeds_raw, int | list):
+        raise InvalidInputError("sweep.seeds", f"must be a count or a list of seeds, got {seeds_raw!r}")
+    if isinstance(seeds_raw, int):
+        if seeds_raw < 1:
+            raise InvalidInputError("sweep.seeds", f"must be >= 1, got {seeds_raw}")
+        seeds = list(range(seeds_raw))
+    else:
+        if not seeds_raw or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds_raw):
+            raise InvalidInputError("sweep.seeds", f"must be a non-empty list of integers >= 0, got {seeds_raw!r}")
+        if len(set(seeds_raw)) != len(seeds_raw):
+            raise InvalidInputError("sweep.seeds", "must not repeat a seed")
+        seeds = list(seeds_raw)
+    workers = raw.get("workers")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise InvalidInputError("sweep.workers", f"must be an integer >= 1, got {workers!r}")
+    scheduler = raw.get("scheduler")
+    if scheduler is not None:
+        check_scheduler(scheduler, "sweep.scheduler")
+    out = Path(output) if output is not None else Path(raw.get("output") or Path("results") / f"{path.stem}.csv")
+    check_output(out)
+    spec = SweepSpec(base, grid, seeds, out, workers, scheduler)
+    names = list(grid)
+    for values in itertools.product(*(grid[n] for n in names)):
+        params = dict(zip(names, values, strict=True))
+        over: dict[str, dict[str, Any]] = {}
+        for n, v in params.items():
+            sec, key = n.split(".", 1)
+            over.setdefault(sec, {})[key] = v
+        for seed in seeds:
+            over_s = _merge(over, {"run": {"seed": seed}})
+            try:
+                cfg = from_dict(_merge(base, over_s)).to_dict()
+            except InvalidInputError as exc:
+                raise InvalidInputError(f"sweep.grid ({_fmt_params(params)})", str(exc)) from None
+            spec.tasks.append(Task(task_key(cfg, seed), params, seed, cfg))
+    return spec
+
+
+def _fmt_params(params: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in params.items())
+
+
+def _default_dict() -> dict[str, dict[str, Any]]:
+    from bonnbot_opt.sim.platform import SimConfig
+
+    return SimConfig().to_dict()
+
+
+def _check_sections(data: Mapping[str, Any]) -> dict[str, Any]:
+    for sec, vals in data.items():
+        if sec not in SECTIONS:
+            raise InvalidInputError(str(sec), f"unknown section (allowed: {', '.join((*SECTIONS, 'sweep'))})")
+        if not isinstance(vals, Mapping):
+            raise InvalidInputError(str(sec), "must be a table ([section] with keys)")
+    return dict(data)
+
+
+def check_scheduler(address: str, name: str = "--scheduler") -> str:
+    if not isinstance(address, str) or not address.startswith(("tcp://", "tls://")) or ":" not in address[6:]:
+        raise InvalidInputError(name, f"must be tcp://HOST:PORT (or tls://), got {address!r}")
+    return address
+
+
+def check_output(path: Path) -> Path:
+    if path.suffix.lower() not in (".csv", ".parquet"):
+        raise InvalidInputError("sweep.output", f"must end in .csv or .parquet, got {str(path)!r}")
+    return path
+
+
+# --------------------------------------------------------------------------- row stores
+class CsvStore:
+    """Rows appended to one CSV file; a complete line per row, flushed and fsynced."""
+
+    def __init__(self, path: Path, columns: list[str]) -> None:
+        self.path, self.columns = path, columns
+
+    def existing_keys(self) -> set[str]:
+        if not self.path.exists():
+            return set()
+        raw = self.path.read_bytes()
+        if raw and not raw.endswith(b"\n"):  # a write cut short by a kill: drop the partial line
+            cut = raw.rfind(b"\n") + 1
+            log.warning("%s: dropping an incomplete last line (%d bytes) left by an interrupted run",
+                        self.path, len(raw) - cut)
+            with self.path.open("r+b") as fh:
+                fh.truncate(cut)
+            raw = raw[:cut]
+        if not raw:
+            return set()
+        reader = csv.reader(io.StringIO(raw.decode("utf-8")))
+        header = next(reader, None)
+        if header != self.columns:
+            raise InvalidInputError("sweep.output", f"{self.path} holds other columns than this sweep; "
+                                    "use another output file")
+        keys = [r[0] for r in reader if r]
+        if len(keys) != len(set(keys)):
+            raise InvalidInputError("sweep.output", f"{self.path} holds a key twice (edited by hand?)")
+        return set(keys)
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        if new:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            w.writerow(self.columns)
+        w.writerow([_cell(row.get(c)) for c in self.columns])
+        with self.path.open("a", encoding="utf-8", newline="") as fh:
+            fh.write(buf.getvalue())
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+class ParquetStore:
+    """Rows as a Parquet dataset: a folder with one file ``<key>.parquet`` per row (atomic rename)."""
+
+    def __init__(self, path: Path, columns: list[str]) -> None:
+        self.path, self.columns = path, columns
+
+    def existing_keys(self) -> set[str]:
+        if not self.path.exists():
+            return set()
+        if not self.path.is_dir():
+            raise InvalidInputError("sweep.output", f"{self.path} exists and is not a Parquet folder")
+        for tmp in self.path.glob(".*.tmp"):
+            tmp.unlink()
+        return {p.stem for p in self.path.glob("*.parquet")}
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self.path.mkdir(parents=True, exist_ok=True)
+        table = pa.Table.from_pylist([{c: row.get(c) for c in self.columns}])
+        tmp = self.path / f".{row['key']}.tmp"
+        pq.write_table(table, tmp)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.path / f"{row['key']}.parquet")
+
+
+def store_for(path: Path, columns: list[str]) -> CsvStore | ParquetStore:
+    return ParquetStore(path, columns) if path.suffix.lower() == ".parquet" else CsvStore(path, columns)
+
+
+def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Every row of a sweep output (CSV: values as strings; Parquet: typed), sorted by key."""
+    path = Path(path)
+    if path.suffix.lower() == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        files = sorted(path.glob("*.parquet"))
+        if not files:
+            return []
+        table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="permissive")
+        rows = table.to_pylist()
+    else:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    return sorted(rows, key=lambda r: r["key"])
+
+
+# --------------------------------------------------------------------------- running a sweep
+@dataclass
+class SweepReport:
+    output: Path
+    total: int
+    skipped: int
+    ran: int
+    wall_s: float
+    executor: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"output": str(self.output), "total": self.total, "resumed_skipped": self.skipped, "ran": self.ran,
+                "wall_s": self.wall_s, "executor": self.executor}
+
+
+def _dask_results(tasks: Sequence[Task], scheduler: str | None, dask_local: int | None,
+                  dask_processes: bool) -> Iterator[dict[str, Any]]:
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if dask_local is not None:
+        cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=dask_processes,
+                               host="127.0.0.1", protocol="tcp://", dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout="20s")
+    futures = []
+    try:
+        futures = client.map(run_task, list(tasks), key=[f"bonnbot-sim-{t.key}" for t in tasks], pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        if futures:
+            client.cancel(futures)
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
+              dask_local: int | None = None, dask_processes: bool = True, progress: bool = True,
+              on_row: Callable[[dict[str, Any]], None] | None = None) -> SweepReport:
+    """Run every task of ``spec`` whose row is not yet in the output; append each row as it finishes."""
+    if scheduler is not None and dask_local is not None:
+        raise InvalidInputError("--scheduler", "give either --scheduler or --dask-local, not both")
+    if dask_local is not None and (isinstance(dask_local, bool) or dask_local < 1):
+        raise InvalidInputError("--dask-local", f"must be >= 1 workers, got {dask_local}")
+    scheduler = scheduler if scheduler is not None else (spec.scheduler if dask_local is None else None)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    store = store_for(spec.output, spec.columns)
+    done = store.existing_keys()
+    todo = [t for t in spec.tasks if t.key not in done]
+    skipped = len(spec.tasks) - len(todo)
+    if skipped:
+        log.info("resuming %s: %d of %d runs already there", spec.output, skipped, len(spec.tasks))
+    executor = (f"dask {scheduler}" if scheduler else f"dask LocalCluster({dask_local})" if dask_local
+                else f"local processes ({workers or spec.workers or default_workers()})")
+    t0 = time.perf_counter()
+    ran = 0
+    bar = progress_bar(len(spec.tasks), skipped, "sweep", progress)
+    try:
+        if not todo:
+            results: Iterable[dict[str, Any]] = ()
+        elif scheduler is not None or dask_local is not None:
+            results = _dask_results(todo, scheduler, dask_local, dask_processes)
+        else:
+            results = (row for _, row in map_local(run_task, todo, workers or spec.workers))
+        for row in results:
+            store.append(row)
+            ran += 1
+            bar.update(1)
+            if on_row is not None:
+                on_row(row)
+    finally:
+        bar.close()
+    return SweepReport(spec.output, len(spec.tasks), skipped, ran, time.perf_counter() - t0, executor)
+
+
+def summarise(rows: Sequence[Mapping[str, Any]], grid: Sequence[str]) -> list[dict[str, Any]]:
+    """Mean loss, bound and travel over the seeds of every grid point (values parsed from CSV strings)."""
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(str(r.get(g)) for g in grid), []).append(r)
+
+    def mean(rs: list[Mapping[str, Any]], k: str) -> float | None:
+        vals = [float(r[k]) for r in rs if r.get(k) not in (None, "")]
+        return sum(vals) / len(vals) if vals else None
+
+    out = []
+    for gk, rs in sorted(groups.items()):
+        d: dict[str, Any] = dict(zip(grid, gk, strict=True))
+        d.update({"runs": len(rs), "loss_pct": mean(rs, "loss_pct"), "bound_loss_pct": mean(rs, "bound_loss_pct"),
+                  "target_gap_pct": mean(rs, "target_gap_pct"), "travel_mean_m": mean(rs, "travel_mean_m"),
+                  "plan_time_p95_s": mean(rs, "plan_time_p95_s")})
+        out.append(d)
+    return out
