@@ -150,7 +150,18 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
     }
     cols = ["detector", "tracker", "localization", "nae_pct", "nae_crop_pct", "nae_weed_pct", "r2", "count", "truth",
             "paper_nae_pct", "gap_pct"]
-    return ExperimentResult("monitoring", rows, files, summary, cols)
+    return ExperimentResult("monitoring", _no_nan(rows), files, _no_nan(summary), cols)
+
+
+def _no_nan(obj: Any) -> Any:
+    """NaN → None, so ``--format json`` prints strict JSON."""
+    if isinstance(obj, float) and obj != obj:
+        return None
+    if isinstance(obj, dict):
+        return {k: _no_nan(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_no_nan(v) for v in obj]
+    return obj
 
 
 def generate_row_len(cfg: RowConfig) -> range:
@@ -216,7 +227,7 @@ def _draw(path: Path, data: dict[str, Any]) -> Path:
         ax0.imshow(hook.frame.rgb)
         tr = run.trackers[("dr", "ekf")]
         for t in tr.all_tracks():
-            obs = [o for o in t._obs if o[0] == hook.k]
+            obs = [o for o in t.observations if o[0] == hook.k]
             if not obs:
                 continue
             c = "lime" if t.label == "crop" else "red"

@@ -53,6 +53,11 @@ class Track:
         return max(self.votes.items(), key=lambda kv: kv[1])[0] if self.votes else "weed"
 
     @property
+    def observations(self) -> list[tuple[int, float, float]]:
+        """``(frame, u, v)`` of every detection matched to this track (box centres, pixels)."""
+        return list(self._obs)
+
+    @property
     def world_xy(self) -> tuple[float, float]:
         """Estimated plant position (m, world): mean centre of its interior detections."""
         c = np.asarray(self._centres)
