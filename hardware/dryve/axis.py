@@ -82,8 +82,10 @@ class AxisState:
         return self.state is State.OPERATION_ENABLED
 
     def __str__(self) -> str:
-        return (f"{self.state}, mode {self.mode}, p={self.position_m:.5f} m, "
-                f"{cia402.describe_statusword(self.statusword)}")
+        return (
+            f"{self.state}, mode {self.mode}, p={self.position_m:.5f} m, "
+            f"{cia402.describe_statusword(self.statusword)}"
+        )
 
 
 @dataclass(frozen=True)
@@ -159,10 +161,21 @@ class Axis:
     ``require_homed``: refuse motion before homing (:class:`NotHomedError`).
     """
 
-    def __init__(self, host: str, port: int = 502, *, unit_id: int = 1, feed_constant_m: float = 0.2,
-                 resolution_m: float = 1e-5, timeout_s: float = 0.5, connect_timeout_s: float = 1.0,
-                 retries: int = 1, poll_s: float = 0.002, require_homed: bool = True,
-                 name: str | None = None) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int = 502,
+        *,
+        unit_id: int = 1,
+        feed_constant_m: float = 0.2,
+        resolution_m: float = 1e-5,
+        timeout_s: float = 0.5,
+        connect_timeout_s: float = 1.0,
+        retries: int = 1,
+        poll_s: float = 0.002,
+        require_homed: bool = True,
+        name: str | None = None,
+    ) -> None:
         if not 0 <= unit_id <= 255:
             raise InvalidInputError("unit_id", f"must be 0..255, got {unit_id}")
         self.units = Units(feed_constant_m, resolution_m)
@@ -170,8 +183,9 @@ class Axis:
         self.name = name or f"{host}:{port}"
         self.poll_s = float(poll_s)
         self.require_homed = require_homed
-        self.transport = TcpTransport(host, port, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
-                                      retries=retries)
+        self.transport = TcpTransport(
+            host, port, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s, retries=retries
+        )
         self._cw = 0
         self._mode: int | None = None
         self._cache: dict[tuple[int, int], int] = {}
@@ -273,11 +287,18 @@ class Axis:
         err = self.read(od.ERROR_CODE) if fault else None
         fe = bool(sw & cia402.SW_FOLLOWING_ERROR) and mode != od.MODE_HOMING
         return AxisState(
-            state=cia402.decode_state(sw), statusword=sw, mode=mode, position_m=pos, velocity_mps=vel,
-            target_reached=bool(sw & cia402.SW_TARGET_REACHED), fault=fault,
-            remote=bool(sw & cia402.SW_REMOTE), homed=homed,
+            state=cia402.decode_state(sw),
+            statusword=sw,
+            mode=mode,
+            position_m=pos,
+            velocity_mps=vel,
+            target_reached=bool(sw & cia402.SW_TARGET_REACHED),
+            fault=fault,
+            remote=bool(sw & cia402.SW_REMOTE),
+            homed=homed,
             setpoint_acknowledged=bool(sw & cia402.SW_SETPOINT_ACK) and mode == od.MODE_PROFILE_POSITION,
-            following_error=fe or err == ERROR_CODE_FOLLOWING, error_code=err,
+            following_error=fe or err == ERROR_CODE_FOLLOWING,
+            error_code=err,
         )
 
     @property
@@ -307,15 +328,24 @@ class Axis:
     def _check_ready(self, sw: int, *, motion: bool = True) -> None:
         self._raise_if_fault(sw)
         if not sw & cia402.SW_REMOTE:
-            raise NotEnabledError(f"{self.name}: DI7 (remote, statusword bit 9) reads 0: the drive refuses motion")
+            raise NotEnabledError(
+                f"{self.name}: DI7 (remote, statusword bit 9) reads 0: the drive refuses motion"
+            )
         st = cia402.decode_state(sw)
         if st is not State.OPERATION_ENABLED:
             raise NotEnabledError(f"{self.name}: drive is in '{st}', not operation enabled; call enable()")
         if motion and self.require_homed and not self._homed:
             raise NotHomedError(f"{self.name}: axis is not homed; call home()")
 
-    def _poll(self, done: Callable[[int], bool], timeout_s: float, what: str, *,
-              check: Callable[[int], None] | None = None, cancel: threading.Event | None = None) -> int:
+    def _poll(
+        self,
+        done: Callable[[int], bool],
+        timeout_s: float,
+        what: str,
+        *,
+        check: Callable[[int], None] | None = None,
+        cancel: threading.Event | None = None,
+    ) -> int:
         """Poll the statusword until ``done(sw)``; ``check(sw)`` may raise; ``MotionTimeoutError``."""
         deadline = time.monotonic() + timeout_s
         while True:
@@ -385,7 +415,9 @@ class Axis:
                     break
                 self._raise_if_fault(sw)
                 if not sw & cia402.SW_REMOTE:
-                    raise NotEnabledError(f"{self.name}: DI7 (remote, statusword bit 9) reads 0: cannot enable")
+                    raise NotEnabledError(
+                        f"{self.name}: DI7 (remote, statusword bit 9) reads 0: cannot enable"
+                    )
                 if time.monotonic() > deadline:
                     raise MotionTimeoutError(f"{self.name}: enable stuck in '{st}' after {timeout_s:g} s")
                 cmd = cia402.next_command(st)
@@ -393,8 +425,12 @@ class Axis:
                     time.sleep(self.poll_s)
                     continue
                 self._write_cw(cmd)
-                self._poll(lambda s, st=st: cia402.decode_state(s) is not st, max(0.0, deadline - time.monotonic()),
-                           f"transition from '{st}'", check=self._raise_if_fault)
+                self._poll(
+                    lambda s, st=st: cia402.decode_state(s) is not st,
+                    max(0.0, deadline - time.monotonic()),
+                    f"transition from '{st}'",
+                    check=self._raise_if_fault,
+                )
             log.info("%s: operation enabled", self.name)
         return self.state()
 
@@ -405,7 +441,9 @@ class Axis:
             self._write_cw(cia402.CMD_SHUTDOWN)
             sw = self.statusword()
             if not sw & cia402.SW_FAULT:
-                self._poll(lambda s: cia402.decode_state(s) is State.READY_TO_SWITCH_ON, timeout_s, "shutdown")
+                self._poll(
+                    lambda s: cia402.decode_state(s) is State.READY_TO_SWITCH_ON, timeout_s, "shutdown"
+                )
 
     def fault_reset(self, timeout_s: float = 1.0) -> AxisState:
         """Fault reset (rising edge of controlword bit 7); ``DriveFaultError`` if the fault persists."""
@@ -419,8 +457,9 @@ class Axis:
             except MotionTimeoutError:
                 sw = self.statusword()
                 err = self.read(od.ERROR_CODE)
-                raise DriveFaultError(f"{self.name}: fault persists after reset", statusword=sw,
-                                      error_code=err) from None
+                raise DriveFaultError(
+                    f"{self.name}: fault persists after reset", statusword=sw, error_code=err
+                ) from None
             self._write_cw(0)
         return self.state()
 
@@ -442,14 +481,25 @@ class Axis:
             keep = self._cw & cia402.CW_CHANGE_IMMEDIATELY
             self._write_cw(cia402.CMD_ENABLE_OPERATION | keep | cia402.CW_HALT)
             if wait:
-                self._poll(lambda s: bool(s & cia402.SW_TARGET_REACHED), timeout_s, "halt",
-                           check=self._raise_if_fault)
+                self._poll(
+                    lambda s: bool(s & cia402.SW_TARGET_REACHED),
+                    timeout_s,
+                    "halt",
+                    check=self._raise_if_fault,
+                )
 
     # -- homing -----------------------------------------------------------------------------------
 
-    def home(self, *, method: int | None = None, speed_mps: float = 0.1, zero_speed_mps: float | None = None,
-             acceleration_mps2: float = 1.0, offset_m: float | None = None,
-             timeout_s: float | None = None) -> None:
+    def home(
+        self,
+        *,
+        method: int | None = None,
+        speed_mps: float = 0.1,
+        zero_speed_mps: float | None = None,
+        acceleration_mps2: float = 1.0,
+        offset_m: float | None = None,
+        timeout_s: float | None = None,
+    ) -> None:
         """Homing (mode 6): start with controlword bit 4, wait for statusword bits 12 + 10, check 2014h.
 
         ``method`` (6098h; e.g. 17 negative limit switch, 18 positive, 35/37 current position) is
@@ -468,7 +518,9 @@ class Axis:
             self._write_cached(od.HOMING_SPEED_SWITCH, max(1, self.units.velocity_to_units(speed_mps)))
             zs = zero_speed_mps if zero_speed_mps is not None else speed_mps / 10
             self._write_cached(od.HOMING_SPEED_ZERO, max(1, self.units.velocity_to_units(zs)))
-            self._write_cached(od.HOMING_ACCELERATION, max(1, self.units.acceleration_to_units(acceleration_mps2)))
+            self._write_cached(
+                od.HOMING_ACCELERATION, max(1, self.units.acceleration_to_units(acceleration_mps2))
+            )
             if offset_m is not None:
                 self.write(od.HOME_OFFSET, self.units.to_units(offset_m))
             if timeout_s is None:
@@ -480,7 +532,9 @@ class Axis:
             try:
                 sw = self._poll(
                     lambda s: (s & done_bits) == done_bits or bool(s & cia402.SW_HOMING_ERROR),
-                    timeout_s, "homing", check=self._raise_if_fault,
+                    timeout_s,
+                    "homing",
+                    check=self._raise_if_fault,
                 )
             finally:
                 self._write_cw(cia402.CMD_ENABLE_OPERATION)
@@ -504,7 +558,9 @@ class Axis:
             lo, hi = self._limits_units
             if not lo <= units <= hi:
                 lo_m, hi_m = self.units.to_m(lo), self.units.to_m(hi)
-                raise InvalidInputError(field_name, f"{p_m} m outside the stroke [{lo_m:g}, {hi_m:g}] m (607Bh)")
+                raise InvalidInputError(
+                    field_name, f"{p_m} m outside the stroke [{lo_m:g}, {hi_m:g}] m (607Bh)"
+                )
         return units
 
     def _setpoint(self, target_u: int, v_u: int, a_u: int, d_u: int, *, immediate: bool = True) -> None:
@@ -518,17 +574,34 @@ class Axis:
         if self._cw & cia402.CW_NEW_SETPOINT:
             self._write_cw(self._cw & ~cia402.CW_NEW_SETPOINT)
         if not immediate:  # the drive's one-slot buffer must be free (bit 12 = 0)
-            self._poll(lambda s: not s & cia402.SW_SETPOINT_ACK, 60.0, "set-point buffer free",
-                       check=self._raise_if_fault)
+            self._poll(
+                lambda s: not s & cia402.SW_SETPOINT_ACK,
+                60.0,
+                "set-point buffer free",
+                check=self._raise_if_fault,
+            )
         self._write_cw(base | cia402.CW_NEW_SETPOINT)
         try:
-            self._poll(lambda s: bool(s & cia402.SW_SETPOINT_ACK), ack_timeout, "set-point acknowledge",
-                       check=lambda s: self._check_ready(s, motion=False))
+            self._poll(
+                lambda s: bool(s & cia402.SW_SETPOINT_ACK),
+                ack_timeout,
+                "set-point acknowledge",
+                check=lambda s: self._check_ready(s, motion=False),
+            )
         finally:
             self._write_cw(base)
 
-    def move_to(self, p_m: float, v_mps: float, a_mps2: float, *, d_mps2: float | None = None,
-                wait: bool = True, timeout_s: float | None = None, immediate: bool = True) -> None:
+    def move_to(
+        self,
+        p_m: float,
+        v_mps: float,
+        a_mps2: float,
+        *,
+        d_mps2: float | None = None,
+        wait: bool = True,
+        timeout_s: float | None = None,
+        immediate: bool = True,
+    ) -> None:
         """Profile-position move to ``p_m`` (m) with speed ``v_mps`` and acceleration ``a_mps2``
         (deceleration ``d_mps2``, default ``a_mps2``). Waits for target reached unless ``wait=False``.
 
@@ -553,14 +626,23 @@ class Axis:
         sw = self.statusword()
         self._check_ready(sw)
         self._ensure_mode(od.MODE_PROFILE_POSITION)
-        self._setpoint(target_u, max(1, self.units.velocity_to_units(v_mps)),
-                       max(1, self.units.acceleration_to_units(a_mps2)),
-                       max(1, self.units.acceleration_to_units(d_mps2)), immediate=immediate)
+        self._setpoint(
+            target_u,
+            max(1, self.units.velocity_to_units(v_mps)),
+            max(1, self.units.acceleration_to_units(a_mps2)),
+            max(1, self.units.acceleration_to_units(d_mps2)),
+            immediate=immediate,
+        )
 
     def wait_target_reached(self, timeout_s: float = 10.0, cancel: threading.Event | None = None) -> None:
         """Poll until statusword bit 10 (target reached); raise on fault or loss of enable."""
-        self._poll(lambda s: bool(s & cia402.SW_TARGET_REACHED), timeout_s, "target reached",
-                   check=lambda s: self._check_ready(s, motion=False), cancel=cancel)
+        self._poll(
+            lambda s: bool(s & cia402.SW_TARGET_REACHED),
+            timeout_s,
+            "target reached",
+            check=lambda s: self._check_ready(s, motion=False),
+            cancel=cancel,
+        )
 
     # -- following --------------------------------------------------------------------------------
 
@@ -570,8 +652,16 @@ class Axis:
             handle.cancel(wait=True)
         self._follow = None
 
-    def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, period_s: float = 0.01,
-               wait: bool = True, start_tolerance_m: float = 0.005) -> FollowHandle:
+    def follow(
+        self,
+        profile: Any,
+        *,
+        t0: float | None = None,
+        mode: str | None = None,
+        period_s: float = 0.01,
+        wait: bool = True,
+        start_tolerance_m: float = 0.005,
+    ) -> FollowHandle:
         """Follow ``profile`` (see the module docstring for what is accepted).
 
         ``mode``: ``"pp"`` (profile position; needs ``.segments``) or ``"csp"`` (cyclic synchronous
@@ -594,7 +684,9 @@ class Axis:
             for i, s in enumerate(segs):
                 self._check_target(s.p_target_m, f"profile.segments[{i}].p_target_m")
                 if not (s.v_mps > 0 and s.a_mps2 > 0 and math.isfinite(s.t_start_s)):
-                    raise InvalidInputError(f"profile.segments[{i}]", "needs finite t_start_s, v_mps > 0, a_mps2 > 0")
+                    raise InvalidInputError(
+                        f"profile.segments[{i}]", "needs finite t_start_s, v_mps > 0, a_mps2 > 0"
+                    )
             t_end = t0 + segs[-1].t_start_s
             handle = FollowHandle("pp", t0, t_end)
             body: Callable[[], None] = lambda: self._run_pp(handle, segs)  # noqa: E731
@@ -618,7 +710,9 @@ class Axis:
             p_first = float(np.interp(now_rel, t, p))
             p_now = self.position()
             if abs(p_first - p_now) > start_tolerance_m:
-                raise InvalidInputError("profile.p", f"starts at {p_first:.4f} m but the axis is at {p_now:.4f} m")
+                raise InvalidInputError(
+                    "profile.p", f"starts at {p_first:.4f} m but the axis is at {p_now:.4f} m"
+                )
             handle = FollowHandle("csp", t0, t0 + float(t[-1]))
             body = lambda: self._run_csp(handle, t, p, period_s)  # noqa: E731
 
@@ -644,7 +738,9 @@ class Axis:
         return handle
 
     def _sleep_until(self, t_target: float, handle: FollowHandle, check_every_s: float = 0.05) -> bool:
-        """Sleep until ``t_target`` (monotonic), checking the drive every ``check_every_s``; False if cancelled."""
+        """Sleep until ``t_target`` (monotonic), checking the drive every ``check_every_s``.
+
+        Returns False if the follow was cancelled meanwhile."""
         last_check = time.monotonic()
         while True:
             now = time.monotonic()

@@ -119,9 +119,14 @@ def next_command(state: State) -> int | None:
 def describe_statusword(sw: int) -> str:
     """A short human-readable summary, e.g. ``operation enabled, remote, target reached``."""
     parts = [str(decode_state(sw))]
-    for bit, name in ((SW_REMOTE, "remote"), (SW_TARGET_REACHED, "target reached"),
-                      (SW_INTERNAL_LIMIT, "internal limit"), (1 << 12, "bit12"), (1 << 13, "bit13"),
-                      (SW_WARNING, "warning")):
+    for bit, name in (
+        (SW_REMOTE, "remote"),
+        (SW_TARGET_REACHED, "target reached"),
+        (SW_INTERNAL_LIMIT, "internal limit"),
+        (1 << 12, "bit12"),
+        (1 << 13, "bit13"),
+        (SW_WARNING, "warning"),
+    ):
         if sw & bit:
             parts.append(name)
     return ", ".join(parts)

@@ -43,10 +43,18 @@ SUPPORTED_MODES = (o.MODE_PROFILE_POSITION, o.MODE_HOMING, o.MODE_CYCLIC_SYNC_PO
 SUPPORTED_HOMING_METHODS = (17, 18, 35, 37)
 
 _POSITIVE = {
-    o.PROFILE_VELOCITY.key, o.PROFILE_ACCELERATION.key, o.PROFILE_DECELERATION.key,
-    o.QUICK_STOP_DECELERATION.key, o.HOMING_SPEED_SWITCH.key, o.HOMING_SPEED_ZERO.key,
-    o.HOMING_ACCELERATION.key, o.MAX_PROFILE_VELOCITY.key, o.MAX_ACCELERATION.key,
-    o.FEED_CONSTANT_FEED.key, o.FEED_CONSTANT_REVS.key, o.INTERPOLATION_PERIOD_VALUE.key,
+    o.PROFILE_VELOCITY.key,
+    o.PROFILE_ACCELERATION.key,
+    o.PROFILE_DECELERATION.key,
+    o.QUICK_STOP_DECELERATION.key,
+    o.HOMING_SPEED_SWITCH.key,
+    o.HOMING_SPEED_ZERO.key,
+    o.HOMING_ACCELERATION.key,
+    o.MAX_PROFILE_VELOCITY.key,
+    o.MAX_ACCELERATION.key,
+    o.FEED_CONSTANT_FEED.key,
+    o.FEED_CONSTANT_REVS.key,
+    o.INTERPOLATION_PERIOD_VALUE.key,
 }
 
 
@@ -66,8 +74,15 @@ class AxisConfig:
     trace_maxlen: int = 300_000
 
     def validate(self) -> None:
-        for name in ("stroke_m", "v_max_mps", "a_max_mps2", "resolution_m", "following_error_window_m",
-                     "position_window_m", "disturbance_tau_s"):
+        for name in (
+            "stroke_m",
+            "v_max_mps",
+            "a_max_mps2",
+            "resolution_m",
+            "following_error_window_m",
+            "position_window_m",
+            "disturbance_tau_s",
+        ):
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0):
                 raise ValueError(f"{name} must be > 0, got {val}")
@@ -244,8 +259,9 @@ class DriveModel:
 
     # -- faults and inputs ------------------------------------------------------------------------
 
-    def fault(self, now: float, code: int = ERROR_CODE_GENERIC, *, following: bool = False,
-              persistent: bool = False) -> None:
+    def fault(
+        self, now: float, code: int = ERROR_CODE_GENERIC, *, following: bool = False, persistent: bool = False
+    ) -> None:
         """Enter *fault*: statusword bit 3, error code 603Fh, motion stops (6085h)."""
         x = self.actual_x(now)
         _, v = self.demand_x(now)
@@ -368,7 +384,9 @@ class DriveModel:
         if not obj.writable:
             raise TelegramError(ExceptionCode.ILLEGAL_FUNCTION, f"{obj} is read-only")
         if len(data) != obj.size:
-            raise TelegramError(ExceptionCode.ILLEGAL_DATA_VALUE, f"{obj} is {obj.size} bytes, {len(data)} given")
+            raise TelegramError(
+                ExceptionCode.ILLEGAL_DATA_VALUE, f"{obj} is {obj.size} bytes, {len(data)} given"
+            )
         value = o.decode_value(obj, data)
         k = obj.key
         if k == o.MODES_OF_OPERATION.key and value not in SUPPORTED_MODES:

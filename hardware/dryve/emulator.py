@@ -66,6 +66,7 @@ class _AxisIO:
     """Per-axis connection state and injected communication faults."""
 
     writers: set[asyncio.StreamWriter] = field(default_factory=set)
+    tasks: set[asyncio.Task[Any]] = field(default_factory=set)
     refuse_until: float = 0.0
     drop_next: int = 0
     delay_s: float = 0.0
@@ -81,9 +82,16 @@ class DryveEmulator:
     ``tick_s`` is the simulation/trace tick (~1 ms).
     """
 
-    def __init__(self, axes: int = 4, *, host: str = "127.0.0.1", port: int = 0,
-                 config: AxisConfig | Sequence[AxisConfig] | None = None, tick_s: float = 0.001,
-                 frame_timeout_s: float = 2.0) -> None:
+    def __init__(
+        self,
+        axes: int = 4,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        config: AxisConfig | Sequence[AxisConfig] | None = None,
+        tick_s: float = 0.001,
+        frame_timeout_s: float = 2.0,
+    ) -> None:
         if axes < 1:
             raise ValueError(f"axes must be >= 1, got {axes}")
         if port and not 0 < port <= 65535 - (axes - 1):
@@ -124,7 +132,10 @@ class DryveEmulator:
             for k in range(self.axes):
                 port = self.base_port + k if self.base_port else 0
                 server = await asyncio.start_server(
-                    lambda r, w, k=k: self._serve(k, r, w), self.host, port, reuse_address=True,
+                    lambda r, w, k=k: self._serve(k, r, w),
+                    self.host,
+                    port,
+                    reuse_address=True,
                 )
                 self._servers.append(server)
                 self.ports.append(server.sockets[0].getsockname()[1])
@@ -147,6 +158,11 @@ class DryveEmulator:
         for io in self.io:
             for w in list(io.writers):
                 w.close()
+            tasks = [t for t in io.tasks if t is not asyncio.current_task()]
+            if tasks:  # closed transports end their handlers (EOF); cancel only what hangs
+                _done, hanging = await asyncio.wait(tasks, timeout=1.0)
+                for t in hanging:
+                    t.cancel()
         for server in self._servers:
             with contextlib.suppress(Exception):
                 await server.wait_closed()
@@ -188,6 +204,9 @@ class DryveEmulator:
             with contextlib.suppress(OSError):
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         io.writers.add(writer)
+        task = asyncio.current_task()
+        if task is not None:
+            io.tasks.add(task)
         try:
             while True:
                 head = await reader.readexactly(protocol.MBAP_LEN)
@@ -196,7 +215,9 @@ class DryveEmulator:
                 except ValueError as exc:
                     log.info("axis %d: closing connection: %s", k, exc)
                     break
-                body = await asyncio.wait_for(reader.readexactly(total - protocol.MBAP_LEN), self.frame_timeout_s)
+                body = await asyncio.wait_for(
+                    reader.readexactly(total - protocol.MBAP_LEN), self.frame_timeout_s
+                )
                 io.requests += 1
                 if io.drop_next > 0:
                     io.drop_next -= 1
@@ -216,6 +237,8 @@ class DryveEmulator:
             log.exception("axis %d: connection handler failed", k)
         finally:
             io.writers.discard(writer)
+            if task is not None:
+                io.tasks.discard(task)
             writer.close()
             with contextlib.suppress(Exception):
                 await writer.wait_closed()
@@ -252,7 +275,9 @@ class DryveEmulator:
         except Exception:
             self.io[k].exceptions += 1
             log.exception("axis %d: internal error answering %s", k, frame.hex())
-            return protocol.exception_response(tid, unit, function, ExceptionCode.SERVER_DEVICE_FAILURE).encode()
+            return protocol.exception_response(
+                tid, unit, function, ExceptionCode.SERVER_DEVICE_FAILURE
+            ).encode()
 
     # -- fault injection (loop thread) ------------------------------------------------------------
 
@@ -434,10 +459,16 @@ class EmulatorThread:
 
     def stats(self, axis: int) -> dict[str, Any]:
         """Requests and exceptions answered by an axis, and its model counters."""
+
         def get() -> dict[str, Any]:
             io = self.emulator.io[axis]
-            return {"requests": io.requests, "exceptions": io.exceptions, "connections": len(io.writers),
-                    **self.emulator.models[axis].counters}
+            return {
+                "requests": io.requests,
+                "exceptions": io.exceptions,
+                "connections": len(io.writers),
+                **self.emulator.models[axis].counters,
+            }
+
         return self.call(get)
 
 

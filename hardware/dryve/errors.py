@@ -69,8 +69,9 @@ class GatewayExceptionError(DryveError):
     without the 0x80 flag; ``index``/``subindex`` the object the request addressed (if known).
     """
 
-    def __init__(self, code: int, *, function: int = 0x2B, index: int | None = None,
-                 subindex: int | None = None) -> None:
+    def __init__(
+        self, code: int, *, function: int = 0x2B, index: int | None = None, subindex: int | None = None
+    ) -> None:
         self.code = code
         self.function = function
         self.index = index

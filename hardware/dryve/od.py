@@ -53,7 +53,9 @@ class ObjectDef:
         return f"{self.index:04X}h/{self.subindex} {self.name}"
 
 
-def _o(index: int, sub: int, name: str, size: int, signed: bool, access: Access, kind: Kind = None) -> ObjectDef:
+def _o(
+    index: int, sub: int, name: str, size: int, signed: bool, access: Access, kind: Kind = None
+) -> ObjectDef:
     return ObjectDef(index, sub, name, size, signed, access, kind)
 
 

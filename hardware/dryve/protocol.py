@@ -110,8 +110,21 @@ class Telegram:
         """The telegram's bytes, exactly as on the wire."""
         length = 13 + len(self.data)
         head = _HDR.pack(
-            self.transaction_id, 0, length, self.unit_id, FUNCTION_CODE, MEI_TYPE, int(self.write), 0, 0,
-            self.index, self.subindex, 0, 0, 0, self.byte_count,
+            self.transaction_id,
+            0,
+            length,
+            self.unit_id,
+            FUNCTION_CODE,
+            MEI_TYPE,
+            int(self.write),
+            0,
+            0,
+            self.index,
+            self.subindex,
+            0,
+            0,
+            0,
+            self.byte_count,
         )
         return head + bytes(self.data)
 
@@ -131,11 +144,19 @@ class ExceptionTelegram:
     code: int
 
     def encode(self) -> bytes:
-        return struct.pack(">HHHBBB", self.transaction_id, 0, 3, self.unit_id, (self.function | 0x80) & 0xFF,
-                           self.code & 0xFF)
+        return struct.pack(
+            ">HHHBBB",
+            self.transaction_id,
+            0,
+            3,
+            self.unit_id,
+            (self.function | 0x80) & 0xFF,
+            self.code & 0xFF,
+        )
 
 
 # -- constructors ---------------------------------------------------------------------------------
+
 
 def read_request(transaction_id: int, unit_id: int, index: int, subindex: int, size: int) -> Telegram:
     """Read ``size`` bytes of object ``index``/``subindex``."""
@@ -149,8 +170,15 @@ def write_request(transaction_id: int, unit_id: int, index: int, subindex: int, 
 
 def read_response(request: Telegram, data: bytes) -> Telegram:
     """The answer to a read request: the request's header, byte count and ``data``."""
-    return Telegram(request.transaction_id, request.unit_id, False, request.index, request.subindex,
-                    len(data), bytes(data))
+    return Telegram(
+        request.transaction_id,
+        request.unit_id,
+        False,
+        request.index,
+        request.subindex,
+        len(data),
+        bytes(data),
+    )
 
 
 def write_response(request: Telegram) -> Telegram:
@@ -163,6 +191,7 @@ def exception_response(transaction_id: int, unit_id: int, function: int, code: i
 
 
 # -- framing --------------------------------------------------------------------------------------
+
 
 def frame_length(mbap: bytes) -> int:
     """Total frame length announced by a 6-byte MBAP header; ``ValueError`` if it cannot be a frame."""
@@ -177,6 +206,7 @@ def frame_length(mbap: bytes) -> int:
 
 
 # -- decoding -------------------------------------------------------------------------------------
+
 
 def _split(frame: bytes) -> tuple[int, int, int, int]:
     """(transaction id, length, unit, function) of a framed ADU; ``ValueError`` when not framed."""
@@ -207,7 +237,9 @@ def decode_request(frame: bytes) -> Telegram:
         raise TelegramError(ExceptionCode.ILLEGAL_FUNCTION, f"MEI type {frame[8]:#04x} not supported")
     if len(frame) < HEADER_LEN:
         raise TelegramError(ExceptionCode.ILLEGAL_DATA_VALUE, f"telegram of {len(frame)} bytes, need >= 19")
-    (tid, _p, _l, unit, _f, _m, rw, option, node, index, sub, r1, r2, r3, count) = _HDR.unpack(frame[:HEADER_LEN])
+    (tid, _p, _l, unit, _f, _m, rw, option, node, index, sub, r1, r2, r3, count) = _HDR.unpack(
+        frame[:HEADER_LEN]
+    )
     if rw not in (0, 1):
         raise TelegramError(ExceptionCode.ILLEGAL_DATA_VALUE, f"byte 9 is {rw}, not 0 (read) or 1 (write)")
     if node != 0:
@@ -220,8 +252,9 @@ def decode_request(frame: bytes) -> Telegram:
     if rw == 0 and data:
         raise TelegramError(ExceptionCode.ILLEGAL_DATA_VALUE, f"read request carries {len(data)} data bytes")
     if rw == 1 and len(data) != count:
-        raise TelegramError(ExceptionCode.ILLEGAL_DATA_VALUE,
-                            f"write request: byte count {count} but {len(data)} data bytes")
+        raise TelegramError(
+            ExceptionCode.ILLEGAL_DATA_VALUE, f"write request: byte count {count} but {len(data)} data bytes"
+        )
     return Telegram(tid, unit, bool(rw), index, sub, count, data)
 
 
@@ -244,7 +277,9 @@ def decode_response(frame: bytes) -> Telegram | ExceptionTelegram:
         raise ProtocolError(f"answer has function {function:#04x}, expected 0x2b")
     if len(frame) < HEADER_LEN:
         raise ProtocolError(f"answer of {len(frame)} bytes, need >= 19")
-    (tid, _p, _l, unit, _f, mei, rw, option, node, index, sub, r1, r2, r3, count) = _HDR.unpack(frame[:HEADER_LEN])
+    (tid, _p, _l, unit, _f, mei, rw, option, node, index, sub, r1, r2, r3, count) = _HDR.unpack(
+        frame[:HEADER_LEN]
+    )
     if mei != MEI_TYPE:
         raise ProtocolError(f"answer has MEI type {mei:#04x}, expected 0x0d")
     if rw not in (0, 1):
@@ -268,13 +303,15 @@ def check_response(request: Telegram, response: Telegram | ExceptionTelegram) ->
 
     if response.transaction_id != request.transaction_id:
         raise ProtocolError(
-            f"transaction id {response.transaction_id} answers none of ours (expected {request.transaction_id})"
+            f"transaction id {response.transaction_id} answers none of ours "
+            f"(expected {request.transaction_id})"
         )
     if response.unit_id != request.unit_id:
         raise ProtocolError(f"answer from unit {response.unit_id}, asked unit {request.unit_id}")
     if isinstance(response, ExceptionTelegram):
-        raise GatewayExceptionError(response.code, function=response.function, index=request.index,
-                                    subindex=request.subindex)
+        raise GatewayExceptionError(
+            response.code, function=response.function, index=request.index, subindex=request.subindex
+        )
     if (response.index, response.subindex) != (request.index, request.subindex):
         raise ProtocolError(
             f"answer for object {response.index:04X}h/{response.subindex}, "

@@ -41,8 +41,15 @@ class TcpTransport:
     The connection opens lazily on the first request (or explicitly with :meth:`connect`).
     """
 
-    def __init__(self, host: str, port: int, *, timeout_s: float = 0.5, connect_timeout_s: float = 1.0,
-                 retries: int = 1) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        *,
+        timeout_s: float = 0.5,
+        connect_timeout_s: float = 1.0,
+        retries: int = 1,
+    ) -> None:
         if timeout_s <= 0 or connect_timeout_s <= 0:
             raise ValueError("timeouts must be > 0")
         self.host = host
@@ -76,7 +83,9 @@ class TcpTransport:
                 f"connect to {self.host}:{self.port} timed out after {self.connect_timeout_s:g} s"
             ) from None
         except OSError as exc:
-            raise DryveConnectionError(f"cannot connect to {self.host}:{self.port}: {exc.strerror or exc}") from None
+            raise DryveConnectionError(
+                f"cannot connect to {self.host}:{self.port}: {exc.strerror or exc}"
+            ) from None
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._sock = sock
         self.stats["connects"] += 1

@@ -1,0 +1,99 @@
+"""``bonnbot-opt emulator``: serve emulated igus dryve D1 drives over Modbus TCP until Ctrl-C."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "emulator",
+        help="serve emulated dryve D1 axes (Modbus TCP gateway) until Ctrl-C",
+        description=(
+            "Serve emulated igus dryve D1 drives, one Modbus TCP listener per axis: axis k on PORT+k "
+            "(PORT 0: free ports, printed). Runs until Ctrl-C."
+        ),
+    )
+    p.add_argument("--axes", type=int, default=4, help="number of axes (default 4)")
+    p.add_argument(
+        "--port", type=int, default=5020, help="port of axis 0; axis k on PORT+k; 0 = pick free ports"
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
+    p.add_argument("--stroke", type=float, default=1.3, help="stroke of each axis (m, default 1.3)")
+    p.add_argument("--v-max", type=float, default=5.0, help="maximum speed (m/s, default 5)")
+    p.add_argument("--a-max", type=float, default=10.0, help="maximum acceleration (m/s², default 10)")
+    p.add_argument(
+        "--start-position",
+        type=float,
+        default=0.05,
+        help="carriage position at power-up, from the home switch (m, default 0.05)",
+    )
+    p.add_argument("--no-remote", action="store_true", help="start with DI7 (remote) at 0")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many seconds (default: run until Ctrl-C)",
+    )
+    p.set_defaults(func=_run)
+
+
+def _check(args: argparse.Namespace) -> None:
+    from bonnbot_opt.errors import InvalidInputError
+
+    if not 1 <= args.axes <= 64:
+        raise InvalidInputError("--axes", f"must be 1..64, got {args.axes}")
+    if args.port != 0 and not 1 <= args.port <= 65535 - (args.axes - 1):
+        raise InvalidInputError("--port", f"PORT..PORT+{args.axes - 1} must lie in 1..65535, got {args.port}")
+    for name, val in (("--stroke", args.stroke), ("--v-max", args.v_max), ("--a-max", args.a_max)):
+        if not (math.isfinite(val) and val > 0):
+            raise InvalidInputError(name, f"must be a positive number, got {val}")
+    if not (math.isfinite(args.start_position) and 0 <= args.start_position <= args.stroke):
+        raise InvalidInputError("--start-position", f"must lie in [0, stroke], got {args.start_position}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise InvalidInputError("--duration", f"must be > 0, got {args.duration}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    _check(args)
+    import asyncio
+    import contextlib
+    import signal
+
+    from bonnbot_opt.hardware.dryve.drive_model import AxisConfig
+    from bonnbot_opt.hardware.dryve.emulator import DryveEmulator
+
+    config = AxisConfig(
+        stroke_m=args.stroke,
+        v_max_mps=args.v_max,
+        a_max_mps2=args.a_max,
+        initial_position_m=args.start_position,
+        remote=not args.no_remote,
+    )
+    emu = DryveEmulator(args.axes, host=args.host, port=args.port, config=config)
+
+    async def main() -> None:
+        ports = await emu.start()
+        for k, port in enumerate(ports):
+            print(f"axis {k}: {args.host}:{port}", flush=True)
+        print(
+            f"dryve D1 emulator: {args.axes} axes, stroke {args.stroke:g} m, v_max {args.v_max:g} m/s, "
+            f"a_max {args.a_max:g} m/s²; Ctrl-C stops",
+            flush=True,
+        )
+        stop = asyncio.Event()
+        with contextlib.suppress(NotImplementedError, RuntimeError):  # SIGTERM stops cleanly too
+            asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
+        try:
+            await asyncio.wait_for(stop.wait(), args.duration)
+        except TimeoutError:
+            pass
+        finally:
+            await emu.stop()
+
+    try:
+        asyncio.run(main())
+    except KeyboardInterrupt:
+        print("dryve D1 emulator stopped", flush=True)
+    return 0

@@ -1,0 +1,232 @@
+"""Driver ↔ emulator over real TCP sockets on 127.0.0.1: bring-up, homing, moves, profiles, unit ids."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from dryve_helpers import FAST_HOME, Profile, make_axis, position_at, raw_exchange
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.hardware.dryve import (
+    Axis,
+    EmulatorThread,
+    NotHomedError,
+    Segment,
+    State,
+    cia402,
+    od,
+    protocol,
+    run_in_thread,
+)
+from bonnbot_opt.hardware.dryve.trajectory import rest_to_rest_duration
+
+
+def test_bring_up_walks_the_state_machine(emu: EmulatorThread) -> None:
+    with make_axis(emu) as ax:
+        st0 = ax.state()
+        assert st0.state is State.SWITCH_ON_DISABLED and st0.remote and not st0.homed
+        st = ax.enable()
+        assert st.state is State.OPERATION_ENABLED and st.enabled and not st.fault
+        assert ax.read(od.FEED_CONSTANT_FEED) == 20000 and ax.read(od.FEED_CONSTANT_REVS) == 1
+        assert ax.stroke_m == pytest.approx((0.0, 1.3))
+        ax.disable()
+        assert ax.state().state is State.READY_TO_SWITCH_ON
+        assert ax.enable().enabled  # again from "ready to switch on"
+
+
+def test_motion_needs_homing_then_homes(emu: EmulatorThread) -> None:
+    with make_axis(emu) as ax:
+        ax.enable()
+        with pytest.raises(NotHomedError):
+            ax.move_to(0.5, 1.0, 5.0)
+        ax.home(**FAST_HOME)
+        st = ax.state()
+        assert (
+            st.homed and st.mode == od.MODE_PROFILE_POSITION and st.position_m == pytest.approx(0.0, abs=1e-5)
+        )
+        assert ax.read(od.HOMING_STATUS) & od.HOMED_BIT
+        assert emu.position(0) == pytest.approx(0.0, abs=1e-5)
+    # a new connection (a restarted controller) learns that the drive is homed
+    with make_axis(emu) as ax2:
+        ax2.enable()
+        assert ax2.homed
+        ax2.move_to(0.01, 1.0, 5.0)
+
+
+def test_moves_reach_targets_within_limits(axis: Axis, emu: EmulatorThread) -> None:
+    t_start = time.monotonic()
+    for target, v, a in ((0.8, 5.0, 10.0), (0.2, 2.0, 8.0), (1.3, 5.0, 10.0), (0.65, 1.0, 10.0)):
+        t0 = time.monotonic()
+        axis.move_to(target, v, a)
+        elapsed = time.monotonic() - t0
+        assert axis.position() == pytest.approx(target, abs=1e-5)
+        st = axis.state()
+        assert st.target_reached and st.velocity_mps == pytest.approx(0.0, abs=1e-6)
+        assert elapsed >= 0.9 * rest_to_rest_duration(abs(target - 0.65), v, a) or target == 0.8
+    t, p = emu.trace(0, since=t_start)
+    assert len(t) > 100
+    dt = np.diff(t)
+    ok = dt > 5e-4
+    v = np.diff(p)[ok] / dt[ok]
+    assert np.max(np.abs(v)) <= 5.0 * 1.02  # never faster than 6081h allowed
+    assert p.min() >= -1e-9 and p.max() <= 1.3 + 1e-9
+
+
+def test_move_validation(axis: Axis) -> None:
+    with pytest.raises(InvalidInputError, match="stroke"):
+        axis.move_to(1.5, 1.0, 1.0)
+    with pytest.raises(InvalidInputError):
+        axis.move_to(0.5, 0.0, 1.0)
+    with pytest.raises(InvalidInputError):
+        axis.move_to(float("nan"), 1.0, 1.0)
+
+
+def test_move_without_wait_then_halt(axis: Axis, emu: EmulatorThread) -> None:
+    axis.move_to(1.2, 1.0, 10.0, wait=False)
+    time.sleep(0.2)
+    axis.halt(wait=True)
+    p_halt = axis.position()
+    assert 0.05 < p_halt < 1.0
+    time.sleep(0.1)
+    assert axis.position() == pytest.approx(p_halt, abs=1e-5)  # stays halted
+    axis.move_to(0.1, 5.0, 10.0)  # a new set-point clears the halt bit
+    assert axis.position() == pytest.approx(0.1, abs=1e-5)
+
+
+def test_follow_segments_hits_every_target_at_its_time(axis: Axis, emu: EmulatorThread) -> None:
+    # a feasible route: each segment starts ~70 ms after the previous target is reached
+    targets = [(0.0, 0.20), (0.35, 0.45), (0.75, 0.15), (1.20, 0.50), (1.65, 0.30)]
+    v, a = 5.0, 10.0
+    segments = [Segment(ts, p, v, a) for ts, p in targets]
+    t0 = time.monotonic() + 0.05
+    handle = axis.follow(Profile(np.zeros(1), np.zeros(1), segments), t0=t0)
+    assert handle.done() and handle.error is None and len(handle.commands) == len(segments)
+    time.sleep(0.06)  # let the trace cover the last target's hold
+    t, p = emu.trace(0, since=t0 - 0.01)
+    prev, checked = 0.0, 0
+    for i, (ts, target) in enumerate(targets):
+        t_cmd = handle.commands[i][0]
+        assert t_cmd >= t0 + ts - 1e-3  # never early
+        arrival = t_cmd + rest_to_rest_duration(abs(target - prev), v, a)
+        t_next = handle.commands[i + 1][0] if i + 1 < len(targets) else arrival + 0.05
+        prev = target
+        if t_next < arrival + 0.01:
+            continue  # this machine was too slow to keep the schedule: nothing to check
+        # the nozzle sits on the target from its arrival until the next set-point
+        hold = np.linspace(arrival + 0.003, t_next, 20)
+        assert np.max(np.abs(np.interp(hold, t, p) - target)) < 1e-3, f"segment {i}"
+        assert position_at(t, p, arrival + 0.005) == pytest.approx(target, abs=1e-3)
+        checked += 1
+    assert checked >= 3
+    assert axis.position() == pytest.approx(0.30, abs=1e-5)
+
+
+def test_follow_accepts_tuples_and_attribute_names(axis: Axis) -> None:
+    class Seg:
+        def __init__(self, t_start: float, p_target: float) -> None:
+            self.t_start, self.p_target, self.v, self.a = t_start, p_target, 5.0, 10.0
+
+    prof = Profile(np.zeros(1), np.zeros(1), [(0.0, 0.3, 5.0, 10.0), Seg(0.4, 0.5)])
+    axis.follow(prof)
+    assert axis.position() == pytest.approx(0.5, abs=1e-5)
+    with pytest.raises(InvalidInputError):
+        axis.follow(Profile(np.zeros(1), np.zeros(1), [(0.0, 2.0, 5.0, 10.0)]))  # beyond the stroke
+
+
+def test_follow_cyclic_synchronous_tracks_samples(axis: Axis, emu: EmulatorThread) -> None:
+    axis.move_to(0.2, 5.0, 10.0)
+    ts = np.linspace(0.0, 1.0, 201)
+    ps = 0.2 + 0.3 * (1 - np.cos(np.pi * ts)) / 2  # 0.2 → 0.5 m, peak 0.47 m/s
+    t0 = time.monotonic() + 0.05
+    handle = axis.follow(Profile(ts, ps), t0=t0, period_s=0.01)
+    assert handle.mode == "csp" and len(handle.commands) > 20
+    t, p = emu.trace(0, since=t0)
+    # the drive's position follows p(t) (interpolated one period ahead) within a few mm
+    inside = (t >= t0) & (t <= t0 + 1.0)
+    err = np.abs(p[inside] - np.interp(t[inside] - t0, ts, ps))
+    assert np.median(err) < 2e-3 and np.max(err) < 0.02
+    assert axis.position() == pytest.approx(0.5, abs=1e-4)
+    axis.move_to(0.3, 5.0, 10.0)  # back to profile position mode
+    assert axis.position() == pytest.approx(0.3, abs=1e-5)
+
+
+def test_follow_csp_must_start_at_the_axis(axis: Axis) -> None:
+    with pytest.raises(InvalidInputError, match="starts at"):
+        axis.follow(Profile(np.array([0.0, 1.0]), np.array([0.5, 0.6])))
+
+
+def test_follow_in_background_is_cancelled_by_halt(axis: Axis, emu: EmulatorThread) -> None:
+    segments = [Segment(0.0, 0.3, 2.0, 10.0), Segment(0.5, 1.2, 0.5, 10.0), Segment(5.0, 0.1, 2.0, 10.0)]
+    handle = axis.follow(Profile(np.zeros(1), np.zeros(1), segments), wait=False)
+    time.sleep(0.8)
+    assert not handle.done()
+    axis.halt(wait=True)
+    assert handle.done() and handle.cancelled and len(handle.commands) == 2
+    p = axis.position()
+    assert 0.3 < p < 1.2
+    time.sleep(0.1)
+    assert axis.position() == pytest.approx(p, abs=1e-5)
+
+
+def test_unit_ids_0_and_1_and_others_are_answered(emu: EmulatorThread) -> None:
+    port = emu.ports[0]
+    for unit in (0, 1, 17, 255):
+        ans = raw_exchange(port, protocol.read_request(0x4242, unit, 0x6041, 0, 2).encode())
+        assert ans[:2] == b"\x42\x42" and ans[6] == unit and ans[7] == 0x2B and len(ans) == 21
+    for unit in (0, 1):
+        with Axis(emu.host, port, unit_id=unit) as ax:
+            assert ax.enable().enabled
+
+
+def test_four_axes_on_four_listeners(emu4: EmulatorThread) -> None:
+    assert len(set(emu4.ports)) == 4
+    axes = [make_axis(emu4, k) for k in range(4)]
+    targets = [0.2, 0.5, 0.9, 1.2]
+
+    def run(k: int) -> None:
+        axes[k].enable()
+        axes[k].home(**FAST_HOME)
+        axes[k].move_to(targets[k], 5.0, 10.0)
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(20)
+    for k in range(4):
+        assert axes[k].position() == pytest.approx(targets[k], abs=1e-5)
+        assert emu4.position(k) == pytest.approx(targets[k], abs=1e-5)
+        axes[k].close()
+
+
+def test_consecutive_ports_from_a_base_port() -> None:
+    import socket
+
+    for _ in range(10):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base > 65000:
+            continue
+        try:
+            emu = run_in_thread(axes=3, port=base)
+            with emu as e:
+                assert e.ports == [base, base + 1, base + 2]
+                with Axis(e.host, base + 2) as ax:
+                    assert cia402.decode_state(ax.statusword()) is State.SWITCH_ON_DISABLED
+            return
+        except OSError:
+            continue
+    pytest.skip("no free run of 3 consecutive ports on 127.0.0.1")
+
+
+def test_state_snapshot(axis: Axis) -> None:
+    axis.move_to(0.25, 5.0, 10.0)
+    st = axis.state()
+    assert st.state is State.OPERATION_ENABLED and st.mode == 1 and st.homed and st.remote
+    assert st.target_reached and not st.fault and not st.following_error and st.error_code is None
+    assert st.position_m == pytest.approx(0.25, abs=1e-5)
+    assert "operation enabled" in str(st)
