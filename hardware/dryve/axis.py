@@ -18,7 +18,8 @@ Accepted profiles (:meth:`Axis.follow`): any object with
   ``t_start_s, p_target_m, v_mps, a_mps2`` (short aliases ``t_start, p_target, v, a`` are accepted).
   At ``t0 + t_start_s`` the driver issues the set-point (607Ah, 6081h, 6083h = 6084h = ``a_mps2``,
   controlword bit 4 rising edge with bit 5 "change set immediately", handshake on statusword bit 12);
-  it then waits for target reached (bit 10) after the last one.
+  it then waits for target reached (bit 10) after the last one. When ``t0`` lies in the past (a
+  replan), segments whose successor has already started are skipped; the current one is sent at once.
 * otherwise ``.t`` (s from ``t0``, increasing) and ``.p`` (m) as numpy arrays (or sequences):
   cyclic synchronous position mode 8. Every ``period_s`` the driver writes 607Ah = p(t + period),
   the drive interpolating linearly over the period (60C2h is set to ``period_s``).
@@ -757,7 +758,10 @@ class Axis:
             handle._cancel.wait(min(remaining, check_every_s))
 
     def _run_pp(self, handle: FollowHandle, segs: list[Segment]) -> None:
-        for seg in segs:
+        # segments whose successor has already started are history (t0 in the past: a replan)
+        now_rel = time.monotonic() - handle.t0
+        first = max([i for i, s in enumerate(segs) if s.t_start_s <= now_rel], default=0)
+        for seg in segs[first:]:
             if not self._sleep_until(handle.t0 + seg.t_start_s, handle):
                 return
             target_u = self.units.to_units(seg.p_target_m)

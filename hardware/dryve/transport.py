@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 
 from . import protocol
-from .errors import DryveConnectionError, DryveTimeoutError, ProtocolError
+from .errors import DryveConnectionError, DryveError, DryveTimeoutError, ProtocolError
 
 log = logging.getLogger(__name__)
 
@@ -150,7 +150,9 @@ class TcpTransport:
                 self.stats["requests"] += 1
                 try:
                     answer = self._send_and_receive(frame)
-                except (ConnectionError, _PeerClosed) as exc:
+                except DryveError:
+                    raise
+                except (OSError, _PeerClosed) as exc:  # reset, broken pipe, EOF, unreachable
                     self._drop()
                     if attempt + 1 < attempts:
                         log.info("%s:%d: connection lost (%s); retrying", self.host, self.port, exc)
@@ -184,8 +186,6 @@ class TcpTransport:
             raise DryveTimeoutError(
                 f"no answer from {self.host}:{self.port} within {self.timeout_s:g} s"
             ) from None
-        except BrokenPipeError as exc:
-            raise ConnectionResetError(str(exc)) from None
         return head + body
 
     @staticmethod

@@ -136,6 +136,13 @@ def test_follow_accepts_tuples_and_attribute_names(axis: Axis) -> None:
         axis.follow(Profile(np.zeros(1), np.zeros(1), [(0.0, 2.0, 5.0, 10.0)]))  # beyond the stroke
 
 
+def test_follow_with_t0_in_the_past_skips_history(axis: Axis) -> None:
+    segs = [Segment(0.0, 0.9, 5.0, 10.0), Segment(0.5, 0.3, 5.0, 10.0), Segment(0.9, 0.4, 5.0, 10.0)]
+    handle = axis.follow(Profile(np.zeros(1), np.zeros(1), segs), t0=time.monotonic() - 0.6)
+    assert [p for _t, p in handle.commands] == [0.3, 0.4]
+    assert axis.position() == pytest.approx(0.4, abs=1e-5)
+
+
 def test_follow_cyclic_synchronous_tracks_samples(axis: Axis, emu: EmulatorThread) -> None:
     axis.move_to(0.2, 5.0, 10.0)
     ts = np.linspace(0.0, 1.0, 201)
