@@ -1,7 +1,9 @@
 """``bonnbot-opt demo``: the main job on built-in defaults (what ``make demo`` runs).
 
-Until the simulator lands it generates one instance and prints every solver's answer and time side by
-side, each plan checked by the independent verifier.
+One simulated 3-row × 20 m lane at the paper's defaults (γ = 0.5 m/s, ϑ = 5 m/s, paper model, H = 4 heads,
+uniform weeds at λ = 10 weeds/m²), run online once per strategy on the same field, next to the offline bound:
+loss, travel and per-frame planning time per strategy. ``demo --solvers`` prints the former demo instead: every
+exact solver on one random instance, each plan checked by the independent verifier.
 """
 
 from __future__ import annotations
@@ -14,10 +16,16 @@ from bonnbot_opt.commands._common import add_format_argument, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run the main job on built-in defaults")
-    p.add_argument("--weeds", type=int, default=10)
-    p.add_argument("--heads", type=int, default=4)
+    p = sub.add_parser("demo", help="run the main job on built-in defaults",
+                       description="One simulated 3-row x 20 m lane per strategy at the paper's defaults, with the "
+                                   "offline bound (--solvers: compare the exact solvers on one instance).")
+    p.add_argument("--density", type=float, default=10.0, help="weeds per m² (default 10)")
+    p.add_argument("--heads", type=int, default=4, help="number of heads (default 4)")
+    p.add_argument("--model", choices=["paper", "kinematic"], default="paper", help="planning model (default paper)")
+    p.add_argument("--length", type=float, default=20.0, help="lane length in m (default 20)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--solvers", action="store_true", help="compare the exact solvers on one random instance instead")
+    p.add_argument("--weeds", type=int, default=10, help="with --solvers: weeds in the instance (default 10)")
     add_format_argument(p)
     p.set_defaults(func=_demo)
 
@@ -47,12 +55,68 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
     return rows
 
 
+def lane_demo(density: float, heads: int, model: str, length: float, seed: int) -> tuple[list[dict], dict]:
+    """Each strategy online on one lane, plus the bound; every run's sprays checked by the verifier."""
+    import bonnbot_opt
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import executed_plan, offline_bound, run_metrics
+    from bonnbot_opt.sim.platform import load_config
+    from bonnbot_opt.sim.simulator import simulate
+
+    cfg = load_config(None, {"field.density": density, "platform.heads": heads, "platform.model": model,
+                             "field.length": length, "run.seed": seed})
+    fld = make_field(cfg.field, tuple(cfg.platform.stroke), seed)
+    bound = offline_bound(cfg, fld)
+    names = {"distance": "distance (D)", "static": "static (SD)", "dynamic": "dynamic (DD)", "joint": "joint"}
+    rows = []
+    for a in ("distance", "static", "dynamic", "joint"):
+        result = simulate(cfg, fld, assign=a)
+        m = run_metrics(result, bound)
+        inst, plan = executed_plan(result)
+        rows.append({"strategy": names[a], "loss_%": round(m["loss_pct"], 2),
+                     "bound_%": round(m["bound_loss_pct"], 2), "gap_pp": round(m["gap_pct"], 2),
+                     "sprays": m["sprays"], "crop_hits": m["crop_hits"],
+                     "travel_m": f"{m['travel_mean_m']:.2f}±{m['travel_std_m']:.2f}",
+                     "plan_p95_ms": round(m["plan_time_p95_s"] * 1e3, 3),
+                     "plan_max_ms": round(m["plan_time_max_s"] * 1e3, 3), "run_s": round(m["wall_s"], 3),
+                     "verified": bonnbot_opt.verify(inst, plan).ok})
+    rows.append({"strategy": "offline bound", "loss_%": round(bound.loss_pct, 2), "bound_%": round(bound.loss_pct, 2),
+                 "gap_pp": 0.0, "sprays": bound.plan.sprayed, "crop_hits": bound.crop_hits,
+                 "travel_m": f"{bound.travel.mean():.2f}±{bound.travel.std():.2f}", "plan_p95_ms": None,
+                 "plan_max_ms": round(bound.solve_s * 1e3, 3), "run_s": round(bound.solve_s, 3),
+                 "verified": bonnbot_opt.verify(*_bound_pair(cfg, fld, bound)).ok})
+    info = {"weeds": fld.n_weeds, "crops": len(fld.crops), "lane": f"{cfg.field.rows} rows x {length:g} m",
+            "density": density, "heads": heads, "model": model, "seed": seed}
+    return rows, info
+
+
+def _bound_pair(cfg, fld, bound):
+    from bonnbot_opt.sim.metrics import full_instance
+
+    return full_instance(cfg, fld), bound.plan
+
+
 def _demo(args: argparse.Namespace) -> int:
-    rows = solver_comparison(args.weeds, args.heads, args.seed)
-    rows.sort(key=lambda r: (r["model"], r["assign"] != "joint", r["assign"]))
+    if args.solvers:
+        rows = solver_comparison(args.weeds, args.heads, args.seed)
+        rows.sort(key=lambda r: (r["model"], r["assign"] != "joint", r["assign"]))
+        if args.format == "json":
+            print(json.dumps({"results": rows}, indent=2))
+        else:
+            sys.stdout.write(format_table(rows, ["model", "assign", "solver", "sprayed", "weeds", "cost_m2",
+                                                 "travel_m", "time_ms", "verified"]))
+        return 0
+    from bonnbot_opt.errors import InvalidInputError
+
+    if args.heads < 1:
+        raise InvalidInputError("--heads", f"must be >= 1, got {args.heads}")
+    rows, info = lane_demo(args.density, args.heads, args.model, args.length, args.seed)
     if args.format == "json":
-        print(json.dumps({"results": rows}, indent=2))
+        print(json.dumps({**info, "results": rows}, indent=2))
     else:
-        sys.stdout.write(format_table(rows, ["model", "assign", "solver", "sprayed", "weeds", "cost_m2", "travel_m",
-                                             "time_ms", "verified"]))
+        print(f"{info['lane']} lane, {info['weeds']} weeds (λ = {info['density']:g}/m²), {info['crops']} crops; "
+              f"H = {info['heads']}, {info['model']} model, γ = 0.5 m/s, v_max = 5 m/s, seed {info['seed']}")
+        sys.stdout.write(format_table(rows))
+        print("loss: % of weeds no spray hit; bound: joint optimum with every weed known from the start; "
+              "plan times per frame in which the planner solved")
     return 0

@@ -14,7 +14,7 @@ the bound, for both models. Writes ``table.csv`` and ``table.png``.
 
 Options: ``--quick`` (shorter lanes, fewer cells, one seed), ``--seed`` (first seed), ``--config`` (platform
 TOML; the experiment's own grid values win), ``--set`` with the experiment keys ``seeds`` (number of seeds,
-default 3), ``workers`` (local processes, default all cores) and ``length`` (lane length, m), or any config key.
+default 5), ``workers`` (local processes, default all cores) and ``length`` (lane length, m), or any config key.
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ def _mean_std(vals: Sequence[float]) -> tuple[float, float]:
 def figure(options: ExperimentOptions) -> ExperimentResult:
     exp, over = _split_options(options)
     base = _base(options, over)
-    seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 3)))]
+    seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 5)))]
     densities = (3.0, 40.0) if options.quick else DENSITIES
     heads = (1, 4) if options.quick else HEADS
     length = float(exp.get("length", 5.0 if options.quick else 20.0))
@@ -239,7 +239,7 @@ def _figure_checks(summary: Sequence[Mapping[str, Any]], heads: Sequence[int],
 def table(options: ExperimentOptions) -> ExperimentResult:
     exp, over = _split_options(options)
     base = _base(options, over)
-    seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 3)))]
+    seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 5)))]
     length = float(exp.get("length", 5.0 if options.quick else 20.0))
     tasks = []
     for model in MODELS:
@@ -256,14 +256,17 @@ def table(options: ExperimentOptions) -> ExperimentResult:
     files = [_write_csv(out / "table.csv", rows, ["model", "field", "stands_in_for", "assign", "seed",
                                                    *_FIGURE_COLUMNS[5:]])]
     summary = _summarise(rows, ("model", "field", "assign"))
+    width = float(base.platform.stroke[1] - base.platform.stroke[0])
     table_rows = []
     for model in MODELS:
         for name, paper_row, _ in TABLE_FIELDS:
             rs = [r for r in rows if r["model"] == model and r["field"] == name and r["assign"] == "joint"]
-            chi_p = float(np.mean([r["chi2_p"] for r in rs])) if rs else float("nan")
+            ps = [float(r["chi2_p"]) for r in rs]
+            rejected = sum(p < 0.05 for p in ps)
             row: dict[str, Any] = {"model": model, "field": f"{name} ({paper_row})",
-                                   "λ": round(float(np.mean([r["weeds"] for r in rs])) / (length * 1.3), 1),
-                                   "chi2 p": f"{chi_p:.1e}"}
+                                   "λ": round(float(np.mean([r["weeds"] for r in rs])) / (length * width), 1),
+                                   "chi2 p (median)": f"{float(np.median(ps)):.1e}" if ps else "",
+                                   "non-uniform": f"{rejected}/{len(ps)}"}
             for a in ("static", "distance", "dynamic", "joint", "bound"):
                 s = next(s for s in summary if (s["model"], s["field"], s["assign"]) == (model, name, a))
                 row[f"{PAPER_NAMES[a]} %"] = round(s["loss_pct"], 1)
@@ -271,7 +274,7 @@ def table(options: ExperimentOptions) -> ExperimentResult:
             table_rows.append(row)
     files.append(_write_csv(out / "table_summary.csv", summary))
     files.append(_plot_table(summary, out / "table.png"))
-    cols = ["model", "field", "λ", "chi2 p"] + [f"{PAPER_NAMES[a]} {u}" for a in
+    cols = ["model", "field", "λ", "chi2 p (median)", "non-uniform"] + [f"{PAPER_NAMES[a]} {u}" for a in
                                                ("static", "distance", "dynamic", "joint", "bound") for u in ("%", "m")]
     return ExperimentResult("table", table_rows, files, {"seeds": seeds, "lane_m": length, "runs": len(rows),
                                                           "note": "synthetic stand-ins, not the CN20/SB20 rows"}, cols)

@@ -149,8 +149,10 @@ class Field:
     def chi2_uniformity(self, min_expected: float = 5.0) -> Chi2Result:
         """χ² test of the weeds against a uniform distribution over the lane.
 
-        The grid is as fine as an expected count of ``min_expected`` per cell allows: up to 4 cells across
-        (``ny``) and as many along as fit (``nx``), so the test has ``nx·ny − 1`` degrees of freedom.
+        The grid is as fine as an expected count of ``min_expected`` per cell allows: ``ny`` cells across (the
+        largest odd number up to 7 that leaves at least 2 cells along; odd so that no cell border runs along the
+        lane's centre line, where the middle crop row of an odd number of rows lies) and ``nx`` along, so the
+        test has ``nx·ny − 1`` degrees of freedom.
         """
         from scipy import stats
 
@@ -158,7 +160,7 @@ class Field:
         cells = int(n // min_expected)
         if cells < 2:
             return Chi2Result(float("nan"), 0, float("nan"), 0, 0)
-        ny = max(1, min(4, cells // 2))
+        ny = next((k for k in (7, 5, 3) if cells >= 2 * k), 1)
         nx = max(1, cells // ny)
         if nx * ny < 2:
             return Chi2Result(float("nan"), 0, float("nan"), nx, ny)

@@ -37,7 +37,7 @@ def plot_run(result: RunResult, path: str | Path, *, x_range: tuple[float, float
     cfg = result.config
     axis, _ = cfg.platform.axis()
     lo, hi = x_range or (0.0, fld.length)
-    fig, ax = plt.subplots(figsize=(max(6.0, min(40.0, (hi - lo) * 1.2)), 3.2))
+    fig, ax = plt.subplots(figsize=(max(7.0, min(40.0, (hi - lo) * 1.2)), 3.6))
     if len(fld.crops):
         ax.scatter(fld.crops[:, 0], fld.crops[:, 1], s=30, c="#3a9d23", marker="P", label="crop", zorder=2)
     hit = result.weed_hit
@@ -57,7 +57,7 @@ def plot_run(result: RunResult, path: str | Path, *, x_range: tuple[float, float
     ax.set_ylabel("y (m)")
     ax.set_title(f"{result.assign}, {result.n_heads} heads, {cfg.platform.model} model, "
                  f"{fld.n_weeds} weeds, {100.0 * (1 - hit.mean()) if fld.n_weeds else 0:.1f} % missed")
-    ax.legend(loc="upper right", fontsize=6, ncol=4)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), fontsize=6, ncol=4 + result.n_heads, frameon=False)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -62,8 +62,14 @@ from bonnbot_opt.planner import plan as core_plan
 from bonnbot_opt.sim.fields import Field, make_field
 from bonnbot_opt.sim.motion import Move, make_move
 from bonnbot_opt.sim.platform import Camera, SimConfig
+from bonnbot_opt.solvers.base import available_solvers
 
 log = logging.getLogger(__name__)
+
+# Load the solver registry now, under the import lock. solvers/base.py's lazy _load_builtin() sets its "loaded" flag
+# before importing the solver modules, so threads that plan concurrently for the first time (Dask thread workers)
+# can see an empty registry ("unknown solver 'dag-dp'; known: "). Loading it at import avoids that race.
+available_solvers()
 
 UNKNOWN, PENDING, COMMITTED, DROPPED = 0, 1, 2, 3
 #: A target is committed when its latest start is less than this (s) after the next frame: the next frame's

@@ -417,6 +417,8 @@ def _dask_results(tasks: Sequence[Task], scheduler: str | None, dask_local: int 
                   dask_processes: bool) -> Iterator[dict[str, Any]]:
     from distributed import Client, LocalCluster, as_completed
 
+    # distributed logs every connection at INFO; keep it at the level the caller chose (WARNING by default)
+    logging.getLogger("distributed").setLevel(max(logging.getLogger().getEffectiveLevel(), logging.WARNING))
     cluster = None
     if dask_local is not None:
         cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=dask_processes,
@@ -430,8 +432,9 @@ def _dask_results(tasks: Sequence[Task], scheduler: str | None, dask_local: int 
         for fut in as_completed(futures):
             yield fut.result()
     finally:
-        if futures:
-            client.cancel(futures)
+        unfinished = [f for f in futures if not f.done()]
+        if unfinished:
+            client.cancel(unfinished)
         client.close()
         if cluster is not None:
             cluster.close()

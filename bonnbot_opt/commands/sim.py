@@ -1,0 +1,168 @@
+"""``simulate`` (one online run) and ``sweep`` (a grid × seeds, resumable, local or Dask)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from bonnbot_opt.commands._common import add_format_argument, format_table
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "simulate", help="simulate one lane online with one assignment strategy",
+        description="One online (receding-horizon) run on a synthetic or mapped lane, with the offline bound. "
+                    "Flags override the config file; --set overrides any config key (section.key=value).")
+    s.add_argument("--config", type=Path, default=None, help="platform config (TOML)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
+    s.add_argument("--density", type=float, default=None, help="weeds per m² (default 10)")
+    s.add_argument("--heads", type=int, default=None, help="number of heads H (default 4)")
+    s.add_argument("--assign", default=None, choices=["distance", "static", "dynamic", "joint"],
+                   help="assignment strategy (default joint)")
+    s.add_argument("--model", default=None, choices=["paper", "kinematic"], help="planning model (default paper)")
+    s.add_argument("--rows", type=int, default=None, help="crop rows in the lane (default 3)")
+    s.add_argument("--length", type=float, default=None, help="lane length in m (default 20)")
+    s.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    s.add_argument("--field", default=None, metavar="MAP", help="weed/crop map (CSV x,y[,kind] or JSON) instead of "
+                   "a generated field")
+    s.add_argument("--field-kind", default=None, choices=["uniform", "clustered", "rows"],
+                   help="weed process of a generated field (default uniform)")
+    s.add_argument("--plot", type=Path, default=None, help="draw the lane from above to this PNG")
+    s.add_argument("--no-bound", action="store_true", help="skip the offline bound")
+    s.add_argument("--replan-every-frame", action="store_true",
+                   help="solve in every frame even when nothing new is known (same result, slower)")
+    add_format_argument(s)
+    s.set_defaults(func=_simulate)
+
+    w = sub.add_parser(
+        "sweep", help="run a grid of configurations × seeds (resumable; local processes or Dask)",
+        description="Run every grid point × seed of CONFIG.toml's [sweep] section, appending one row per run to "
+                    "the output (CSV or Parquet). Started again, it skips the runs already written.")
+    w.add_argument("config", type=Path, help="sweep file (TOML with a [sweep] section)")
+    w.add_argument("--output", default=None, help="output .csv or .parquet (default: [sweep] output, else "
+                   "results/<config name>.csv)")
+    w.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    w.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
+    w.add_argument("--dask-local", type=int, default=None, metavar="N",
+                   help="start a Dask LocalCluster of N workers on 127.0.0.1 and run on it")
+    w.add_argument("--dask-threads", action="store_true",
+                   help="with --dask-local: thread workers in this process instead of worker processes")
+    w.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_format_argument(w)
+    w.set_defaults(func=_sweep)
+
+
+def _overrides(items: list[str]) -> dict[str, Any]:
+    from bonnbot_opt.errors import InvalidInputError
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise InvalidInputError("--set", f"expected KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN: non-finite floats become null."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def build_config(args: argparse.Namespace):
+    """The run's :class:`~bonnbot_opt.sim.platform.SimConfig`: defaults < ``--config`` < ``--set`` < flags."""
+    from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.sim.platform import load_config
+
+    over: dict[str, Any] = _overrides(args.set)
+    flags = {"field.density": args.density, "platform.heads": args.heads, "run.assign": args.assign,
+             "platform.model": args.model, "field.rows": args.rows, "field.length": args.length,
+             "run.seed": args.seed, "field.kind": args.field_kind}
+    for k, v in flags.items():
+        if v is not None:
+            over[k] = v
+    if args.field is not None:
+        over["field.kind"] = "map"
+        over["field.map"] = str(args.field)
+    if args.heads is not None and args.heads < 1:
+        raise InvalidInputError("--heads", f"must be >= 1, got {args.heads}")
+    if args.no_bound:
+        over["run.bound"] = False
+    if args.replan_every_frame:
+        over["run.reuse_plans"] = False
+    return load_config(args.config, over)
+
+
+def simulate_once(cfg, plot: Path | None = None) -> dict[str, Any]:
+    """Run ``cfg`` once; the result object the ``simulate`` command prints."""
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import offline_bound, run_metrics
+    from bonnbot_opt.sim.simulator import simulate
+
+    fld = make_field(cfg.field, tuple(cfg.platform.stroke), cfg.run.seed)
+    bound = offline_bound(cfg, fld) if cfg.run.bound else None
+    result = simulate(cfg, fld)
+    out = run_metrics(result, bound)
+    if bound is None:
+        out["bound_loss_pct"] = None
+    out.update({k: v for k, v in fld.summary().items() if k != "weeds"})
+    out["seed"] = cfg.run.seed
+    out["config"] = cfg.to_dict()
+    if plot is not None:
+        from bonnbot_opt.sim.plots import plot_run
+
+        out["plot"] = str(plot_run(result, plot))
+    return out
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    cfg = build_config(args)
+    out = simulate_once(cfg, args.plot)
+    if args.format == "json":
+        print(json.dumps(_finite(out), indent=2, allow_nan=False))
+        return 0
+    keys = ["assign", "model", "heads", "weeds", "loss_pct", "bound_loss_pct", "gap_pct", "target_loss_pct",
+            "bound_target_loss_pct", "sprays", "collateral_hits", "crop_hits", "travel_mean_m", "travel_std_m",
+            "bound_travel_mean_m", "frames", "plan_frames", "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s",
+            "wall_s", "bound_solve_s", "density_observed", "chi2_p", "uniform_5pct"]
+    rows = [{"metric": k, "value": out.get(k)} for k in keys if k in out]
+    rows.append({"metric": "travel_per_head_m", "value": " ".join(f"{t:.3f}" for t in out["travel_per_head_m"])})
+    sys.stdout.write(format_table(rows))
+    if "plot" in out:
+        print(f"wrote {out['plot']}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.sim.sweep import check_scheduler, load_sweep, read_rows, run_sweep, summarise
+
+    if args.workers is not None and args.workers < 1:
+        raise InvalidInputError("--workers", f"must be >= 1, got {args.workers}")
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
+    if args.dask_threads and args.dask_local is None:
+        raise InvalidInputError("--dask-threads", "only applies with --dask-local N")
+    spec = load_sweep(args.config, output=args.output)
+    report = run_sweep(spec, workers=args.workers, scheduler=args.scheduler, dask_local=args.dask_local,
+                       dask_processes=not args.dask_threads, progress=not args.no_progress)
+    rows = read_rows(spec.output)
+    summary = summarise(rows, list(spec.grid))
+    if args.format == "json":
+        print(json.dumps(_finite({**report.to_dict(), "summary": summary}), indent=2, allow_nan=False))
+    else:
+        sys.stdout.write(format_table(summary) if summary else "")
+        print(f"{report.ran} run(s) done, {report.skipped} already in {report.output}, {report.total} in all "
+              f"({report.executor}, {report.wall_s:.1f} s)")
+    return 0
