@@ -1,1 +1,37 @@
-"""ros."""
+"""ROS 2 integration: the intervention controller and the localisation EKF as rclpy nodes, and a simulation player.
+
+Nodes (``bonnbot-opt ros controller|localization|play-sim``; ROS arguments after ``--ros-args``):
+
+* :mod:`.controller_node` — subscribes ``weeds`` (``geometry_msgs/PoseArray``, world frame) and
+  ``odometry/filtered`` (``nav_msgs/Odometry``); publishes ``tool/trajectory`` and ``tool/valves``
+  (``trajectory_msgs/JointTrajectory``), ``diagnostics`` and ``markers``.
+* :mod:`.localization_node` — the project's EKF as a drop-in for robot_localization's ``ekf_node`` +
+  ``navsat_transform_node`` pair: ``gnss/fix`` (``sensor_msgs/NavSatFix``), ``gnss/heading``
+  (``sensor_msgs/Imu`` orientation by default, or ``std_msgs/Float64`` yaw with ``gnss.heading_type:=float64``)
+  and ``wheel/odometry`` in, ``odometry/filtered`` out.
+* :mod:`.player` — plays a simulated field (detections, wheel odometry, GNSS) at real rate and scores what the
+  controller sprays.
+
+Only this package imports ``rclpy`` and the message packages, and only in the node modules and
+:mod:`.messages`: importing ``bonnbot_opt.ros`` (or the ROS-free helpers :mod:`.config`, :mod:`.geometry`,
+:mod:`.engine`, :mod:`.scoring`) works without ROS installed, so the CLI does too.
+
+DDS discovery multicasts on every interface (DESIGN §5): run these nodes on a robot network you mean to use;
+tests run them in a loopback-only network namespace.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+__all__ = ["ros_available"]
+
+
+def ros_available() -> bool:
+    """Whether ``rclpy`` and the message packages the nodes need are importable (nothing is imported)."""
+    names = ("rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "sensor_msgs", "trajectory_msgs",
+             "visualization_msgs", "diagnostic_msgs")
+    try:
+        return all(importlib.util.find_spec(n) is not None for n in names)
+    except (ImportError, ValueError):  # pragma: no cover - broken installs
+        return False

@@ -1,0 +1,119 @@
+"""What every node here shares: rclpy start-up with our own signal handling, parameters from the config, the loop.
+
+Signals: rclpy's own SIGINT handler would shut the context down before a node could close its valves, so
+rclpy is started with ``SignalHandlerOptions.NO`` and SIGINT / SIGTERM only set a flag; :func:`spin` then
+calls the node's ``shutdown()`` (which closes valves first) while the context is still up, and only then
+destroys the node and shuts rclpy down.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.ros import config as rcfg
+
+log = logging.getLogger(__name__)
+
+
+def init(ros_args: Sequence[str] | None) -> None:
+    """Start rclpy with ``--ros-args ros_args`` (when given), without rclpy's signal handlers."""
+    args = ["bonnbot-opt"]
+    if ros_args is not None:
+        args += ["--ros-args", *ros_args]
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def now_s(node: Node) -> float:
+    """The node's clock (s)."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def declare_config(node: Node, kind: str, base: rcfg.NodeConfig) -> rcfg.NodeConfig:
+    """Declare one parameter per ``section.key`` of ``base`` (its value as the default) and return the
+    configuration with the parameters' values (params file, ``-p``) applied; raises ``InvalidInputError`` for
+    a bad value or an unknown key in a section the node owns."""
+    desc = ParameterDescriptor(dynamic_typing=True)
+    values: dict[str, Any] = {}
+    flat = base.flat()
+    for name, default in flat.items():
+        if isinstance(default, list) and not default:
+            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
+        else:
+            node.declare_parameter(name, default, desc)
+        try:
+            v = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            v = default
+        if hasattr(v, "tolist"):
+            v = v.tolist()
+        values[name] = list(v) if isinstance(v, tuple | list) else v
+    overrides = list(getattr(node, "_parameter_overrides", {}).keys())
+    unknown = rcfg.unknown_overrides(kind, overrides, set(flat))
+    if unknown:
+        sec = unknown[0].split(".", 1)[0]
+        allowed = ", ".join(k.split(".", 1)[1] for k in flat if k.startswith(sec + "."))
+        raise InvalidInputError(unknown[0], f"unknown parameter (allowed in {sec}: {allowed})")
+    return rcfg.from_parameters(kind, base, values)
+
+
+class _Stop:
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, _frame: Any) -> None:
+        self.signum = signum
+        self.event.set()
+
+
+def spin(node: Node, shutdown: Callable[[], None], *, until: Callable[[], bool] | None = None,
+         step_s: float = 0.02) -> int:
+    """Spin ``node`` until SIGINT/SIGTERM (or ``until()`` is true), then ``shutdown()``, destroy the node and
+    shut rclpy down. Returns 0 (130 after SIGINT, like a shell)."""
+    stop = _Stop()
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        while not stop.event.is_set() and rclpy.ok():
+            ex.spin_once(timeout_sec=step_s)
+            if until is not None and until():
+                break
+    finally:
+        try:
+            shutdown()
+        except Exception:  # noqa: BLE001 - the valves were the point; report and go on closing
+            log.exception("shutdown hook failed")
+        ex.remove_node(node)
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 130 if stop.signum == signal.SIGINT else 0
+
+
+def wait_for(predicate: Callable[[], bool], node: Node, timeout_s: float, step_s: float = 0.02) -> bool:
+    """Spin ``node`` until ``predicate()`` or ``timeout_s`` (s) passed; returns whether it came true."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if predicate():
+            return True
+        rclpy.spin_once(node, timeout_sec=step_s)
+    return predicate()

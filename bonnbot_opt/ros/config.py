@@ -1,0 +1,416 @@
+"""Configuration of the ROS nodes: the platform TOML config, mirrored as ROS parameters (no ROS import).
+
+One TOML file can configure every node. Its sections are the simulator's (``[platform]``, ``[camera]``,
+``[field]``, ``[run]``; see :mod:`bonnbot_opt.sim.platform`) and the ROS nodes' own:
+
+=================  ======================================================================================
+``[tool]``         :class:`ToolMount` — where the tool sits on ``base_link``
+``[frames]``       :class:`Frames` — frame ids
+``[safety]``       :class:`Safety` — stale-odometry timeout, drive checks
+``[controller]``   :class:`ControllerSettings` — cycle rate, deadline, trajectory sampling, merging
+``[ekf]``          :class:`EkfSettings` — the EKF's noise model (:class:`~bonnbot_opt.localization.ekf.EkfConfig`)
+``[gnss]``         :class:`GnssSettings` — datum of the local tangent plane, heading message type
+``[player]``       :class:`PlayerSettings` — rates and options of the simulation player
+``[odometry_model]`` / ``[gnss_model]``  the player's sensor error models (:mod:`bonnbot_opt.localization.sensors`)
+=================  ======================================================================================
+
+Each node declares one ROS parameter per key of the sections it uses, named ``section.key``
+(``platform.heads``, ``safety.odometry_timeout_s``), with the TOML value (or the default) as its default, so
+``--ros-args --params-file FILE.yaml`` and ``-p section.key:=value`` override it (nested YAML maps give the
+dotted names). Precedence: defaults < ``--config`` TOML < ROS parameters. A parameter override whose section
+the node owns but whose key it does not know is an error (a typo must not pass silently); other prefixes are
+ignored so that one params file (``/**:``) can serve every node.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.localization.nmea import CKA_ALT, CKA_LAT, CKA_LON
+from bonnbot_opt.localization.sensors import GnssConfig, OdometryConfig
+
+SIM_SECTIONS = ("platform", "camera", "field", "run")
+
+
+def _num(value: Any, name: str, *, lo: float | None = None, hi: float | None = None, strict: bool = False,
+         unit: str = "") -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InvalidInputError(name, f"must be a finite number, got {value!r}")
+    u = f" {unit}" if unit else ""
+    if lo is not None and (value <= lo if strict else value < lo):
+        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {value!r}")
+    if hi is not None and value > hi:
+        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {value!r}")
+    return float(value)
+
+
+def _choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise InvalidInputError(name, f"must be one of {', '.join(allowed)}, got {value!r}")
+    return str(value)
+
+
+def _frame_id(value: Any, name: str) -> str:
+    if not isinstance(value, str) or not value or any(c.isspace() for c in value):
+        raise InvalidInputError(name, f"must be a non-empty frame id without spaces, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class ToolMount:
+    """The tool on ``base_link`` (m): the first axis at ``x``; stroke coordinate 0 at ``base_link`` ``y``."""
+
+    x: float = 0.0
+    y: float = -0.65
+
+    def validate(self) -> ToolMount:
+        _num(self.x, "tool.x", unit="m")
+        _num(self.y, "tool.y", unit="m")
+        return self
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Frame ids: ``world`` (weeds and ``odometry/filtered``), ``odom`` (wheel odometry), ``base`` (the robot)."""
+
+    world: str = "map"
+    odom: str = "odom"
+    base: str = "base_link"
+
+    def validate(self) -> Frames:
+        for k in ("world", "odom", "base"):
+            _frame_id(getattr(self, k), f"frames.{k}")
+        return self
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Safety limits: odometry older than ``odometry_timeout_s`` (s) closes every valve and holds the heads;
+    with drives, their state is read every ``drive_check_period_s`` (s)."""
+
+    odometry_timeout_s: float = 0.2
+    drive_check_period_s: float = 0.1
+
+    def validate(self) -> Safety:
+        _num(self.odometry_timeout_s, "safety.odometry_timeout_s", lo=0.0, strict=True, unit="s")
+        _num(self.drive_check_period_s, "safety.drive_check_period_s", lo=0.0, strict=True, unit="s")
+        return self
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """The controller node's loop.
+
+    ``cycle_rate`` (Hz; 0: ``camera.frame_rate``); ``deadline_s`` (s; 0: one cycle period) — a cycle longer
+    than this counts as an overrun; ``merge_radius`` (m) — a detection this close to a known target is the
+    same weed; ``trajectory_dt`` (s) — sample period of ``tool/trajectory``; ``min_speed`` (m/s) — below it the
+    robot counts as stopped and nothing new is committed; ``spray_duration`` (s; 0: ``platform.spray_time``,
+    or 11 ms when that is 0) — how long a valve stays open; ``max_weeds_per_message`` — larger messages are
+    dropped; ``markers_rate`` and ``diagnostics_rate`` (Hz) — how often those are published (diagnostics
+    also on every event)."""
+
+    cycle_rate: float = 0.0
+    deadline_s: float = 0.0
+    merge_radius: float = 0.025
+    trajectory_dt: float = 0.01
+    min_speed: float = 0.05
+    spray_duration: float = 0.0
+    max_weeds_per_message: int = 5000
+    markers_rate: float = 5.0
+    diagnostics_rate: float = 1.0
+
+    def validate(self) -> ControllerSettings:
+        _num(self.cycle_rate, "controller.cycle_rate", lo=0.0, unit="Hz")
+        _num(self.deadline_s, "controller.deadline_s", lo=0.0, unit="s")
+        _num(self.merge_radius, "controller.merge_radius", lo=0.0, unit="m")
+        _num(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
+        _num(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
+        _num(self.spray_duration, "controller.spray_duration", lo=0.0, unit="s")
+        if isinstance(self.max_weeds_per_message, bool) or not isinstance(self.max_weeds_per_message, int) \
+                or self.max_weeds_per_message < 1:
+            raise InvalidInputError("controller.max_weeds_per_message",
+                                    f"must be an integer >= 1, got {self.max_weeds_per_message!r}")
+        _num(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
+        _num(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
+        return self
+
+
+@dataclass(frozen=True)
+class EkfSettings:
+    """The EKF's noise model (see :class:`~bonnbot_opt.localization.ekf.EkfConfig`, SI units) and back-end."""
+
+    sigma_ds_frac: float = 0.02
+    sigma_ds_min: float = 2e-4
+    sigma_dtheta: float = 0.003
+    scale_rw: float = 0.025
+    sigma_pos: float = 0.04 / math.sqrt(2.0)
+    sigma_heading: float = math.radians(0.3)
+    gate_prob: float = 0.999
+    gating: bool = True
+    init_sigma_pos: float = 0.02
+    init_sigma_yaw: float = math.radians(0.5)
+    init_sigma_scale: float = 0.1
+    use_heading: bool = True
+    backend: str = "fast"
+
+    def validate(self) -> EkfSettings:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(f.default, bool):
+                if not isinstance(v, bool):
+                    raise InvalidInputError(f"ekf.{f.name}", f"must be true or false, got {v!r}")
+            elif isinstance(f.default, float):
+                _num(v, f"ekf.{f.name}", lo=0.0, strict=f.name != "sigma_ds_min")
+        _num(self.gate_prob, "ekf.gate_prob", lo=0.0, hi=1.0 - 1e-12, strict=True)
+        _choice(self.backend, "ekf.backend", ("fast", "filterpy"))
+        return self
+
+    def ekf_config(self) -> Any:
+        from bonnbot_opt.localization.ekf import EkfConfig
+
+        kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(EkfConfig)}
+        return EkfConfig(**kw)
+
+
+@dataclass(frozen=True)
+class GnssSettings:
+    """GNSS input: the datum (deg, deg, m) of the world frame's local tangent plane (ENU), the heading message
+    type (``imu``: ``sensor_msgs/Imu`` orientation, yaw ENU; ``float64``: ``std_msgs/Float64`` yaw in rad, ENU,
+    counter-clockwise from east), whether a fix's ``position_covariance`` is used (when its type is known), and
+    the lowest ``status.status`` accepted (0 ``STATUS_FIX``)."""
+
+    datum_latitude: float = CKA_LAT
+    datum_longitude: float = CKA_LON
+    datum_altitude: float = CKA_ALT
+    heading_type: str = "imu"
+    use_fix_covariance: bool = True
+    min_status: int = 0
+
+    def validate(self) -> GnssSettings:
+        _num(self.datum_latitude, "gnss.datum_latitude", lo=-90.0, hi=90.0, unit="deg")
+        _num(self.datum_longitude, "gnss.datum_longitude", lo=-180.0, hi=180.0, unit="deg")
+        _num(self.datum_altitude, "gnss.datum_altitude", unit="m")
+        _choice(self.heading_type, "gnss.heading_type", ("imu", "float64"))
+        if not isinstance(self.use_fix_covariance, bool):
+            raise InvalidInputError("gnss.use_fix_covariance",
+                                    f"must be true or false, got {self.use_fix_covariance!r}")
+        if isinstance(self.min_status, bool) or not isinstance(self.min_status, int) or not -1 <= self.min_status <= 2:
+            raise InvalidInputError("gnss.min_status", f"must be an integer in -1..2, got {self.min_status!r}")
+        return self
+
+
+@dataclass(frozen=True)
+class PlayerSettings:
+    """The simulation player: sensor rates (Hz), the stationary lead-in before the robot starts and the tail
+    after the last head passed the lane's end (s), how long to wait for the other nodes (s), how detections
+    are put into the world frame (``estimate``: with the ``odometry/filtered`` pose at capture time, like a
+    camera pipeline; ``truth``: true positions), the true motion's speed variation (relative std) and lateral
+    weave (m), and whether to wait for the localisation node (``wait_localization``)."""
+
+    odometry_rate: float = 50.0
+    lead_in_s: float = 1.5
+    tail_s: float = 1.0
+    wait_s: float = 20.0
+    project: str = "estimate"
+    speed_var: float = 0.0
+    weave_m: float = 0.0
+    wait_localization: bool = True
+
+    def validate(self) -> PlayerSettings:
+        _num(self.odometry_rate, "player.odometry_rate", lo=1.0, hi=1000.0, unit="Hz")
+        _num(self.lead_in_s, "player.lead_in_s", lo=0.0, unit="s")
+        _num(self.tail_s, "player.tail_s", lo=0.0, unit="s")
+        _num(self.wait_s, "player.wait_s", lo=0.0, unit="s")
+        _choice(self.project, "player.project", ("estimate", "truth"))
+        _num(self.speed_var, "player.speed_var", lo=0.0, hi=0.5)
+        _num(self.weave_m, "player.weave_m", lo=0.0, hi=0.5, unit="m")
+        if not isinstance(self.wait_localization, bool):
+            raise InvalidInputError("player.wait_localization",
+                                    f"must be true or false, got {self.wait_localization!r}")
+        return self
+
+
+def _validate_plain(obj: Any, section: str) -> Any:
+    """Generic checks for the sensor models: numbers finite and >= 0."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, tuple):
+            for k, item in enumerate(v):
+                _num(item, f"{section}.{f.name}[{k}]", lo=0.0)
+        else:
+            _num(v, f"{section}.{f.name}", lo=0.0)
+    if section == "gnss_model":
+        _num(obj.rate_hz, "gnss_model.rate_hz", lo=0.0, strict=True, hi=100.0, unit="Hz")
+        _num(obj.outlier_prob, "gnss_model.outlier_prob", hi=1.0)
+        _num(obj.heading_outlier_prob, "gnss_model.heading_outlier_prob", hi=1.0)
+    return obj
+
+
+#: The ROS nodes' own sections (the simulator's are :data:`SIM_SECTIONS`).
+ROS_SECTIONS: dict[str, type] = {
+    "tool": ToolMount, "frames": Frames, "safety": Safety, "controller": ControllerSettings,
+    "ekf": EkfSettings, "gnss": GnssSettings, "player": PlayerSettings,
+    "odometry_model": OdometryConfig, "gnss_model": GnssConfig,
+}
+
+#: The sections each node declares as ROS parameters.
+NODE_SECTIONS: dict[str, tuple[str, ...]] = {
+    "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller"),
+    "localization": ("frames", "ekf", "gnss"),
+    "player": (*SIM_SECTIONS, "tool", "frames", "player", "odometry_model", "gnss_model"),
+}
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """A node's resolved configuration: the simulator's sections (``sim``, a
+    :class:`~bonnbot_opt.sim.platform.SimConfig`, or ``None`` for the localisation node) and its own."""
+
+    node: str
+    sim: Any
+    sections: dict[str, Any]
+
+    def __getattr__(self, name: str) -> Any:  # cfg.tool, cfg.safety, ...
+        sections = self.__dict__.get("sections", {})
+        if name in sections:
+            return sections[name]
+        raise AttributeError(name)
+
+    def flat(self) -> dict[str, Any]:
+        """Every parameter as ``section.key`` → value (lists for tuples)."""
+        nested: dict[str, dict[str, Any]] = {}
+        if self.sim is not None:
+            nested.update({k: v for k, v in self.sim.to_dict().items() if k in NODE_SECTIONS[self.node]})
+        for name, obj in self.sections.items():
+            nested[name] = {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return flatten(nested)
+
+
+def _plain(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def flatten(nested: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """``{"platform": {"heads": 4}}`` → ``{"platform.heads": 4}``."""
+    return {f"{sec}.{k}": _plain(v) for sec, vals in nested.items() for k, v in vals.items()}
+
+
+def unflatten(flat: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The inverse of :func:`flatten`; keys without a dot are errors."""
+    out: dict[str, dict[str, Any]] = {}
+    for key, v in flat.items():
+        if "." not in key:
+            raise InvalidInputError(key, "parameter names are section.key")
+        sec, k = key.split(".", 1)
+        out.setdefault(sec, {})[k] = v
+    return out
+
+
+def _coerce(cls: type, section: str, key: str, value: Any) -> Any:
+    f = {f.name: f for f in dataclasses.fields(cls)}[key]
+    default = f.default
+    where = f"{section}.{key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InvalidInputError(where, f"must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InvalidInputError(where, f"must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InvalidInputError(where, f"must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InvalidInputError(where, f"must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple) or len(value) != len(default):
+            raise InvalidInputError(where, f"must be a list of {len(default)} numbers, got {value!r}")
+        return tuple(_coerce_item(x, where) for x in value)
+    return value
+
+
+def _coerce_item(x: Any, where: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        raise InvalidInputError(where, f"must hold numbers, got {x!r}")
+    return float(x)
+
+
+def _section(name: str, values: Mapping[str, Any]) -> Any:
+    cls = ROS_SECTIONS[name]
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    kw = {}
+    for k, v in values.items():
+        if k not in allowed:
+            raise InvalidInputError(f"{name}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
+        kw[k] = _coerce(cls, name, k, v)
+    obj = cls(**kw)
+    return obj.validate() if hasattr(obj, "validate") else _validate_plain(obj, name)
+
+
+def _check_node(node: str) -> tuple[str, ...]:
+    if node not in NODE_SECTIONS:
+        raise InvalidInputError("node", f"must be one of {', '.join(NODE_SECTIONS)}, got {node!r}")
+    return NODE_SECTIONS[node]
+
+
+def resolve(node: str, nested: Mapping[str, Mapping[str, Any]]) -> NodeConfig:
+    """A validated :class:`NodeConfig` for ``node`` from nested sections (missing keys take defaults)."""
+    from bonnbot_opt.sim.platform import SimConfig, from_dict
+
+    owned = _check_node(node)
+    sim = None
+    if any(s in owned for s in SIM_SECTIONS):
+        base = SimConfig().to_dict()
+        for sec in SIM_SECTIONS:
+            if sec in nested:
+                base[sec].update(dict(nested[sec]))
+        sim = from_dict(base)
+    sections = {name: _section(name, nested.get(name, {})) for name in owned if name in ROS_SECTIONS}
+    return NodeConfig(node, sim, sections)
+
+
+def load(node: str, path: str | Path | None = None) -> NodeConfig:
+    """``node``'s configuration: defaults, then the TOML file at ``path`` (every section of any node is allowed
+    there; unknown sections and keys are errors)."""
+    from bonnbot_opt.sim.platform import read_toml
+
+    owned = _check_node(node)
+    data: dict[str, Any] = read_toml(path) if path is not None else {}
+    known = (*SIM_SECTIONS, *ROS_SECTIONS)
+    for sec, vals in data.items():
+        if sec not in known:
+            raise InvalidInputError(str(sec), f"unknown section (allowed: {', '.join(known)})")
+        if not isinstance(vals, Mapping):
+            raise InvalidInputError(str(sec), "must be a table ([section] with keys)")
+        if sec in ROS_SECTIONS and sec not in owned:
+            _section(sec, vals)  # still checked, so a typo in another node's section is caught here too
+    return resolve(node, {k: v for k, v in data.items() if k in owned})
+
+
+def from_parameters(node: str, base: NodeConfig, values: Mapping[str, Any]) -> NodeConfig:
+    """``base`` with ROS parameter ``values`` (``section.key`` → value) applied; only owned sections count."""
+    owned = _check_node(node)
+    nested = unflatten(base.flat())
+    for key, v in values.items():
+        if "." not in key:
+            continue
+        sec, k = key.split(".", 1)
+        if sec in owned:
+            nested.setdefault(sec, {})[k] = v
+    return resolve(node, nested)
+
+
+def unknown_overrides(node: str, override_names: list[str], declared: set[str]) -> list[str]:
+    """Parameter overrides in a section ``node`` owns that it did not declare (typos)."""
+    owned = set(_check_node(node))
+    return sorted(n for n in override_names if "." in n and n.split(".", 1)[0] in owned and n not in declared)
