@@ -94,7 +94,8 @@ def _cell(task: dict[str, Any]) -> list[dict[str, Any]]:
                  "weeds": fld.n_weeds, "loss_pct": bound.loss_pct, "target_loss_pct": bound.target_loss_pct,
                  "sprays": bound.plan.sprayed, "travel_mean_m": b["bound_travel_mean_m"],
                  "travel_std_m": b["bound_travel_std_m"], "travel_per_head_m": [float(t) for t in bound.travel],
-                 "crop_hits": bound.crop_hits, "plan_time_max_s": bound.solve_s, "chi2_p": chi.p_value,
+                 "crop_hits": bound.crop_hits, "plan_time_max_s": bound.solve_s, "wall_s": bound.solve_s,
+                 "chi2_p": chi.p_value,
                  **b})
     for r in rows:
         r.pop("strategies", None)

@@ -28,8 +28,10 @@ Each frame (:meth:`Simulator.make_step`) runs five steps in order:
    rest-to-rest move (:mod:`bonnbot_opt.sim.motion`) at ``max(t_f, free time)``; the committed state becomes
    ``(y_target, T + spray_time)``. Several targets can be committed in one frame.
 5. :meth:`~Simulator.valves_step` — every committed target whose passing time falls before the next frame
-   is sprayed at that time; the footprint (a disc of ``footprint`` diameter) is tested against every weed
-   and every crop of the field (a spray can also hit a neighbour weed, or a crop).
+   is sprayed at that time; the footprint (a disc of ``footprint`` diameter centred on the detected position,
+   where the nozzle is at that time) is tested against the true position of every weed and every crop of the
+   field (a spray can also hit a neighbour weed, or a crop). The robot's travel during the valve time
+   (``γ·s`` = 5.5 mm for 11 ms) is not smeared into the footprint.
 
 Replanning only when something changed
 --------------------------------------

@@ -208,3 +208,17 @@ def test_cli_bad_sweep_options_exit_2(tmp_path, args, needle):
     r = subprocess.run([sys.executable, "-m", "bonnbot_opt.cli", "sweep", str(_write(tmp_path)), "--output",
                         str(tmp_path / "x.csv"), *args], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_json_summary_of_a_finished_sweep(tmp_path, reference):
+    """Run again on a complete output: nothing runs, the JSON report says so and summarises every grid point."""
+    import json
+
+    out = tmp_path / "o.csv"
+    out.write_text(_ref_path(reference, tmp_path).read_text())
+    r = subprocess.run([sys.executable, "-m", "bonnbot_opt.cli", "sweep", str(_write(tmp_path)), "--output", str(out),
+                        "--format", "json", "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert (rep["ran"], rep["resumed_skipped"], rep["total"]) == (0, 8, 8)
+    assert len(rep["summary"]) == 8 and all(s["runs"] == 1 for s in rep["summary"])
