@@ -15,7 +15,8 @@ Accepted profiles (:meth:`Axis.follow`): any object with
 
 * ``.segments`` (optional, used when present: profile-position mode 1): a sequence of items, each
   either a 4-tuple ``(t_start_s, p_target_m, v_mps, a_mps2)`` or an object with attributes
-  ``t_start_s, p_target_m, v_mps, a_mps2`` (short aliases ``t_start, p_target, v, a`` are accepted).
+  ``t_start_s, p_target_m, v_mps, a_mps2`` (aliases ``t_start, p_target, v_max | v, a_max | a``),
+  or a row of a numpy ``(n, 4)`` array.
   At ``t0 + t_start_s`` the driver issues the set-point (607Ah, 6081h, 6083h = 6084h = ``a_mps2``,
   controlword bit 4 rising edge with bit 5 "change set immediately", handshake on statusword bit 12);
   it then waits for target reached (bit 10) after the last one. When ``t0`` lies in the past (a
@@ -33,7 +34,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -136,21 +137,34 @@ class FollowHandle:
             raise self.error
 
 
+_SEGMENT_NAMES = (
+    ("t_start_s", "t_start"),
+    ("p_target_m", "p_target"),
+    ("v_mps", "v_max", "v"),
+    ("a_mps2", "a_max", "a"),
+)
+
+
 def _segment_of(item: Any) -> Segment:
+    """A :class:`Segment` from a 4-sequence (tuple, list, numpy row) or an object with attributes."""
     if isinstance(item, Segment):
         return item
-    if isinstance(item, Sequence) and not isinstance(item, str | bytes) and len(item) == 4:
-        return Segment(*(float(x) for x in item))
-    names = (("t_start_s", "t_start"), ("p_target_m", "p_target"), ("v_mps", "v"), ("a_mps2", "a"))
-    values = []
-    for long, short in names:
-        if hasattr(item, long):
-            values.append(float(getattr(item, long)))
-        elif hasattr(item, short):
-            values.append(float(getattr(item, short)))
-        else:
-            raise InvalidInputError("profile.segments", f"item {item!r} has no attribute {long}")
-    return Segment(*values)
+    if all(any(hasattr(item, n) for n in names) for names in _SEGMENT_NAMES):
+        values = [
+            float(getattr(item, next(n for n in names if hasattr(item, n)))) for names in _SEGMENT_NAMES
+        ]
+        return Segment(*values)
+    if not isinstance(item, str | bytes):
+        try:
+            values = [float(x) for x in item]
+        except (TypeError, ValueError):
+            values = []
+        if len(values) == 4:
+            return Segment(*values)
+    raise InvalidInputError(
+        "profile.segments",
+        f"item {item!r} is neither (t_start_s, p_target_m, v_mps, a_mps2) nor has those attributes",
+    )
 
 
 class Axis:
@@ -672,6 +686,7 @@ class Axis:
         :meth:`FollowHandle.wait` (and, with ``wait=True``, here).
         """
         segments_raw = getattr(profile, "segments", None)
+        segments_raw = [] if segments_raw is None else list(segments_raw)  # list, tuple or (n, 4) array
         if mode is None:
             mode = "pp" if segments_raw else "csp"
         if mode not in ("pp", "csp"):

@@ -132,6 +132,11 @@ def test_follow_accepts_tuples_and_attribute_names(axis: Axis) -> None:
     prof = Profile(np.zeros(1), np.zeros(1), [(0.0, 0.3, 5.0, 10.0), Seg(0.4, 0.5)])
     axis.follow(prof)
     assert axis.position() == pytest.approx(0.5, abs=1e-5)
+    rows = np.array([[0.0, 0.2, 5.0, 10.0], [0.35, 0.25, 5.0, 10.0]])  # an (n, 4) array
+    axis.follow(Profile(np.zeros(1), np.zeros(1), rows))  # type: ignore[arg-type]
+    assert axis.position() == pytest.approx(0.25, abs=1e-5)
+    with pytest.raises(InvalidInputError):
+        axis.follow(Profile(np.zeros(1), np.zeros(1), [(0.0, 0.2)]))
     with pytest.raises(InvalidInputError):
         axis.follow(Profile(np.zeros(1), np.zeros(1), [(0.0, 2.0, 5.0, 10.0)]))  # beyond the stroke
 
