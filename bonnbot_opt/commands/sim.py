@@ -41,7 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "sweep", help="run a grid of configurations × seeds (resumable; local processes or Dask)",
         description="Run every grid point × seed of CONFIG.toml's [sweep] section, appending one row per run to "
                     "the output (CSV or Parquet). Started again, it skips the runs already written.")
-    w.add_argument("config", type=Path, help="sweep file (TOML with a [sweep] section)")
+    w.add_argument("config", type=Path, nargs="?", help="sweep file (TOML with a [sweep] section)")
+    w.add_argument("--example", action="store_true", help="print an example sweep file and exit")
     w.add_argument("--output", default=None, help="output .csv or .parquet (default: [sweep] output, else "
                    "results/<config name>.csv)")
     w.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
@@ -146,8 +147,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from bonnbot_opt.errors import InvalidInputError
-    from bonnbot_opt.sim.sweep import check_scheduler, load_sweep, read_rows, run_sweep, summarise
+    from bonnbot_opt.sim.sweep import EXAMPLE, check_scheduler, load_sweep, read_rows, run_sweep, summarise
 
+    if args.example:
+        sys.stdout.write(EXAMPLE)
+        return 0
+    if args.config is None:
+        raise InvalidInputError("config", "a sweep file is required (bonnbot-opt sweep --example prints one)")
     if args.workers is not None and args.workers < 1:
         raise InvalidInputError("--workers", f"must be >= 1, got {args.workers}")
     if args.scheduler is not None:

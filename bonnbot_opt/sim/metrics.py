@@ -15,6 +15,11 @@ comparison is not a theorem (collateral hits differ between plans) and is report
 
 Travel is ``Σ |Δy|`` per head over the run (m); ``travel_mean_m`` and ``travel_std_m`` are the mean and the
 population standard deviation over the heads (the paper's table reports them so).
+
+Planning time (``plan_time_p50_s``, ``_p95_s``, ``_max_s``, ``_mean_s``) is the wall time of the planner step
+(instance building, batch assignment and solving) over the ``plan_frames`` frames in which it solved; in the other
+frames it only checks that nothing new arrived (see :mod:`bonnbot_opt.sim.simulator`). With
+``run.reuse_plans = false`` it solves, and is timed, in every frame.
 """
 
 from __future__ import annotations

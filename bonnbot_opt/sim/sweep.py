@@ -57,6 +57,27 @@ METRIC_COLUMNS = (
 )
 
 
+EXAMPLE = """\
+# bonnbot-opt sweep EXAMPLE.toml: every grid point x every seed, one row per run, resumable.
+[platform]
+model = "paper"          # any key of [platform], [camera], [field], [run] sets the base config
+
+[field]
+length = 20.0
+
+[sweep]
+output = "results/sweep.csv"   # or results/sweep.parquet (a folder, one file per row)
+seeds = 3                      # or a list: [0, 4, 7]
+# workers = 2                  # local processes (default: all cores)
+# scheduler = "tcp://127.0.0.1:8786"
+
+[sweep.grid]
+platform.heads = [1, 2, 4, 8]
+field.density = [3, 10, 40]
+run.assign = ["distance", "static", "dynamic", "joint"]
+"""
+
+
 # --------------------------------------------------------------------------- parallel map (local processes)
 def default_workers() -> int:
     """Cores this process may use."""
@@ -66,7 +87,7 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _pool(workers: int):
+def _pool(workers: int) -> Any:
     from concurrent.futures import ProcessPoolExecutor
 
     ctx = multiprocessing.get_context("forkserver")
@@ -453,6 +474,10 @@ def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | N
         check_scheduler(scheduler)
     store = store_for(spec.output, spec.columns)
     done = store.existing_keys()
+    foreign = done - {t.key for t in spec.tasks}
+    if foreign:
+        log.warning("%s holds %d row(s) of other configurations (another base config or grid); they are kept",
+                    spec.output, len(foreign))
     todo = [t for t in spec.tasks if t.key not in done]
     skipped = len(spec.tasks) - len(todo)
     if skipped:

@@ -222,3 +222,13 @@ def test_cli_json_summary_of_a_finished_sweep(tmp_path, reference):
     rep = json.loads(r.stdout)
     assert (rep["ran"], rep["resumed_skipped"], rep["total"]) == (0, 8, 8)
     assert len(rep["summary"]) == 8 and all(s["runs"] == 1 for s in rep["summary"])
+
+
+def test_the_printed_example_is_a_valid_sweep(tmp_path, capsys):
+    from bonnbot_opt.cli import main
+
+    assert main(["sweep", "--example"]) == 0
+    p = tmp_path / "ex.toml"
+    p.write_text(capsys.readouterr().out)
+    spec = load_sweep(p)
+    assert len(spec.tasks) == 4 * 3 * 4 * 3 and spec.output.name == "sweep.csv"
