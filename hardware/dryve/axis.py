@@ -207,6 +207,8 @@ class Axis:
         self._epoch = -1
         self._homed = False
         self._limits_units: tuple[int, int] | None = None
+        self._v_max_u = 0
+        self._a_max_u = 0
         self._lock = threading.RLock()
         self._follow: FollowHandle | None = None
 
@@ -396,6 +398,32 @@ class Axis:
             hi = self.read(od.POSITION_RANGE_LIMIT_MAX)
             self._limits_units = (lo, hi) if hi > lo else None
             self._homed = bool(self.read(od.HOMING_STATUS) & od.HOMED_BIT)
+            self._v_max_u = self.read(od.MAX_PROFILE_VELOCITY)
+            self._a_max_u = self.read(od.MAX_ACCELERATION)
+
+    def _kinematics_units(self, v_mps: float, a_mps2: float, d_mps2: float) -> tuple[int, int, int]:
+        """(6081h, 6083h, 6084h) for SI values; ``inf`` (and anything above) means the drive's maximum
+        (607Fh, 60C5h as read at :meth:`configure`)."""
+        v_cap = self._v_max_u or od.PROFILE_VELOCITY.max_value
+        a_cap = self._a_max_u or od.PROFILE_ACCELERATION.max_value
+
+        def conv(val: float, cap: int, to_units: Callable[[float], int]) -> int:
+            return cap if not math.isfinite(val) else max(1, min(cap, to_units(val)))
+
+        return (
+            conv(v_mps, v_cap, self.units.velocity_to_units),
+            conv(a_mps2, a_cap, self.units.acceleration_to_units),
+            conv(d_mps2, a_cap, self.units.acceleration_to_units),
+        )
+
+    def _duration_budget(self, distance_m: float, v_u: int, a_u: int, d_u: int) -> float:
+        """Generous time budget (s) for a move of ``distance_m`` with these drive-unit limits."""
+        v, a, d = (
+            self.units.velocity_to_mps(v_u),
+            self.units.acceleration_to_mps2(a_u),
+            self.units.acceleration_to_mps2(d_u),
+        )
+        return rest_to_rest_duration(abs(distance_m), v, a, d) * 1.5 + 1.0
 
     def _ensure_mode(self, mode: int, timeout_s: float = 0.5) -> None:
         self._fresh_cache()
@@ -621,33 +649,31 @@ class Axis:
         (deceleration ``d_mps2``, default ``a_mps2``). Waits for target reached unless ``wait=False``.
 
         ``immediate=False`` queues the set-point behind the running one (controlword bit 5 = 0).
+        ``math.inf`` (the paper's unlimited model) means the drive's maximum (607Fh, 60C5h).
         """
         d_mps2 = a_mps2 if d_mps2 is None else d_mps2
         for fname, val in (("v_mps", v_mps), ("a_mps2", a_mps2), ("d_mps2", d_mps2)):
-            if not (math.isfinite(val) and val > 0):
+            if not val > 0:  # also rejects NaN
                 raise InvalidInputError(fname, f"must be > 0, got {val}")
         target_u = self._check_target(p_m)
         self._cancel_follow()
         with self._lock:
-            self._move(target_u, v_mps, a_mps2, d_mps2, immediate=immediate)
+            kin = self._move(target_u, v_mps, a_mps2, d_mps2, immediate=immediate)
             if not wait:
                 return
             if timeout_s is None:
-                dist = abs(p_m - self.position())
-                timeout_s = rest_to_rest_duration(dist, v_mps, a_mps2, d_mps2) * 1.5 + 1.0
+                timeout_s = self._duration_budget(p_m - self.position(), *kin)
             self.wait_target_reached(timeout_s)
 
-    def _move(self, target_u: int, v_mps: float, a_mps2: float, d_mps2: float, *, immediate: bool) -> None:
+    def _move(
+        self, target_u: int, v_mps: float, a_mps2: float, d_mps2: float, *, immediate: bool
+    ) -> tuple[int, int, int]:
         sw = self.statusword()
         self._check_ready(sw)
         self._ensure_mode(od.MODE_PROFILE_POSITION)
-        self._setpoint(
-            target_u,
-            max(1, self.units.velocity_to_units(v_mps)),
-            max(1, self.units.acceleration_to_units(a_mps2)),
-            max(1, self.units.acceleration_to_units(d_mps2)),
-            immediate=immediate,
-        )
+        kin = self._kinematics_units(v_mps, a_mps2, d_mps2)
+        self._setpoint(target_u, *kin, immediate=immediate)
+        return kin
 
     def wait_target_reached(self, timeout_s: float = 10.0, cancel: threading.Event | None = None) -> None:
         """Poll until statusword bit 10 (target reached); raise on fault or loss of enable."""
@@ -701,7 +727,8 @@ class Axis:
                 self._check_target(s.p_target_m, f"profile.segments[{i}].p_target_m")
                 if not (s.v_mps > 0 and s.a_mps2 > 0 and math.isfinite(s.t_start_s)):
                     raise InvalidInputError(
-                        f"profile.segments[{i}]", "needs finite t_start_s, v_mps > 0, a_mps2 > 0"
+                        f"profile.segments[{i}]",
+                        "needs finite t_start_s, v_mps > 0, a_mps2 > 0 (inf: drive max)",
                     )
             t_end = t0 + segs[-1].t_start_s
             handle = FollowHandle("pp", t0, t_end)
@@ -776,6 +803,7 @@ class Axis:
         # segments whose successor has already started are history (t0 in the past: a replan)
         now_rel = time.monotonic() - handle.t0
         first = max([i for i, s in enumerate(segs) if s.t_start_s <= now_rel], default=0)
+        kin = (1, 1, 1)
         for seg in segs[first:]:
             if not self._sleep_until(handle.t0 + seg.t_start_s, handle):
                 return
@@ -783,13 +811,11 @@ class Axis:
             with self._lock:
                 if handle.cancelled:
                     return
-                self._move(target_u, seg.v_mps, seg.a_mps2, seg.a_mps2, immediate=True)
+                kin = self._move(target_u, seg.v_mps, seg.a_mps2, seg.a_mps2, immediate=True)
             handle.commands.append((time.monotonic(), seg.p_target_m))
-        last = segs[-1]
         # budget: the longest possible move over the stroke at the last segment's limits
         span = 1.5 if self.stroke_m is None else self.stroke_m[1] - self.stroke_m[0]
-        budget = rest_to_rest_duration(span, last.v_mps, last.a_mps2) * 1.5 + 1.0
-        self.wait_target_reached(budget, cancel=handle._cancel)
+        self.wait_target_reached(self._duration_budget(span, *kin), cancel=handle._cancel)
 
     def _run_csp(self, handle: FollowHandle, t: Any, p: Any, period_s: float) -> None:
         import numpy as np

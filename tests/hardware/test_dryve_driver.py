@@ -75,6 +75,17 @@ def test_moves_reach_targets_within_limits(axis: Axis, emu: EmulatorThread) -> N
     assert p.min() >= -1e-9 and p.max() <= 1.3 + 1e-9
 
 
+def test_infinite_limits_mean_the_drive_maximum(axis: Axis, emu: EmulatorThread) -> None:
+    # the paper's model (a_max = null) hands over inf: the drive moves at 607Fh / 60C5h
+    t0 = time.monotonic()
+    axis.move_to(1.0, float("inf"), float("inf"))
+    assert axis.position() == pytest.approx(1.0, abs=1e-5)
+    assert axis.read(od.PROFILE_VELOCITY) == 500000 and axis.read(od.PROFILE_ACCELERATION) == 1000000
+    assert time.monotonic() - t0 >= 0.9 * rest_to_rest_duration(1.0, 5.0, 10.0)
+    axis.follow(Profile(np.zeros(1), np.zeros(1), [Segment(0.0, 0.5, float("inf"), float("inf"))]))
+    assert axis.position() == pytest.approx(0.5, abs=1e-5)
+
+
 def test_move_validation(axis: Axis) -> None:
     with pytest.raises(InvalidInputError, match="stroke"):
         axis.move_to(1.5, 1.0, 1.0)
