@@ -1,0 +1,538 @@
+"""The axis-profile solver: the CasADi QP of :mod:`bonnbot_opt.formulations.axis_profile` solved with
+qpOASES (default) or OSQP through CasADi (never HiGHS: DESIGN §5), with the analytic rest-to-rest
+profile as the fallback.
+
+Result: an :class:`AxisProfile` — samples ``t, p, v, a`` (numpy arrays; s of plan time, m, m/s, m/s²;
+``a[k]`` is the acceleration on ``[t[k], t[k+1])``), the point-to-point :class:`ProfileSegment` list for
+a drive in profile-position mode, and ``method``: ``"qp"`` or ``"fallback"`` (with the ``reason``).
+
+How it stays fast and warm between control cycles:
+
+* with ``stop_at_targets`` (the default) the QP splits exactly into one small QP per move, each on a
+  grid of at most ``dt`` steps whose count comes from a small set of sizes; one ``casadi.Opti`` problem is
+  built per size and kept, all data being parameters, so that qpOASES hot-starts from the working set of
+  the last move of that size (OSQP gets the last solution as its primal warm start);
+* a move whose QP data equal one already solved (the same move seen again in the next cycle, shifted in
+  time) reuses that solution (an LRU cache).
+
+The solver checks its own output against the limits, stroke and windows (the same tolerances as
+:mod:`bonnbot_opt.profile_check`); a failed, inaccurate, or late QP gives the fallback. The fallback, the
+analytic profile, leaves each target when its spray ends and moves time-optimally (bang-bang at
+``v_max``/``a_max``), so it meets every window of a route the route solvers accepted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import math
+import os
+import sys
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.axis_profile import (
+    AxisQP,
+    Grid,
+    Move,
+    ProfileProblem,
+    Target,
+    evaluate_phases,
+    horizon_grid,
+    integrate,
+    move_grid,
+    moves,
+    rest_to_rest_phases,
+    stop_phases,
+)
+from bonnbot_opt.kinematics import move_time_scalar
+from bonnbot_opt.model import HeadId
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("qpoases", "osqp")
+DEFAULT_BACKEND = "qpoases"
+#: Default time budget (s) for one axis profile; past it the solver falls back.
+DEFAULT_BUDGET_S = 0.1
+#: Profile-position segments of a QP profile arrive up to this much (s) before the window, slack allowing.
+PP_ARRIVAL_MARGIN_S = 0.02
+#: Self-check tolerances (the independent check uses the same): relative on v and a, absolute (m) on positions.
+REL_TOL = 1e-6
+ABS_A_TOL = 1e-6
+POS_TOL = 1e-7
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class ProfileSegment:
+    """One profile-position set-point: at ``t_start`` (s, plan time) go to ``p_target`` (m) with profile
+    velocity ``v`` (m/s) and acceleration = deceleration ``a`` (m/s²; ``inf`` in the paper's model)."""
+
+    t_start: float
+    p_target: float
+    v: float
+    a: float
+
+    # the names :meth:`bonnbot_opt.hardware.dryve.Axis.follow` looks for first
+    @property
+    def t_start_s(self) -> float:
+        return self.t_start
+
+    @property
+    def p_target_m(self) -> float:
+        return self.p_target
+
+    @property
+    def v_mps(self) -> float:
+        return self.v
+
+    @property
+    def a_mps2(self) -> float:
+        return self.a
+
+    def shifted(self, dt: float) -> ProfileSegment:
+        return replace(self, t_start=self.t_start + dt)
+
+
+@dataclass
+class AxisProfile:
+    """One axis's motion over the plan horizon (see the module docstring for units)."""
+
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    segments: tuple[ProfileSegment, ...] = ()
+    method: str = "qp"
+    head: HeadId | None = None
+    targets: tuple[Target, ...] = ()
+    moves: tuple[Move, ...] = ()
+    spray_time: float = 0.0
+    tolerance: float = 0.0
+    reason: str = ""
+    backend: str = ""
+    solve_time_s: float = 0.0
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def t_start(self) -> float:
+        return float(self.t[0])
+
+    @property
+    def t_end(self) -> float:
+        return float(self.t[-1])
+
+    def at(self, t: float | np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """``(p, v)`` at time(s) ``t``, exact for the piecewise-constant acceleration between samples;
+        before the first sample the start state, after the last one at rest at the last position."""
+        tt = np.asarray(t, dtype=float)
+        k = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, self.t.size - 1)
+        tau = np.clip(tt - self.t[k], 0.0, None)
+        last = k == self.t.size - 1
+        tau = np.where(last, 0.0, tau)
+        p = self.p[k] + self.v[k] * tau + 0.5 * self.a[k] * tau * tau
+        v = self.v[k] + self.a[k] * tau
+        if np.ndim(p) == 0:
+            return float(p), float(v)
+        return p, v
+
+    def shifted(self, dt: float) -> AxisProfile:
+        """The same motion ``dt`` seconds later (e.g. to move it to another plan time or the clock)."""
+        return replace(
+            self,
+            t=self.t + dt,
+            segments=tuple(s.shifted(dt) for s in self.segments),
+            targets=tuple(Target(tg.t + dt, tg.y, tg.id) for tg in self.targets),
+            moves=tuple(replace(m, t_depart=m.t_depart + dt, t_start=m.t_start + dt, t_arrive=m.t_arrive + dt,
+                                t_end=m.t_end + dt) for m in self.moves),
+        )
+
+    def smoothness(self) -> dict[str, float]:
+        """``int_a2`` = ∫a² dt (m²/s³), ``peak_a`` = max |a| (m/s²), ``peak_v`` (m/s), ``int_j2`` = ∫j² dt
+        from the acceleration's jumps spread over one step (a comparison figure only), ``duration`` (s)."""
+        h = np.diff(self.t)
+        a = self.a[:-1]
+        fin = np.isfinite(a)
+        int_a2 = float(np.sum(a[fin] ** 2 * h[fin])) if h.size else 0.0
+        jumps = np.diff(self.a)
+        hj = np.maximum(h, 1e-12)
+        int_j2 = float(np.sum(np.where(np.isfinite(jumps), jumps, 0.0) ** 2 / hj)) if h.size else 0.0
+        return {"int_a2": int_a2, "peak_a": float(np.max(np.abs(self.a))) if self.a.size else 0.0,
+                "peak_v": float(np.max(np.abs(self.v))) if self.v.size else 0.0, "int_j2": int_j2,
+                "duration": float(self.t[-1] - self.t[0]) if self.t.size else 0.0}
+
+    def to_dict(self, samples: bool = True) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "head": self.head, "method": self.method, "reason": self.reason, "backend": self.backend,
+            "solve_time_s": self.solve_time_s, "spray_time": self.spray_time, "tolerance": self.tolerance,
+            "targets": [{"id": tg.id, "t": tg.t, "y": tg.y} for tg in self.targets],
+            "segments": [{"t_start": s.t_start, "p_target": s.p_target, "v": s.v if math.isfinite(s.v) else None,
+                          "a": s.a if math.isfinite(s.a) else None} for s in self.segments],
+            "smoothness": self.smoothness(),
+        }
+        if samples:
+            d.update(t=self.t.tolist(), p=self.p.tolist(), v=self.v.tolist(),
+                     a=[x if math.isfinite(x) else None for x in self.a.tolist()])
+        return d
+
+
+class ProfileSolveError(InvalidInputError):
+    """A profile problem the solver cannot even fall back on (malformed input)."""
+
+
+# --------------------------------------------------------------------------- helpers
+def _sample_times(t0: float, t1: float, dt: float, events: Sequence[float], min_gap: float = 1e-4) -> np.ndarray:
+    """Uniform times every ``dt`` from ``t0`` to ``t1`` with ``events`` inserted; grid times closer than
+    ``dt/4`` to an event and events closer than ``min_gap`` to each other are dropped."""
+    ev = np.unique(np.asarray([e for e in events if t0 - 1e-12 <= e <= t1 + 1e-12] + [t0, t1], dtype=float))
+    keep = [ev[0]]
+    for e in ev[1:]:
+        if e - keep[-1] >= min_gap:
+            keep.append(e)
+        elif e == ev[-1]:
+            keep[-1] = e  # the end time wins
+    ev = np.asarray(keep)
+    n = int(math.floor((t1 - t0) / dt + 1e-9))
+    grid = t0 + dt * np.arange(n + 1)
+    if ev.size:
+        pos = np.clip(np.searchsorted(ev, grid), 1, ev.size - 1) if ev.size > 1 else np.zeros(grid.size, dtype=int)
+        near = np.minimum(np.abs(grid - ev[pos]), np.abs(grid - ev[np.maximum(pos - 1, 0)]))
+        grid = grid[near >= dt / 4]
+    return np.unique(np.concatenate([ev, grid]))
+
+
+def pp_segment(move: Move, v_max: float, a_max: float | None, margin_s: float = PP_ARRIVAL_MARGIN_S,
+               stretch: bool = True) -> ProfileSegment | None:
+    """The profile-position set-point for ``move``: bang-bang (``v_max``, ``a_max``) from ``t_start``, or with
+    ``stretch`` the trapezoid of least acceleration that still arrives ``margin_s`` before the window
+    (bang-bang when there is no slack). ``None`` when the move has no distance."""
+    d = move.distance
+    if d <= 1e-12:
+        return None
+    if a_max is None:
+        return ProfileSegment(move.t_start, move.y_to, v_max, math.inf)
+    tau = move_time_scalar(d, v_max, a_max)
+    T = move.t_arrive - move.t_start
+    t_eff = max(tau, T - margin_s)
+    if not stretch or t_eff <= tau * (1 + 1e-9):
+        return ProfileSegment(move.t_start, move.y_to, v_max, a_max)
+    if 2 * d / t_eff <= v_max:  # triangle reaching 2d/T at mid-move
+        a = 4 * d / (t_eff * t_eff)
+        v = min(v_max, 2 * d / t_eff * (1 + 1e-9))
+    else:  # trapezoid at v_max
+        a = v_max / (t_eff - d / v_max)
+        v = v_max
+    return ProfileSegment(move.t_start, move.y_to, v, min(a, a_max))
+
+
+def _rest_profile(problem: ProfileProblem, method: str, backend: str, elapsed: float) -> AxisProfile:
+    t = np.array([problem.t0])
+    return AxisProfile(t, np.array([problem.p0]), np.array([0.0]), np.array([0.0]), (), method, problem.head,
+                       (), (), problem.spray_time, problem.tolerance, "", backend, elapsed, {"moves": 0})
+
+
+def analytic_profile(problem: ProfileProblem, reason: str = "", *, method: str = "fallback") -> AxisProfile:
+    """The analytic rest-to-rest profile of ``problem`` (bang-bang moves, each as soon as the previous spray
+    ends), sampled every ``dt`` with every target window end and phase boundary inserted."""
+    t_clock = time.perf_counter()
+    ax = problem.axis
+    phases = stop_phases(problem.p0, problem.v0, problem.t0, ax.a_max)
+    y = problem.p0
+    t = problem.t0
+    if phases:
+        last = phases[-1]
+        y = last.p0 + last.v0 * last.dt + 0.5 * last.a * last.dt ** 2
+        t = last.t1
+    mv_list: list[Move] = []
+    segs: list[ProfileSegment] = []
+    for k, tg in enumerate(problem.targets):
+        mv = Move(k, t, t, tg.t, tg.t + problem.spray_time, y, tg.y, 0.0)
+        mv_list.append(mv)
+        seg = pp_segment(mv, ax.v_max, ax.a_max, stretch=False)
+        if seg is not None:
+            segs.append(seg)
+        phases += rest_to_rest_phases(y, tg.y, t, ax.v_max, ax.a_max)
+        y = tg.y
+        t = max(t, tg.t + problem.spray_time)
+    t_end = max(problem.t_end, phases[-1].t1 if phases else problem.t0)
+    events = [problem.t0, t_end]
+    for ph in phases:
+        events += [ph.t0, ph.t1]
+    for tg in problem.targets:
+        events += [tg.t, tg.t + problem.spray_time]
+    ts = _sample_times(problem.t0, t_end, problem.dt, events)
+    p, v, a = evaluate_phases(phases, problem.p0, ts)
+    if problem.v0 != 0.0 and ax.a_max is not None and ts.size:
+        v[0] = problem.v0
+    if ax.a_max is None:
+        a = np.zeros_like(p)  # velocity jumps: no finite acceleration to report
+    prof = AxisProfile(ts, p, v, a, tuple(segs), method, problem.head, problem.targets, tuple(mv_list),
+                       problem.spray_time, problem.tolerance, reason, "analytic", 0.0, {"moves": len(mv_list)})
+    prof.solve_time_s = time.perf_counter() - t_clock
+    return prof
+
+
+def _self_check(grid: Grid, p: np.ndarray, v: np.ndarray, a: np.ndarray, v_max: float, a_max: float | None) -> str:
+    """Empty string when the integrated QP solution keeps the grid's bounds (with the check tolerances)."""
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
+        return "non-finite solution"
+    if np.any(p[1:] < grid.p_lo[1:] - POS_TOL) or np.any(p[1:] > grid.p_hi[1:] + POS_TOL):
+        k = int(np.argmax(np.maximum(grid.p_lo[1:] - p[1:], p[1:] - grid.p_hi[1:]))) + 1
+        return f"position bound broken at t={grid.t[k]:.4f} s by {max(grid.p_lo[k] - p[k], p[k] - grid.p_hi[k]):.3g} m"
+    if np.max(np.abs(v)) > v_max * (1 + REL_TOL):
+        return f"velocity {np.max(np.abs(v)):.6g} m/s over v_max"
+    if a_max is not None and np.max(np.abs(a)) > a_max * (1 + REL_TOL) + ABS_A_TOL:
+        return f"acceleration {np.max(np.abs(a)):.6g} m/s² over a_max"
+    if grid.v_lo[-1] == grid.v_hi[-1] and abs(v[-1] - grid.v_lo[-1]) > 1e-9:
+        return f"end velocity {v[-1]:.3g} m/s, not at rest"
+    if grid.p_lo[-1] == grid.p_hi[-1] and abs(p[-1] - grid.p_lo[-1]) > 1e-10:
+        return f"end position off by {p[-1] - grid.p_lo[-1]:.3g} m"
+    return ""
+
+
+# --------------------------------------------------------------------------- the solver
+class ProfileSolver:
+    """Solves :class:`ProfileProblem` s; keeps its CasADi problems (one per grid size) warm between calls.
+
+    ``backend``: ``"qpoases"`` (active set, exact; default) or ``"osqp"`` (ADMM, polished);
+    ``budget_s``: default time budget per profile (s); ``cache_size``: solved moves remembered;
+    ``backend_options``: extra CasADi plugin options. Not thread-safe across concurrent calls (a lock
+    serialises them).
+    """
+
+    def __init__(self, backend: str = DEFAULT_BACKEND, *, budget_s: float | None = DEFAULT_BUDGET_S,
+                 cache_size: int = 2048, backend_options: dict[str, Any] | None = None) -> None:
+        if backend not in BACKENDS:
+            raise InvalidInputError("backend", f"must be one of {', '.join(BACKENDS)}, got {backend!r} "
+                                    "(HiGHS through CasADi is not allowed: DESIGN §5)")
+        if budget_s is not None and not budget_s >= 0:
+            raise InvalidInputError("budget_s", f"must be >= 0 s or None, got {budget_s!r}")
+        self.backend = backend
+        self.budget_s = budget_s
+        self.cache_size = int(cache_size)
+        self.backend_options = dict(backend_options or {})
+        self._qps: dict[tuple[int, str, float], tuple[AxisQP, Any]] = {}
+        self._warm: dict[tuple[int, str, float], np.ndarray] = {}
+        self._called: set[tuple[int, str, float]] = set()
+        self._solutions: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        self._lock = threading.RLock()
+        #: Counters: QP solves, cache hits, fallbacks, problems built.
+        self.counters = {"qp_solves": 0, "qp_failures": 0, "cache_hits": 0, "fallbacks": 0, "structures": 0,
+                         "profiles": 0}
+
+    # -- CasADi problems ----------------------------------------------------------------------------
+    def _plugin_options(self, n: int) -> dict[str, Any]:
+        if self.backend == "qpoases":
+            opts: dict[str, Any] = {"printLevel": "none", "error_on_fail": False, "nWSR": 20 * n + 200}
+        else:
+            opts = {"error_on_fail": False, "warm_start_primal": True, "warm_start_dual": False,
+                    "osqp": {"verbose": False, "scaling": 0, "polish": True, "eps_abs": 1e-9, "eps_rel": 1e-9,
+                             "max_iter": 20000}}
+        opts.update(self.backend_options)
+        return opts
+
+    def qp(self, n: int, control: str, a_ref: float) -> AxisQP:
+        """The kept :class:`AxisQP` for ``n`` steps (built, with its plugin, on first use)."""
+        return self._entry(n, control, a_ref)[0]
+
+    def _entry(self, n: int, control: str, a_ref: float) -> tuple[AxisQP, Any]:
+        key = (n, control, a_ref)
+        entry = self._qps.get(key)
+        if entry is None:
+            qp = AxisQP(n, control, a_ref)
+            qp.opti.solver(self.backend, self._plugin_options(n))
+            # one CasADi function per size: parameters and the warm start in, the controls out
+            with _c_stdout_silenced(self.backend == "qpoases"):
+                fn = qp.opti.to_function(f"axis_qp_{control}_{n}", [*qp.parameters, qp.u], [qp.u])
+            entry = self._qps[key] = (qp, fn)
+            self.counters["structures"] += 1
+        return entry
+
+    def warm_up(self, sizes: Sequence[int], control: str = "acceleration", a_ref: float = 10.0) -> None:
+        """Build the problems for these step counts now (so that a control loop's first cycles are fast)."""
+        with self._lock:
+            for n in sizes:
+                self._entry(int(n), control, a_ref)
+
+    def _solve_grid(self, grid: Grid, a_ref: float) -> tuple[np.ndarray | None, str]:
+        """Control values per step (m/s² or m/s³) of the grid's QP, or ``None`` and why not."""
+        qp, fn = self._entry(grid.n, grid.control, a_ref)
+        key = (grid.n, grid.control, a_ref)
+        warm = self._warm.get(key)
+        if warm is None:
+            warm = np.zeros(grid.n)
+        try:
+            with _c_stdout_silenced(key not in self._called):
+                self._called.add(key)
+                u = np.asarray(fn(*qp.values(grid), warm), dtype=float).reshape(-1)
+        except RuntimeError as exc:  # CasADi raises when the plugin reports failure
+            self.counters["qp_failures"] += 1
+            msg = " ".join(str(exc).split())
+            return None, f"{self.backend} found no solution ({msg[-120:]})"
+        self.counters["qp_solves"] += 1
+        self._warm[key] = u
+        return u * qp.u_ref, ""
+
+    # -- the public entry ---------------------------------------------------------------------------
+    def solve(self, problem: ProfileProblem, *, budget_s: float | None = -1.0) -> AxisProfile:
+        """An :class:`AxisProfile` for ``problem``: the QP's when it solves within the budget, else the
+        analytic fallback (``method="fallback"``, ``reason`` says why). ``budget_s=-1``: the solver's
+        default; ``None``: unlimited."""
+        budget = self.budget_s if budget_s == -1.0 else budget_s
+        t_clock = time.perf_counter()
+        with self._lock:
+            self.counters["profiles"] += 1
+            if not problem.targets:
+                return _rest_profile(problem, "qp", self.backend, time.perf_counter() - t_clock)
+            try:
+                prof = self._solve_qp(problem, t_clock, budget)
+            except Exception as exc:  # a solver bug must not stop the machine: fall back, say why
+                log.warning("profile QP failed with an exception, falling back: %s", exc)
+                prof = None
+                reason = f"{type(exc).__name__}: {exc}"
+            else:
+                reason = "" if isinstance(prof, AxisProfile) else str(prof)
+            if not isinstance(prof, AxisProfile):
+                self.counters["fallbacks"] += 1
+                fb = analytic_profile(problem, reason)
+                fb.backend = self.backend
+                fb.solve_time_s = time.perf_counter() - t_clock
+                log.debug("profile of head %r: fallback (%s)", problem.head, reason)
+                return fb
+            prof.solve_time_s = time.perf_counter() - t_clock
+            return prof
+
+    def _solve_qp(self, problem: ProfileProblem, t_clock: float, budget: float | None) -> AxisProfile | str:
+        ax = problem.axis
+        if problem.stop_at_targets:
+            parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+            mv_list = moves(problem)
+            hits = solves = 0
+            for mv in mv_list:
+                if budget is not None and time.perf_counter() - t_clock > budget:
+                    return f"time budget {budget * 1e3:.3g} ms exceeded after {len(parts)} of {len(mv_list)} moves"
+                grid = move_grid(problem, mv)
+                if grid.n == 0:
+                    if abs(mv.y_to - mv.y_from) > 1e-12 or mv.v_from != 0.0:
+                        return f"target {mv.index} needs a move in no time"
+                    parts.append((grid.t, grid.p_lo.copy(), np.zeros(1), np.zeros(1)))
+                    continue
+                key = self._key(grid, problem.a_ref)
+                c = self._solutions.get(key)
+                if c is not None:
+                    self._solutions.move_to_end(key)
+                    hits += 1
+                else:
+                    c, why = self._solve_grid(grid, problem.a_ref)
+                    if c is None:
+                        return f"move to target {mv.index}: {why}"
+                    solves += 1
+                p, v, a = integrate(grid, c)
+                why = _self_check(grid, p, v, a, ax.v_max, ax.a_max)
+                if why:
+                    return f"move to target {mv.index}: {why}"
+                if key not in self._solutions:
+                    self._solutions[key] = c
+                    while len(self._solutions) > self.cache_size:
+                        self._solutions.popitem(last=False)
+                p[-1], v[-1] = mv.y_to, 0.0
+                parts.append((grid.t, p, v, a))
+            self.counters["cache_hits"] += hits
+            t, p, v, a = self._assemble(problem, mv_list, parts)
+            stats = {"moves": len(mv_list), "qp_solves": solves, "cache_hits": hits}
+        else:
+            mv_list = moves(replace(problem, max_move_s=None))
+            grid = horizon_grid(problem)
+            c, why = self._solve_grid(grid, problem.a_ref)
+            if c is None:
+                return why
+            t, (p, v, a) = grid.t, integrate(grid, c)
+            why = _self_check(grid, p, v, a, ax.v_max, ax.a_max)
+            if why:
+                return why
+            stats = {"moves": len(mv_list), "qp_solves": 1, "grid_steps": grid.n}
+        if budget is not None and time.perf_counter() - t_clock > budget:
+            return f"time budget {budget * 1e3:.3g} ms exceeded"
+        segs = tuple(s for s in (pp_segment(mv, ax.v_max, ax.a_max) for mv in mv_list) if s is not None)
+        return AxisProfile(t, p, v, a, segs, "qp", problem.head, problem.targets, tuple(mv_list), problem.spray_time,
+                           problem.tolerance, "", self.backend, 0.0, stats)
+
+    @staticmethod
+    def _key(grid: Grid, a_ref: float) -> bytes:
+        data = np.concatenate([[grid.n, a_ref, grid.p0, grid.v0, grid.a0], grid.h, grid.p_lo, grid.p_hi, grid.v_lo,
+                               grid.v_hi, np.clip(grid.a_lo, -1e20, 1e20), np.clip(grid.a_hi, -1e20, 1e20)])
+        return hashlib.blake2b(np.round(data, 12).tobytes() + grid.control.encode(), digest_size=16).digest()
+
+    @staticmethod
+    def _assemble(problem: ProfileProblem, mv_list: list[Move],
+                  parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
+        """Concatenate the moves' samples, with rest samples every ``dt`` where the axis waits."""
+        ts, ps, vs, as_ = [], [], [], []
+        t_prev = problem.t0
+        y_prev = problem.p0
+        for mv, (t, p, v, a) in zip(mv_list, parts, strict=True):
+            if t[0] > t_prev + 1e-12:  # a rest at y_prev from t_prev to the move's start
+                tr = _sample_times(t_prev, t[0], problem.dt, [])
+                tr = tr[1:-1] if ts else tr[:-1]
+                ts.append(tr)
+                ps.append(np.full(tr.size, y_prev))
+                vs.append(np.zeros(tr.size))
+                as_.append(np.zeros(tr.size))
+            elif ts:  # the previous part's last node is this part's first
+                ts[-1], ps[-1], vs[-1], as_[-1] = ts[-1][:-1], ps[-1][:-1], vs[-1][:-1], as_[-1][:-1]
+            ts.append(t)
+            ps.append(p)
+            vs.append(v)
+            as_.append(a)
+            t_prev, y_prev = float(t[-1]), mv.y_to
+        return np.concatenate(ts), np.concatenate(ps), np.concatenate(vs), np.concatenate(as_)
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced(active: bool = True) -> Iterator[None]:
+    """qpOASES prints a copyright banner on stdout (from C++) whenever one of its solvers is created and
+    first initialised; send the C-level stdout to /dev/null meanwhile, so that CLI output (JSON) stays clean.
+    Only used when a new problem size is first built and solved."""
+    if not active:
+        yield
+        return
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no usable fd 1
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+_DEFAULT: dict[str, ProfileSolver] = {}
+_DEFAULT_LOCK = threading.Lock()
+
+
+def default_solver(backend: str = DEFAULT_BACKEND) -> ProfileSolver:
+    """A process-wide :class:`ProfileSolver` per backend (its problems stay warm between calls)."""
+    with _DEFAULT_LOCK:
+        s = _DEFAULT.get(backend)
+        if s is None:
+            s = _DEFAULT[backend] = ProfileSolver(backend)
+        return s
+
+
+def solve_profile(problem: ProfileProblem, *, backend: str = DEFAULT_BACKEND,
+                  budget_s: float | None = DEFAULT_BUDGET_S) -> AxisProfile:
+    """:meth:`ProfileSolver.solve` with the process-wide solver of ``backend``."""
+    return default_solver(backend).solve(problem, budget_s=budget_s)
