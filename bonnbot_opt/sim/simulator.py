@@ -72,6 +72,20 @@ log = logging.getLogger(__name__)
 # before importing the solver modules, so threads that plan concurrently for the first time (Dask thread workers)
 # can see an empty registry ("unknown solver 'dag-dp'; known: "). Loading it at import avoids that race.
 available_solvers()
+_warm = False
+
+
+def warm_up() -> None:
+    """Solve one tiny joint instance once per process, so the first frame's planning time does not include the
+    lazy import of OR-Tools' min-cost flow (~40 ms), as a controller would warm up at start-up."""
+    global _warm
+    if _warm:
+        return
+    from bonnbot_opt.generate import random_instance
+
+    core_plan(random_instance(6, 2, 40.0, "paper", 0, ahead=0.3), assign="joint")
+    _warm = True
+
 
 UNKNOWN, PENDING, COMMITTED, DROPPED = 0, 1, 2, 3
 #: A target is committed when its latest start is less than this (s) after the next frame: the next frame's
@@ -193,6 +207,7 @@ class Simulator:
         # the last head passes the lane's end at t_end; one frame more lets the valves finish
         self.t_end = (self.field.length - self.x0 + float(self.offsets.max())) / self.gamma
         self._joint_solver = "dag-dp" if self.n_heads == 1 else None
+        warm_up()
 
     # ------------------------------------------------------------------ helpers
     def passing_time(self, weed: int, head: int) -> float:
