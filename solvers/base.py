@@ -8,6 +8,8 @@ head of the graph, optimal for the lexicographic objective of DESIGN §1 (most w
 
 from __future__ import annotations
 
+import importlib
+import threading
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -95,14 +97,17 @@ def check_size(info: SolverInfo, graph: RoutingGraph) -> None:
 
 
 _builtin_loaded = False
+_builtin_lock = threading.Lock()
 
 
 def _load_builtin() -> None:
+    """Import the built-in solver modules once (thread-safe: Dask workers call this from threads)."""
     global _builtin_loaded
     if _builtin_loaded:
         return
-    _builtin_loaded = True
-    import importlib
-
-    for module in ("brute", "subset_dp", "dag_dp", "milp", "flow"):  # import order = display order
-        importlib.import_module(f"bonnbot_opt.solvers.{module}")
+    with _builtin_lock:
+        if _builtin_loaded:
+            return
+        for module in ("brute", "subset_dp", "dag_dp", "milp", "flow"):  # import order = display order
+            importlib.import_module(f"bonnbot_opt.solvers.{module}")
+        _builtin_loaded = True

@@ -184,3 +184,25 @@ def test_instance_json_round_trip() -> None:
     assert bonnbot_opt.load_instance(i.to_dict()) == i
     assert i.model == "paper"
     assert inst([], axis=KINEMATIC).model == "kinematic"
+
+
+def test_solver_registry_loads_safely_from_many_threads() -> None:
+    """Regression: the first get_solver calls racing in threads (Dask workers) must all succeed."""
+    import subprocess
+    import sys
+
+    code = (
+        "import threading\n"
+        "from bonnbot_opt.solvers.base import get_solver\n"
+        "errs = []\n"
+        "def f():\n"
+        "    try:\n"
+        "        get_solver('dag-dp')\n"
+        "    except Exception as e:\n"
+        "        errs.append(e)\n"
+        "ts = [threading.Thread(target=f) for _ in range(16)]\n"
+        "[t.start() for t in ts]; [t.join() for t in ts]\n"
+        "assert not errs, errs\n"
+    )
+    for _ in range(3):  # a fresh process each time: the race is on the first load
+        subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
