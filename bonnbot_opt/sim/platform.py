@@ -36,8 +36,10 @@ A config has four sections (every key optional; the defaults are the paper's val
     reuse_plans = true      # skip replanning while nothing new is known (proven equal; see simulator)
     bound = true            # also compute the offline bound
 
-The camera gap is not in the paper's text; 0.33 m is our reading of its platform figure (axes 0.72 m behind
-the camera's optical centre, minus half the 0.78 m view) and is marked as an assumption wherever reported.
+The camera gap (the paper's Γ between the sensed area and the tools) has no number in the paper's text
+(0.72 m and 0.78 m there are the heights of the axes and the camera above the ground). 0.33 m is an
+assumption of this project: a view centred about 0.72 m ahead of the first axis, minus half the 0.78 m view.
+It is a config value (``camera.gap``) and is marked as an assumption wherever reported.
 
 Overrides are ``KEY=VALUE`` strings; ``KEY`` is ``section.key`` or a bare key that exists in one section only
 (``heads=8``, ``field.length=5``); ``VALUE`` is read as a TOML value, else taken as a string. Every bad value
