@@ -82,7 +82,8 @@ class AxisPort(Protocol):
     """What the controller needs from an axis (:class:`bonnbot_opt.hardware.dryve.Axis` has it all)."""
 
     def statusword(self) -> int: ...
-    def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, wait: bool = True) -> Any: ...
+    def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, wait: bool = True,
+               **kwargs: Any) -> Any: ...
     def halt(self) -> None: ...
     def position(self) -> float: ...
     def enable(self) -> Any: ...
@@ -103,7 +104,8 @@ class ControllerConfig:
     ``"osqp"``; ``tolerance``: nozzle tolerance of the profiles (m). ``commit_horizon_s``; ``deadline_s``
     (planning + profiles, per cycle); ``horizon_m``: farthest target planned, ahead of the first axis.
     ``merge_radius_m``. ``axis_mode``: ``"pp"`` (profile-position segments) or ``"csp"`` (cyclic
-    synchronous samples). ``min_pulse_s``: shortest valve pulse (used when ``spray_time`` is 0).
+    synchronous samples); ``csp_start_tolerance_m``: how far the axis may be from the samples when they are
+    re-sent mid-move (m). ``min_pulse_s``: shortest valve pulse (used when ``spray_time`` is 0).
     """
 
     head_offsets: tuple[float, ...] = (0.0, 0.12, 0.24, 0.36)
@@ -124,6 +126,7 @@ class ControllerConfig:
     merge_radius_m: float = 0.01
     axis_mode: str = "pp"
     min_pulse_s: float = 0.005
+    csp_start_tolerance_m: float = 0.05
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head_offsets", tuple(float(d) for d in self.head_offsets))
@@ -551,7 +554,11 @@ class InterventionController:
             old = h.handle
             if old is not None and not old.done():
                 old.cancel(wait=True)
-            h.handle = self.axes[h.index].follow(body, t0=0.0, mode=self.config.axis_mode, wait=False)
+            if self.config.axis_mode == "csp":  # a re-send meets the axis mid-move, a period ahead of the samples
+                h.handle = self.axes[h.index].follow(body, t0=0.0, mode="csp", wait=False,
+                                                     start_tolerance_m=self.config.csp_start_tolerance_m)
+            else:
+                h.handle = self.axes[h.index].follow(body, t0=0.0, mode="pp", wait=False)
             h.sent_key = key
             sent += 1
         return sent

@@ -252,6 +252,14 @@ def _limits(problem: ProfileProblem) -> tuple[float, float, float, float]:
     return ax.stroke_lo + POSITION_MARGIN, ax.stroke_hi - POSITION_MARGIN, ax.v_max * (1 - LIMIT_MARGIN), a
 
 
+def _jerk_room(problem: ProfileProblem, h: np.ndarray) -> float:
+    """With a jerk control the velocity is quadratic within a step and can exceed its values at the nodes by
+    at most ``a_max · h / 2``: the velocity bound at the nodes keeps that much room (m/s)."""
+    if problem.control != "jerk" or problem.axis.a_max is None or h.size == 0:
+        return 0.0
+    return 0.5 * problem.axis.a_max * float(np.max(h))
+
+
 def move_grid(problem: ProfileProblem, move: Move) -> Grid:
     """The per-move QP's grid: ``t_start`` → ``t_arrive`` in ``step_bucket(⌈T/dt⌉)`` equal steps (each at
     most ``dt``; at most ``max_steps`` of them, longer then), then the spray window in ``⌈s/dt⌉`` equal
@@ -276,6 +284,7 @@ def move_grid(problem: ProfileProblem, move: Move) -> Grid:
     p_lo[m:] = max(lo, move.y_to - tol)
     p_hi[m:] = min(hi, move.y_to + tol)
     p_lo[-1] = p_hi[-1] = move.y_to
+    vmax = vmax - _jerk_room(problem, h)
     v_lo = np.full(n + 1, -vmax)
     v_hi = np.full(n + 1, vmax)
     v_lo[-1] = v_hi[-1] = 0.0
@@ -307,6 +316,7 @@ def horizon_grid(problem: ProfileProblem) -> Grid:
     t = t[np.concatenate([[True], np.diff(t) > 1e-9])]
     n = t.size - 1
     h = np.diff(t)
+    vmax = vmax - _jerk_room(problem, h)
     p_lo = np.full(n + 1, lo)
     p_hi = np.full(n + 1, hi)
     v_lo = np.full(n + 1, -vmax)
