@@ -1,0 +1,158 @@
+"""The intervention controller on in-process kinematic axes and a simulated clock (deterministic, fast)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bonnbot_opt.commands.motion import run_field
+from bonnbot_opt.controller import (
+    ControllerConfig,
+    ControllerFaultError,
+    ControllerState,
+    Detection,
+    InterventionController,
+    KinematicAxis,
+)
+from bonnbot_opt.hardware.valves import SimulatedValveBank
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _rig(n: int = 4, **cfg):
+    clock = Clock()
+    axes = [KinematicAxis(0.3, clock=clock) for _ in range(n)]
+    valves = SimulatedValveBank(n, clock=clock, threaded=False)
+    config = ControllerConfig(head_offsets=tuple(np.linspace(0, 0.36, n)), tool_y0=0.0, **cfg)
+    ctl = InterventionController(axes, valves, config, clock=clock)
+    ctl.start()
+    return clock, axes, valves, ctl
+
+
+def _drive(ctl, clock, valves, weeds, seconds, *, period=0.05, x0=-1.0, speed=0.5, t_start=100.0):
+    """Run the loop for ``seconds`` on the simulated clock; returns the cycle reports."""
+    reps = []
+    t_end = clock.t + seconds
+    next_cycle = clock.t
+    while clock.t < t_end:
+        if clock.t >= next_cycle - 1e-12:
+            pose = (x0 + speed * (clock.t - t_start), 0.0, 0.0)
+            dets = [Detection(float(x), float(y), k) for k, (x, y) in enumerate(weeds) if 0.2 <= x - pose[0] <= 1.2]
+            reps.append(ctl.step(dets, pose))
+            next_cycle += period
+        valves.run_pending(clock.t)
+        clock.t = round(clock.t + 0.001, 9)
+    return reps
+
+
+def test_world_to_tool_frame():
+    _, _, _, ctl = _rig(1, tool_x=0.2)
+    x, y = ctl.to_tool(3.0, 2.0, pose=(1.0, 1.0, math.pi / 2))  # facing +y: the weed is 1 m ahead, 2 m right
+    assert x == pytest.approx(1.0 - 0.2) and y == pytest.approx(-2.0 - 0.0)
+    x, y = ctl.to_tool(2.0, 0.5, pose=(1.0, 0.0, 0.0))
+    assert (x, y) == pytest.approx((0.8, 0.5))
+
+
+def test_target_map_merges_repeated_detections():
+    _, _, _, ctl = _rig(1)
+    ctl.add_detections([(1.0, 0.5), (1.005, 0.5), (2.0, 0.7)])
+    assert len(ctl.targets) == 2
+    ctl.add_detections([Detection(3.0, 0.1, "w7"), ("w7", 3.001, 0.1)])
+    assert len(ctl.targets) == 3 and ctl.targets["w7"].seen == 2
+    with pytest.raises(ValueError, match="detections"):
+        ctl.add_detections(["nonsense"])
+
+
+def test_every_committed_weed_is_sprayed_within_the_footprint_in_simulated_time():
+    res = run_field(emulate=False, length=2.0, density=15.0, seed=3)
+    assert res.planned > 20
+    assert res.planned_hit == res.planned, res.unhit_planned
+    assert not res.faults  # (overruns are possible on a loaded CPU: a dropped cycle changes nothing)
+
+
+def test_a_drive_fault_trips_within_one_cycle_and_reset_resumes():
+    clock, axes, valves, ctl = _rig()
+    rng = np.random.default_rng(1)
+    weeds = np.column_stack([rng.uniform(0, 4, 120), rng.uniform(0, 1.3, 120)])
+    _drive(ctl, clock, valves, weeds, 3.0)
+    assert ctl.counts()["sprayed"] > 0
+    valves.open(0)  # a valve that happens to be open
+    axes[2].trip()
+    halts = [a.halts for a in axes]
+    rep = ctl.step([], (0.0, 0.0, 0.0))
+    assert rep.state == "faulted" and ctl.state is ControllerState.FAULTED
+    assert "axis 2: drive fault" in ctl.fault
+    assert not any(valves.is_open(i) for i in range(4)) and not valves.pending()
+    assert all(a.halts == h + 1 for a, h in zip(axes, halts, strict=True))
+    assert ctl.counts()["committed"] == 0
+    # nothing moves or sprays while tripped
+    n_events = len(valves.events)
+    _drive(ctl, clock, valves, weeds, 0.5)
+    assert len(valves.events) == n_events
+    ctl.reset()
+    assert ctl.state is ControllerState.RUNNING and ctl.fault is None
+    sprayed = ctl.counts()["sprayed"]
+    _drive(ctl, clock, valves, weeds, 2.0)
+    assert ctl.counts()["sprayed"] > sprayed
+
+
+def test_a_persistent_fault_keeps_it_tripped():
+    clock, axes, valves, ctl = _rig(2)
+    axes[1].trip()
+    ctl.step([], (0.0, 0.0, 0.0))
+    axes[1].fault_reset = lambda: None  # the fault does not go away
+
+    with pytest.raises(ControllerFaultError, match="axis 1"):
+        ctl.reset()
+    assert ctl.state is ControllerState.FAULTED
+
+
+def test_a_follow_error_trips():
+    clock, axes, valves, ctl = _rig(2)
+
+    class Broken:
+        error = RuntimeError("set-point not acknowledged")
+
+        def done(self):
+            return True
+
+        def cancel(self, wait=True):
+            pass
+
+    ctl.heads[0].handle = Broken()
+    ctl.step([], (0.0, 0.0, 0.0))
+    assert ctl.state is ControllerState.FAULTED and "set-point not acknowledged" in ctl.fault
+
+
+def test_an_overrun_cycle_is_dropped(monkeypatch):
+    clock, axes, valves, ctl = _rig(1, deadline_s=0.01, commit_horizon_s=0.1)
+    import bonnbot_opt.controller as controller
+
+    real = controller.plan_instance
+
+    def slow(*a, **k):
+        import time
+
+        time.sleep(0.02)
+        return real(*a, **k)
+
+    monkeypatch.setattr(controller, "plan_instance", slow)
+    rep = ctl.step([Detection(0.3, 0.4)], (0.0, 0.0, 0.0))
+    assert rep.overrun and not rep.committed and not valves.pending()
+
+
+def test_analytic_profiles_and_csp_mode_configurations():
+    res = run_field(emulate=False, length=1.5, density=10.0, seed=5, profile_method="analytic")
+    assert res.planned_hit == res.planned > 5
+    with pytest.raises(ValueError, match="deadline_s"):
+        ControllerConfig(deadline_s=0.2, commit_horizon_s=0.1)
+    with pytest.raises(ValueError, match="axis_mode"):
+        ControllerConfig(axis_mode="velocity")

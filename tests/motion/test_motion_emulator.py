@@ -1,0 +1,148 @@
+"""Driver ↔ emulator over real TCP on 127.0.0.1: profiles followed, every injected fault handled by the
+controller within one cycle, clean resume, and the end-to-end run. No timing assertions beyond generous
+tolerances: the CPU is shared."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from motion_helpers import emu_rig, stopped
+
+import bonnbot_opt
+from bonnbot_opt.commands.motion import run_field
+from bonnbot_opt.controller import ControllerFaultError, ControllerState
+from bonnbot_opt.generate import random_instance
+from bonnbot_opt.hardware.dryve import Axis, run_in_thread
+from bonnbot_opt.profiles import profiles
+
+# the emulated drive follows in real time on a shared CPU: positions are compared generously
+POS_TOL = 0.006  # m
+
+
+def _route_profile(mode: str):
+    inst = random_instance(12, 1, 10.0, "kinematic", 11, ahead=0.4)
+    plan = bonnbot_opt.plan(inst)
+    prof = profiles(inst, plan, budget_s=None)[0]
+    assert prof.method == "qp" and len(prof.targets) >= 3
+    return prof
+
+
+@pytest.mark.parametrize("mode", ["pp", "csp"])
+def test_a_profile_is_followed_and_every_target_is_met_at_its_time(mode):
+    prof = _route_profile(mode)
+    with run_in_thread(axes=1) as emu:
+        with Axis(emu.host, emu.ports[0], timeout_s=0.5) as axis:
+            axis.enable()
+            axis.home(speed_mps=0.5, acceleration_mps2=5.0)
+            axis.move_to(float(prof.p[0]), 2.0, 5.0)
+            t0 = time.monotonic() + 0.3 - prof.t_start  # plan time prof.t_start happens in 0.3 s
+            handle = axis.follow(prof, t0=t0, mode=mode, wait=False)
+            handle.wait(timeout_s=prof.t_end - prof.t_start + 5.0)
+            t, p = emu.trace(0, since=t0 + prof.t_start - 0.1)
+    for tg in prof.targets:
+        for tt in (tg.t, tg.t + prof.spray_time):
+            assert abs(np.interp(t0 + tt, t, p) - tg.y) < POS_TOL, (mode, tg, np.interp(t0 + tt, t, p))
+
+
+def _tripped(rig, reason_part: str) -> None:
+    ctl = rig.ctl
+    assert ctl.state is ControllerState.FAULTED, ctl.fault
+    assert reason_part in ctl.fault
+    assert not any(rig.valves.is_open(i) for i in range(len(rig.axes)))
+    assert not rig.valves.pending()
+    assert ctl.counts()["committed"] == 0
+
+
+def _resumes(rig) -> None:
+    ctl = rig.ctl
+    ctl.reset()
+    assert ctl.state is ControllerState.RUNNING
+    n_events = len(rig.valves.events)
+    reps = rig.cycles(30)
+    assert all(r.state == "running" for r in reps), [r.fault for r in reps if r.fault]
+    assert sum(len(r.committed) for r in reps) > 0
+    time.sleep(0.3)
+    assert len(rig.valves.events) > n_events  # sprays again
+
+
+def _halted(rig, k: int) -> bool:
+    halted, state = rig.model(k)
+    return bool(halted) or str(state) != "operation enabled"
+
+
+@pytest.mark.parametrize("fault", ["drive", "following"])
+def test_drive_faults_close_valves_and_halt_axes_within_one_cycle(fault):
+    with emu_rig() as rig:
+        reps = rig.cycles(30)
+        assert any(r.committed for r in reps)
+        if fault == "drive":
+            rig.emu.trigger_fault(1)
+        else:
+            rig.emu.inject_following_error(1, 0.05)
+        rig.ctl.step([], rig.pose(time.monotonic()))  # one cycle
+        _tripped(rig, "axis 1: drive fault")
+        assert all(_halted(rig, k) for k in range(4))
+        assert all(stopped(rig, k) for k in (0, 2, 3))
+        _resumes(rig)
+
+
+def test_lost_connection_trips_and_resumes_after_reset():
+    with emu_rig() as rig:
+        rig.cycles(25)
+        rig.emu.drop_connections(2, refuse_s=1.0)
+        rig.ctl.step([], rig.pose(time.monotonic()))
+        _tripped(rig, "axis 2: no answer")
+        assert "DryveConnectionError" in rig.ctl.fault
+        assert all(_halted(rig, k) for k in (0, 1, 3))
+        with pytest.raises(ControllerFaultError):  # still refused
+            rig.ctl.reset()
+        time.sleep(1.0)
+        _resumes(rig)
+
+
+def test_late_answers_trip_and_resume_after_reset():
+    with emu_rig() as rig:
+        rig.cycles(25)
+        rig.emu.set_delay(3, 0.6)  # beyond the driver's 0.25 s answer timeout
+        rig.ctl.step([], rig.pose(time.monotonic()))
+        _tripped(rig, "axis 3: no answer")
+        assert "DryveTimeoutError" in rig.ctl.fault
+        assert all(_halted(rig, k) for k in (0, 1, 2))
+        rig.emu.set_delay(3, 0.0)
+        time.sleep(0.7)  # the late answers in flight drain
+        _resumes(rig)
+
+
+def test_enable_input_off_trips_and_needs_it_back():
+    with emu_rig() as rig:
+        rig.cycles(25)
+        rig.emu.set_remote(0, False)
+        rig.ctl.step([], rig.pose(time.monotonic()))
+        _tripped(rig, "axis 0: enable input DI7 off")
+        with pytest.raises(ControllerFaultError, match="axis 0"):
+            rig.ctl.reset()
+        rig.emu.set_remote(0, True)
+        _resumes(rig)
+
+
+def test_a_persistent_fault_blocks_reset_until_cleared():
+    with emu_rig(n=2) as rig:
+        rig.cycles(10)
+        rig.emu.trigger_fault(0, persistent=True)
+        rig.ctl.step([], rig.pose(time.monotonic()))
+        _tripped(rig, "axis 0: drive fault")
+        with pytest.raises(ControllerFaultError, match="axis 0"):
+            rig.ctl.reset()
+        assert rig.ctl.state is ControllerState.FAULTED
+        rig.emu.clear_fault(0)
+        _resumes(rig)
+
+
+def test_end_to_end_every_planned_weed_is_sprayed_within_the_footprint():
+    res = run_field(emulate=True, length=1.5, density=12.0, seed=2, footprint=0.05)
+    assert res.planned >= 10, res.to_dict()
+    assert res.planned_hit == res.planned, res.to_dict()
+    assert not res.faults
+    assert res.hit_rate > 0.5
