@@ -17,7 +17,11 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import ParameterUninitializedException
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterUninitializedException,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -49,14 +53,16 @@ def declare_config(node: Node, kind: str, base: rcfg.NodeConfig) -> rcfg.NodeCon
     values: dict[str, Any] = {}
     flat = base.flat()
     for name, default in flat.items():
-        if isinstance(default, list) and not default:
-            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
-        else:
-            node.declare_parameter(name, default, desc)
         try:
+            if isinstance(default, list) and not default:  # an empty list has no type: say which
+                node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY)
+            else:
+                node.declare_parameter(name, default, desc)
             v = node.get_parameter(name).value
         except ParameterUninitializedException:
             v = default
+        except (InvalidParameterTypeException, InvalidParameterValueException, TypeError) as exc:
+            raise InvalidInputError(name, " ".join(str(exc).split())) from None
         if hasattr(v, "tolist"):
             v = v.tolist()
         values[name] = list(v) if isinstance(v, tuple | list) else v

@@ -113,7 +113,9 @@ class ControllerSettings:
     robot counts as stopped and nothing new is committed; ``spray_duration`` (s; 0: ``platform.spray_time``,
     or 11 ms when that is 0) — how long a valve stays open; ``max_weeds_per_message`` — larger messages are
     dropped; ``markers_rate`` and ``diagnostics_rate`` (Hz) — how often those are published (diagnostics
-    also on every event)."""
+    also on every event); ``speed_filter_s`` (s) — time constant of the low-pass filter on the odometry's
+    forward speed (0: none) that passing times are computed with; ``trajectory_keepalive_s`` (s) — the
+    trajectory is republished at least this often even when the plan did not change."""
 
     cycle_rate: float = 0.0
     deadline_s: float = 0.0
@@ -124,6 +126,8 @@ class ControllerSettings:
     max_weeds_per_message: int = 5000
     markers_rate: float = 5.0
     diagnostics_rate: float = 1.0
+    speed_filter_s: float = 0.3
+    trajectory_keepalive_s: float = 1.0
 
     def validate(self) -> ControllerSettings:
         _num(self.cycle_rate, "controller.cycle_rate", lo=0.0, unit="Hz")
@@ -138,6 +142,8 @@ class ControllerSettings:
                                     f"must be an integer >= 1, got {self.max_weeds_per_message!r}")
         _num(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
         _num(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
+        _num(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
+        _num(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
         return self
 
 
@@ -263,7 +269,7 @@ ROS_SECTIONS: dict[str, type] = {
 NODE_SECTIONS: dict[str, tuple[str, ...]] = {
     "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller"),
     "localization": ("frames", "ekf", "gnss"),
-    "player": (*SIM_SECTIONS, "tool", "frames", "player", "odometry_model", "gnss_model"),
+    "player": (*SIM_SECTIONS, "tool", "frames", "gnss", "player", "odometry_model", "gnss_model"),
 }
 
 
@@ -414,3 +420,34 @@ def unknown_overrides(node: str, override_names: list[str], declared: set[str]) 
     """Parameter overrides in a section ``node`` owns that it did not declare (typos)."""
     owned = set(_check_node(node))
     return sorted(n for n in override_names if "." in n and n.split(".", 1)[0] in owned and n not in declared)
+
+
+def with_overrides(node: str, base: NodeConfig, items: list[str]) -> NodeConfig:
+    """``base`` with ``KEY=VALUE`` overrides (``section.key`` or a bare key owned by one of ``node``'s sections;
+    values read as TOML, else as strings)."""
+    from bonnbot_opt.sim.platform import SECTIONS, parse_value
+
+    owned = _check_node(node)
+    fields = {sec: {f.name for f in dataclasses.fields(SECTIONS[sec] if sec in SECTIONS else ROS_SECTIONS[sec])}
+              for sec in owned}
+    nested = unflatten(base.flat())
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise InvalidInputError("--set", f"expected KEY=VALUE, got {item!r}")
+        if "." in key:
+            sec, k = key.split(".", 1)
+            if sec not in owned:
+                raise InvalidInputError(key, f"unknown section {sec!r} (allowed: {', '.join(owned)})")
+            if k not in fields[sec]:
+                raise InvalidInputError(key, f"unknown key (allowed: {', '.join(sorted(fields[sec]))})")
+        else:
+            owners = [s for s in owned if key in fields[s]]
+            if not owners:
+                raise InvalidInputError(key, "unknown config key")
+            if len(owners) > 1:
+                raise InvalidInputError(key, f"ambiguous key, write one of: {', '.join(f'{s}.{key}' for s in owners)}")
+            sec, k = owners[0], key
+        nested.setdefault(sec, {})[k] = parse_value(value.strip())
+    return resolve(node, nested)

@@ -445,6 +445,17 @@ class Engine:
         out.stats.update(self.counts())
         return out
 
+    def set_rest(self, head: int, y: float, now: float) -> None:
+        """Head ``head`` is at rest at ``y`` (m, stroke; e.g. as read from its drive) from ``now`` on; its
+        committed moves are dropped (call after :meth:`hold`)."""
+        for m in self.moves[head]:
+            if self.status[m.target] == COMMITTED:
+                self.status[m.target] = PENDING
+        self.moves[head] = []
+        self.base_y[head] = self.y_c[head] = float(np.clip(y, self.lo, self.hi))
+        self.tfree_c[head] = float(now)
+        self._last_sig = None
+
     def forget(self, now: float) -> None:
         """Drop sprayed and missed targets older than :data:`FORGET_AFTER_S` (keeps long runs bounded)."""
         old = ((self.status == SPRAYED) | (self.status == MISSED)) & (now - self.t_done > FORGET_AFTER_S)

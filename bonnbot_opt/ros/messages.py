@@ -308,7 +308,7 @@ def status(name: str, level: str, message: str, values: dict[str, object], hardw
 
 def _kv(v: object) -> str:
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v:.6f}" if math.isfinite(v) and abs(v) >= 1e6 else f"{v:.6g}"  # stamps keep their µs
     return str(v)
 
 

@@ -194,8 +194,17 @@ def score(scn: Scenario, valves: Timeline, heads: Timeline, t0_clock: float) -> 
     n = scn.field.n_weeds
     hit = int(wh.sum())
     per_head = [sum(1 for i, _ in sprays if i == h) for h in range(n_heads)]
+    err = np.zeros((0, 2))
+    if len(centres) and n:
+        from scipy.spatial import cKDTree
+
+        _, idx = cKDTree(scn.field.weeds).query(centres)
+        err = centres - scn.field.weeds[idx]
+    spray_err = {"along_p50_m": float(np.median(np.abs(err[:, 0]))) if len(err) else None,
+                 "across_p50_m": float(np.median(np.abs(err[:, 1]))) if len(err) else None,
+                 "along_mean_m": float(np.mean(err[:, 0])) if len(err) else None}
     return {"weeds": n, "hit": hit, "loss_pct": 100.0 * (n - hit) / n if n else 0.0, "sprays": len(sprays),
-            "crop_hits": int(ch.sum()), "sprays_per_head": per_head}
+            "crop_hits": int(ch.sum()), "sprays_per_head": per_head, "spray_error": spray_err}
 
 
 def position_rmse(t: np.ndarray, xy: np.ndarray, scn: Scenario, t_from: float = 0.0) -> float:

@@ -1,0 +1,276 @@
+"""The simulation player: a simulated field's detections, wheel odometry and GNSS at real rate, and the score.
+
+It plays a :class:`~bonnbot_opt.ros.scenario.Scenario` (the simulator's field and camera stand-in, a true
+trajectory, the sensor models of :mod:`bonnbot_opt.localization.sensors`) on the topics the two other nodes use,
+with each message stamped at its measurement time:
+
+===================  =================================  =============================================
+``wheel/odometry``   ``nav_msgs/Odometry``              ``player.odometry_rate`` Hz, frame ``frames.odom``
+``gnss/fix``         ``sensor_msgs/NavSatFix``          ``gnss_model.rate_hz``, on the datum's tangent plane
+``gnss/heading``     ``sensor_msgs/Imu`` (orientation)  with every fix (``std_msgs/Float64`` yaw: ``gnss.heading_type``)
+``weeds``            ``geometry_msgs/PoseArray``        each camera frame with a new batch, frame ``frames.world``
+``sim/ground_truth`` ``nav_msgs/Odometry``              the true pose, with the wheel odometry
+``sim/field``        ``visualization_msgs/MarkerArray`` weeds and crops, once (transient local, for RViz)
+===================  =================================  =============================================
+
+It listens to ``odometry/filtered`` (to put detections into the world frame with the estimate, and to score the
+localisation), ``tool/trajectory`` and ``tool/valves`` (to score the sprays: :func:`~bonnbot_opt.ros.scenario.score`).
+At the end it prints one JSON object (and writes it to ``--report``): ``loss_pct``, ``hit``, ``weeds``,
+``sprays``, ``crop_hits``, the plain simulator's figures on the same field when asked (``--compare``), the
+localisation RMSE against the wheel odometry's, and message counts.
+
+It waits (``player.wait_s``) until something subscribes to ``weeds`` (and to ``wheel/odometry`` unless
+``player.wait_localization`` is false), then stands still for ``player.lead_in_s`` so the EKF can start.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Point
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, NavSatFix
+from std_msgs.msg import ColorRGBA, Float64
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import Marker, MarkerArray
+
+from bonnbot_opt.localization.nmea import LocalTangentPlane
+from bonnbot_opt.ros import _node
+from bonnbot_opt.ros import config as rcfg
+from bonnbot_opt.ros import messages as M
+from bonnbot_opt.ros import scenario as S
+
+log = logging.getLogger(__name__)
+
+QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class PlayerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, base: rcfg.NodeConfig, name: str = "player") -> None:
+        super().__init__(name)
+        self.cfg = _node.declare_config(self, "player", base)
+        c = self.cfg
+        self.frames = c.frames
+        self.settings = c.player
+        self.scn = S.build(c.sim, c.tool, c.player, c.odometry_model, c.gnss_model)
+        g = c.gnss
+        self.ltp = LocalTangentPlane(g.datum_latitude, g.datum_longitude, g.datum_altitude)
+        self.heading_float = g.heading_type == "float64"
+        self.pub_odom = self.create_publisher(Odometry, "wheel/odometry", QOS)
+        self.pub_fix = self.create_publisher(NavSatFix, "gnss/fix", QOS)
+        self.pub_heading = self.create_publisher(Float64 if self.heading_float else Imu, "gnss/heading", QOS)
+        self.pub_weeds = self.create_publisher(M.PoseArray, "weeds", QOS)
+        self.pub_truth = self.create_publisher(Odometry, "sim/ground_truth", QOS)
+        self.pub_field = self.create_publisher(MarkerArray, "sim/field", LATCHED)
+        self.create_subscription(Odometry, "odometry/filtered", self._on_estimate, QOS)
+        self.create_subscription(JointTrajectory, "tool/trajectory", self._on_traj, QOS)
+        self.create_subscription(JointTrajectory, "tool/valves", self._on_valves, QOS)
+        self.est_t: list[float] = []
+        self.est_pose: list[tuple[float, float, float]] = []
+        self.valves = S.Timeline()
+        self.heads = S.Timeline()
+        self.counts = {"trajectory": 0, "valves": 0, "estimate": 0, "weeds_msgs": 0, "weeds": 0,
+                       "projected_with_truth": 0, "late_publish": 0}
+        self.t0_clock = math.nan
+        self._events: list[tuple[float, int, int]] = []
+        self.finished = False
+        self.report: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ listening
+    def _sim_t(self, clock: float) -> float:
+        return clock - self.t0_clock
+
+    def _on_estimate(self, msg: Odometry) -> None:
+        try:
+            t, x, y, yaw, _, _ = M.odometry_2d(msg, None)
+        except M.MalformedMessage:
+            return
+        if math.isfinite(self.t0_clock):
+            self.est_t.append(self._sim_t(t))
+            self.est_pose.append((x, y, yaw))
+            self.counts["estimate"] += 1
+
+    def _on_traj(self, msg: JointTrajectory) -> None:
+        stamp, _names, t, P, _, _ = M.trajectory_arrays(msg)
+        if len(t):
+            self.heads.add(stamp, t, P)
+            self.counts["trajectory"] += 1
+
+    def _on_valves(self, msg: JointTrajectory) -> None:
+        stamp, _names, t, P, _, _ = M.trajectory_arrays(msg)
+        if len(t):
+            self.valves.add(stamp, t, P)
+            self.counts["valves"] += 1
+
+    # ------------------------------------------------------------------ playing
+    def wait_for_peers(self) -> bool:
+        """Wait until the controller (and the localisation) subscribed; False after ``player.wait_s``."""
+        need_loc = self.settings.wait_localization
+
+        def ready() -> bool:
+            return self.pub_weeds.get_subscription_count() > 0 and (
+                not need_loc or self.pub_odom.get_subscription_count() > 0)
+
+        return _node.wait_for(ready, self, float(self.settings.wait_s))
+
+    def start(self) -> None:
+        """Fix the clock (simulation time 0 is ``lead_in_s`` from now) and schedule every message."""
+        scn = self.scn
+        self.t0_clock = _node.now_s(self) - scn.t_start + 0.05
+        ev: list[tuple[float, int, int]] = []
+        ev += [(float(t), 0, k) for k, t in enumerate(scn.odometry.t.tolist())]
+        ev += [(float(t), 1, k) for k, t in enumerate(scn.gnss.t.tolist())]
+        ev += [(float(t), 2, k) for k, t in enumerate(scn.frame_times.tolist()) if len(scn.batches[k])]
+        ev.sort()
+        self._events = ev
+        self._next = 0
+        self.pub_field.publish(self._field_markers())
+
+    def step(self) -> bool:
+        """Publish every message that is due; False once the run is over."""
+        now = self._sim_t(_node.now_s(self))
+        ev = self._events
+        while self._next < len(ev) and ev[self._next][0] <= now:
+            t, kind, k = ev[self._next]
+            if now - t > 0.05:
+                self.counts["late_publish"] += 1
+            self._publish(kind, k, t)
+            self._next += 1
+        return now <= self.scn.t_end
+
+    def time_to_next(self) -> float:
+        if self._next >= len(self._events):
+            return 0.01
+        return max(0.0, self._events[self._next][0] - self._sim_t(_node.now_s(self)))
+
+    def _publish(self, kind: int, k: int, t: float) -> None:
+        scn = self.scn
+        stamp = self.t0_clock + t
+        if kind == 0:
+            o = scn.odometry
+            dt = 1.0 / float(self.settings.odometry_rate)
+            v = float(o.ds[k]) / dt if k > 0 else 0.0
+            w = float(o.dtheta[k]) / dt if k > 0 else 0.0
+            self.pub_odom.publish(M.odometry_msg(stamp, self.frames.odom, self.frames.base,
+                                                 (float(o.x[k]), float(o.y[k]), float(o.yaw[k])), v, w))
+            tp = scn.truth_pose(t)[0]
+            self.pub_truth.publish(M.odometry_msg(stamp, self.frames.world, self.frames.base,
+                                                  (float(tp[0]), float(tp[1]), float(tp[2])), 0.0, 0.0))
+        elif kind == 1:
+            g = scn.gnss
+            sa = float(self.cfg.gnss_model.sigma_axis)
+            lat, lon, alt = self.ltp.to_geodetic(float(g.x[k]), float(g.y[k]), 0.0)
+            self.pub_fix.publish(M.navsatfix_msg(stamp, "gnss", float(lat), float(lon), float(alt), sa))
+            if math.isfinite(float(g.heading[k])):
+                sig = math.radians(float(self.cfg.gnss_model.sigma_heading_deg))
+                if self.heading_float:
+                    self.pub_heading.publish(Float64(data=float(g.heading[k])))
+                else:
+                    self.pub_heading.publish(M.imu_heading_msg(stamp, "gnss", float(g.heading[k]), sig))
+        else:
+            weeds = scn.batches[k]
+            tc = scn.capture_times[k]
+            est = None
+            if self.settings.project == "estimate":
+                est = S.interpolate_pose(tc, self.est_t, self.est_pose)
+                if est is None:
+                    self.counts["projected_with_truth"] += len(weeds)
+            xy = S.perceived(scn, weeds, tc, est)
+            self.pub_weeds.publish(M.pose_array(xy, self.frames.world, stamp))
+            self.counts["weeds_msgs"] += 1
+            self.counts["weeds"] += len(weeds)
+
+    def _field_markers(self) -> MarkerArray:
+        out = MarkerArray()
+        stamp = M.time_msg(_node.now_s(self))
+        for mid, (pts, color) in enumerate(((self.scn.field.weeds, (0.9, 0.1, 0.1)),
+                                            (self.scn.field.crops, (0.1, 0.6, 0.1)))):
+            m = Marker()
+            m.header.frame_id, m.header.stamp, m.ns, m.id = self.frames.world, stamp, "sim/field", mid
+            m.type, m.action = Marker.SPHERE_LIST, Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = 0.02
+            m.color = ColorRGBA(r=color[0], g=color[1], b=color[2], a=1.0)
+            for x, y in np.asarray(pts).reshape(-1, 2).tolist():
+                m.points.append(Point(x=float(x), y=float(y), z=0.0))
+            out.markers.append(m)
+        return out
+
+    # ------------------------------------------------------------------ the result
+    def finish(self, compare: bool) -> dict[str, Any]:
+        """Score the run (and the plain simulator on the same field with ``compare``)."""
+        scn = self.scn
+        rep: dict[str, Any] = S.score(scn, self.valves, self.heads, self.t0_clock)
+        o = scn.odometry
+        rep["odometry_rmse_m"] = S.position_rmse(o.t, np.column_stack([o.x, o.y]), scn)
+        if self.est_t:
+            rep["localization_rmse_m"] = S.position_rmse(np.array(self.est_t), np.array(self.est_pose)[:, :2], scn)
+        else:
+            rep["localization_rmse_m"] = None
+        rep["messages"] = dict(self.counts)
+        rep["duration_s"] = scn.t_end - scn.t_start
+        rep["config"] = {"assign": scn.sim.run.assign, "model": scn.sim.platform.model,
+                         "heads": scn.sim.platform.heads, "density": scn.sim.field.density,
+                         "length": scn.sim.field.length, "seed": scn.sim.run.seed}
+        if compare:
+            from bonnbot_opt.sim.metrics import run_metrics
+            from bonnbot_opt.sim.simulator import simulate
+
+            m = run_metrics(simulate(scn.sim, scn.field))
+            rep["simulator"] = {k: m[k] for k in ("weeds", "hit", "loss_pct", "sprays", "crop_hits")}
+        self.report = rep
+        return rep
+
+
+def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | None = None,
+         compare: bool = False) -> int:
+    """Play the run, print the report (the ``bonnbot-opt ros play-sim`` command). Exit 1 when no controller
+    subscribed within ``player.wait_s``."""
+    import rclpy
+
+    _node.init(ros_args)
+    try:
+        node = PlayerNode(base)
+    except BaseException:
+        if rclpy.ok():
+            rclpy.try_shutdown()
+        raise
+    rc = 0
+    try:
+        if not node.wait_for_peers():
+            node.get_logger().error("no subscriber to weeds (and wheel/odometry) within "
+                                    f"{node.settings.wait_s:g} s: start the controller and localization nodes")
+            rc = 1
+        else:
+            node.start()
+            node.get_logger().info(f"playing {node.scn.field.n_weeds} weeds over {node.scn.field.length:g} m, "
+                                   f"{node.scn.t_end - node.scn.t_start:.1f} s")
+            while rclpy.ok() and node.step():
+                rclpy.spin_once(node, timeout_sec=min(node.time_to_next(), 0.01))
+            t_drain = time.monotonic() + 0.3
+            while time.monotonic() < t_drain:
+                rclpy.spin_once(node, timeout_sec=0.02)
+            rep = node.finish(compare)
+            text = json.dumps(rep, indent=2, allow_nan=False, default=float)
+            print(text, flush=True)
+            if report:
+                from bonnbot_opt.commands._common import write_text_atomic
+
+                write_text_atomic(report, text + "\n")
+    except KeyboardInterrupt:
+        rc = 130
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return rc
