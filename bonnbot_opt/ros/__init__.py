@@ -14,7 +14,7 @@ Nodes (``bonnbot-opt ros controller|localization|play-sim``; ROS arguments after
 
 Only this package imports ``rclpy`` and the message packages, and only in the node modules and
 :mod:`.messages`: importing ``bonnbot_opt.ros`` (or the ROS-free helpers :mod:`.config`, :mod:`.geometry`,
-:mod:`.engine`, :mod:`.scoring`) works without ROS installed, so the CLI does too.
+:mod:`.adapter`, :mod:`.scenario`) works without ROS installed, so the CLI does too.
 
 DDS discovery multicasts on every interface (DESIGN §5): run these nodes on a robot network you mean to use;
 tests run them in a loopback-only network namespace.

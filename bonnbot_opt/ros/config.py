@@ -91,59 +91,85 @@ class Frames:
 
 @dataclass(frozen=True)
 class Safety:
-    """Safety limits: odometry older than ``odometry_timeout_s`` (s) closes every valve and holds the heads;
-    with drives, their state is read every ``drive_check_period_s`` (s)."""
+    """Safety limits: odometry older than ``odometry_timeout_s`` (s) closes every valve and holds the heads
+    until fresh odometry arrives; after a drive fault or a lost drive the node holds until ``~/reset``, or, with
+    ``drive_auto_reset``, retries the controller's reset every ``drive_retry_s`` (s)."""
 
     odometry_timeout_s: float = 0.2
-    drive_check_period_s: float = 0.1
+    drive_auto_reset: bool = False
+    drive_retry_s: float = 1.0
 
     def validate(self) -> Safety:
         _num(self.odometry_timeout_s, "safety.odometry_timeout_s", lo=0.0, strict=True, unit="s")
-        _num(self.drive_check_period_s, "safety.drive_check_period_s", lo=0.0, strict=True, unit="s")
+        if not isinstance(self.drive_auto_reset, bool):
+            raise InvalidInputError("safety.drive_auto_reset", f"must be true or false, got {self.drive_auto_reset!r}")
+        _num(self.drive_retry_s, "safety.drive_retry_s", lo=0.0, strict=True, unit="s")
         return self
 
 
 @dataclass(frozen=True)
 class ControllerSettings:
-    """The controller node's loop.
+    """The controller node: the plug-in controller's options (:class:`~bonnbot_opt.controller.ControllerConfig`)
+    and the node's loop.
 
-    ``cycle_rate`` (Hz; 0: ``camera.frame_rate``); ``deadline_s`` (s; 0: one cycle period) — a cycle longer
-    than this counts as an overrun; ``merge_radius`` (m) — a detection this close to a known target is the
-    same weed; ``trajectory_dt`` (s) — sample period of ``tool/trajectory``; ``min_speed`` (m/s) — below it the
-    robot counts as stopped and nothing new is committed; ``spray_duration`` (s; 0: ``platform.spray_time``,
-    or 11 ms when that is 0) — how long a valve stays open; ``max_weeds_per_message`` — larger messages are
-    dropped; ``markers_rate`` and ``diagnostics_rate`` (Hz) — how often those are published (diagnostics
-    also on every event); ``speed_filter_s`` (s) — time constant of the low-pass filter on the odometry's
-    forward speed (0: none) that passing times are computed with; ``trajectory_keepalive_s`` (s) — the
-    trajectory is republished at least this often even when the plan did not change."""
+    Controller: ``profile_method`` (``qp`` | ``analytic``), ``profile_backend`` (``qpoases`` | ``osqp``),
+    ``tolerance`` (m, nozzle window of the profiles), ``commit_horizon_s`` (s; moves starting within it are
+    committed; must exceed one cycle), ``deadline_s`` (s, planning + profiles per cycle; an overrun cycle is
+    dropped), ``horizon_m`` (m, farthest target planned ahead of the first axis), ``merge_radius`` (m, a detection
+    this close to a pending target is that target), ``axis_mode`` (``pp`` | ``csp``, what drives get),
+    ``min_pulse_s`` (s, shortest valve pulse), ``home_speed_mps`` (homing speed of drives).
 
+    Node: ``cycle_rate`` (Hz; 0: ``camera.frame_rate``; a ``weeds`` message with a new weed also runs a cycle at
+    once); ``min_speed`` (m/s; slower counts as stopped: the node holds, since committed sprays assume motion);
+    ``speed_filter_s`` (s; time constant of the low-pass filter on the odometry's forward speed, 0: none);
+    ``trajectory_dt`` (s, sample period of ``tool/trajectory``); ``trajectory_keepalive_s`` (s, republish an
+    unchanged trajectory at least this often); ``max_weeds_per_message`` (larger messages are dropped);
+    ``markers_rate`` and ``diagnostics_rate`` (Hz; diagnostics also on every event)."""
+
+    profile_method: str = "qp"
+    profile_backend: str = "qpoases"
+    tolerance: float = 0.002
+    commit_horizon_s: float = 0.15
+    deadline_s: float = 0.05
+    horizon_m: float = 2.5
+    merge_radius: float = 0.01
+    axis_mode: str = "pp"
+    min_pulse_s: float = 0.005
+    home_speed_mps: float = 0.5
     cycle_rate: float = 0.0
-    deadline_s: float = 0.0
-    merge_radius: float = 0.025
-    trajectory_dt: float = 0.01
     min_speed: float = 0.05
-    spray_duration: float = 0.0
+    speed_filter_s: float = 0.3
+    trajectory_dt: float = 0.01
+    trajectory_keepalive_s: float = 1.0
     max_weeds_per_message: int = 5000
     markers_rate: float = 5.0
     diagnostics_rate: float = 1.0
-    speed_filter_s: float = 0.3
-    trajectory_keepalive_s: float = 1.0
 
     def validate(self) -> ControllerSettings:
-        _num(self.cycle_rate, "controller.cycle_rate", lo=0.0, unit="Hz")
-        _num(self.deadline_s, "controller.deadline_s", lo=0.0, unit="s")
+        _choice(self.profile_method, "controller.profile_method", ("qp", "analytic"))
+        _choice(self.profile_backend, "controller.profile_backend", ("qpoases", "osqp"))
+        _num(self.tolerance, "controller.tolerance", lo=0.0, strict=True, unit="m")
+        _num(self.commit_horizon_s, "controller.commit_horizon_s", lo=0.0, strict=True, unit="s")
+        _num(self.deadline_s, "controller.deadline_s", lo=0.0, strict=True, unit="s")
+        if self.deadline_s >= self.commit_horizon_s:
+            raise InvalidInputError("controller.deadline_s", f"must be shorter than commit_horizon_s "
+                                                             f"({self.commit_horizon_s}), got {self.deadline_s}")
+        _num(self.horizon_m, "controller.horizon_m", lo=0.0, strict=True, unit="m")
         _num(self.merge_radius, "controller.merge_radius", lo=0.0, unit="m")
-        _num(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
+        _choice(self.axis_mode, "controller.axis_mode", ("pp", "csp"))
+        _num(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
+        _num(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
+        _num(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
         _num(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
-        _num(self.spray_duration, "controller.spray_duration", lo=0.0, unit="s")
+        _num(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
+        _num(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
+        _num(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
         if isinstance(self.max_weeds_per_message, bool) or not isinstance(self.max_weeds_per_message, int) \
                 or self.max_weeds_per_message < 1:
             raise InvalidInputError("controller.max_weeds_per_message",
                                     f"must be an integer >= 1, got {self.max_weeds_per_message!r}")
         _num(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
         _num(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
-        _num(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
-        _num(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
         return self
 
 

@@ -7,12 +7,14 @@ Topics (relative names; remap with ``--ros-args -r``):
                                                                a weed within ``controller.merge_radius`` of a known
                                                                one is the same weed, so a camera may repeat them
 ``odometry/filtered``  ``nav_msgs/Odometry`` in                the robot's pose in ``frames.world`` and forward speed
-``~/reset``            ``std_msgs/Empty`` in                   after a drive fault: fault-reset the drives and resume
+``~/reset``            ``std_msgs/Empty`` in                   after a drive fault: the controller's reset (fault reset,
+                                                               enable, home if needed), then resume
 ``tool/trajectory``    ``trajectory_msgs/JointTrajectory``     joints ``head_0 … head_{H-1}``: position (m, stroke
                        out                                     coordinates), velocity, acceleration every
-                                                               ``controller.trajectory_dt`` s from ``header.stamp``;
-                                                               sent when the plan changes (at once after new weeds),
-                                                               at least every ``controller.trajectory_keepalive_s``
+                                                               ``controller.trajectory_dt`` s from ``header.stamp``
+                                                               (committed motion, then the current plan's profile);
+                                                               sent when it changes (at once after a new weed), at
+                                                               least every ``controller.trajectory_keepalive_s``
 ``tool/valves``        ``trajectory_msgs/JointTrajectory``     joints ``valve_0 …``: 1.0 open / 0.0 closed; the first
                        out                                     point (t = 0) is the state now, then one point per
                                                                event; every cycle; only committed targets are sprayed
@@ -27,12 +29,18 @@ Both trajectories follow the ``JointTrajectory`` convention: a new message repla
 (:class:`~bonnbot_opt.hardware.valves.ValveBank` does it with ``--drives``).
 
 Each cycle (``controller.cycle_rate``, default the camera rate, and at once after a ``weeds`` message with a
-new weed) runs :class:`~bonnbot_opt.ros.engine.Engine` with the latest pose extrapolated to now.
+new weed) is one :meth:`~bonnbot_opt.controller.InterventionController.step` of the plug-in controller (through
+:class:`~bonnbot_opt.ros.adapter.ControllerAdapter`) with the new detections and the latest pose extrapolated to
+now at the low-pass filtered speed. The controller merges a detection into a *pending* target within
+``controller.merge_radius``; the node drops detections that close to a committed or sprayed target, so a camera
+may report a weed in every frame without it being sprayed twice.
 
-Safety. The node holds — every valve closed (a single all-zero point on ``tool/valves``, every cycle), every
-head brought to rest (a stop profile on ``tool/trajectory``), committed targets released — while the odometry
-is older than ``safety.odometry_timeout_s`` (by receipt, or by its stamp on arrival), and while a drive is
-faulted or unreachable (with ``--drives``; until ``~/reset``). It resumes by itself when fresh odometry arrives.
+Safety. The node holds — the controller's trip: every valve closed and pending sprays cancelled, every axis
+halted, committed targets aborted; a single all-zero point on ``tool/valves`` every cycle and a standstill on
+``tool/trajectory`` — while the odometry is older than ``safety.odometry_timeout_s`` (by receipt, or by its stamp
+on arrival) or slower than ``controller.min_speed``, and after a drive fault or a lost drive (with ``--drives``,
+until ``~/reset`` or, with ``safety.drive_auto_reset``, a successful retry). When fresh odometry arrives it
+resets the controller and resumes by itself.
 Malformed messages (non-finite poses, wrong frame, empty or oversized arrays, bad quaternions) are dropped,
 counted and reported on ``diagnostics``. On SIGINT/SIGTERM the node closes the valves (and halts the drives)
 before anything else, publishes the closed state and only then shuts down.
@@ -43,10 +51,12 @@ from __future__ import annotations
 import collections
 import logging
 import math
+import time
 from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty
@@ -56,17 +66,19 @@ from visualization_msgs.msg import MarkerArray
 from bonnbot_opt.ros import _node
 from bonnbot_opt.ros import config as rcfg
 from bonnbot_opt.ros import messages as M
-from bonnbot_opt.ros.engine import COMMITTED, FORGET_AFTER_S, MISSED, PENDING, SPRAYED, CycleOutput, Engine
+from bonnbot_opt.ros.adapter import ControllerAdapter
 from bonnbot_opt.ros.geometry import tool_to_world
 
 log = logging.getLogger(__name__)
 
 QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+#: A trajectory differs from the last one sent when a head's position differs by more than this (m).
+CHANGE_TOL_M = 1e-4
 
 
 class ControllerNode(Node):
-    """See the module docstring. ``base``: configuration from defaults and ``--config``; ``drives``: an object
-    with the :class:`~bonnbot_opt.ros.drives.DriveSet` interface, or ``None``."""
+    """See the module docstring. ``base``: configuration from defaults and ``--config``; ``drives``: what
+    :func:`bonnbot_opt.commands.ros.parse_drives` returned (``None``, ``"emulate"``, ``[(host, port), …]``)."""
 
     def __init__(self, base: rcfg.NodeConfig, drives: Any = None, name: str = "controller") -> None:
         super().__init__(name)
@@ -76,20 +88,26 @@ class ControllerNode(Node):
         self.frames = cfg.frames
         self.rate = float(s.cycle_rate) or float(cam.frame_rate)
         self.period = 1.0 / self.rate
-        self.deadline = float(s.deadline_s) or self.period
         self.timeout = float(cfg.safety.odometry_timeout_s)
+        self.safety = cfg.safety
         self.settings = s
         self.footprint = float(p.footprint)
-        self.engine = Engine(p, cfg.sim.run.assign, cfg.tool, period_s=self.period, merge_radius=s.merge_radius,
-                             trajectory_dt=s.trajectory_dt, min_speed=s.min_speed, spray_duration=s.spray_duration)
-        self.n = self.engine.n_heads
-        self.head_names = [f"head_{i}" for i in range(self.n)]
+        self.merge_r2 = float(s.merge_radius) ** 2
         if p.model == "paper":
             self.get_logger().warning("platform.model is 'paper': unlimited acceleration, the head profiles have "
                                       "velocity steps; use platform.model:=kinematic on a robot")
-        self.drives = drives
+        self.ad = ControllerAdapter(cfg, drives, period_s=self.period)
+        self.with_drives = drives is not None
+        self.n = self.ad.n
+        self.head_names = [f"head_{i}" for i in range(self.n)]
+        try:
+            self.ad.start()
+        except Exception:
+            self.ad.shutdown()
+            raise
         # state
         self.mode = "waiting"  # waiting (no odometry yet) | running | hold
+        self.hold_kind: str | None = "data"  # data (odometry) | drive (until a reset)
         self.hold_reason = "no odometry yet"
         self.odom: tuple[float, float, float, float, float, float] | None = None  # stamp, x, y, yaw, v, receipt
         self.speed = math.nan
@@ -99,30 +117,41 @@ class ControllerNode(Node):
         self.hold_cycle = -1
         self.last_fresh_receipt = math.nan
         self.overruns = 0
+        self.fallbacks = 0
         self.cycle_times: collections.deque[float] = collections.deque(maxlen=200)
         self.last_plan_s = 0.0
         self.dropped: dict[str, int] = {}
         self.last_drop = ""
-        self.counts = {"weeds_msgs": 0, "weeds_new": 0, "odometry": 0, "stale_on_arrival": 0, "trajectories": 0,
-                       "valve_msgs": 0, "cycles_on_weeds": 0}
-        self.drive_fault: str | None = None
-        self._last_traj = -math.inf
+        self.counts = {"weeds_msgs": 0, "weeds_new": 0, "weeds_repeated": 0, "odometry": 0, "stale_on_arrival": 0,
+                       "trajectories": 0, "valve_msgs": 0, "cycles_on_weeds": 0, "resets": 0}
+        self._dets: list[np.ndarray] = []
+        self._last_traj: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, t_rel, P)
         self._last_markers = -math.inf
         self._last_diag = -math.inf
-        self._last_out: CycleOutput | None = None
+        self._last_retry = -math.inf
         self._shut = False
         # ROS interfaces
         self.pub_traj = self.create_publisher(JointTrajectory, "tool/trajectory", QOS)
         self.pub_valves = self.create_publisher(JointTrajectory, "tool/valves", QOS)
         self.pub_diag = self.create_publisher(M.DiagnosticArray, "diagnostics", QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", QOS)
-        self.create_subscription(M.PoseArray, "weeds", self._on_weeds, QOS)
-        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, QOS)
-        self.create_subscription(Empty, "~/reset", self._on_reset, QOS)
-        self.timer = self.create_timer(self.period, lambda: self._cycle("timer"))
+        # the cycle (timer, weeds, reset) never overlaps itself; odometry is taken in a group of its own, so that
+        # with the node's two executor threads a long cycle does not delay its receipt (and fake staleness)
+        cycle_group, odom_group = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
+        self.create_subscription(M.PoseArray, "weeds", self._on_weeds, QOS, callback_group=cycle_group)
+        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, QOS, callback_group=odom_group)
+        self.create_subscription(Empty, "~/reset", self._on_reset, QOS, callback_group=cycle_group)
+        self.timer = self.create_timer(self.period, lambda: self._cycle("timer"), callback_group=cycle_group)
         self.get_logger().info(
-            f"controller: {self.n} heads, {cfg.sim.run.assign}/{p.model}, {self.rate:g} Hz, odometry timeout "
-            f"{self.timeout:g} s, world frame {self.frames.world!r}" + (", with drives" if drives else ""))
+            f"controller: {self.n} heads, {cfg.sim.run.assign}/{p.model}, profiles {s.profile_method}, "
+            f"{self.rate:g} Hz, odometry timeout {self.timeout:g} s, world frame {self.frames.world!r}"
+            + (f", drives {drives if isinstance(drives, str) else len(drives)}" if drives else ""))
+
+    # ------------------------------------------------------------------ clocks
+    def _clocks(self) -> tuple[float, float]:
+        """``(ROS time, controller clock)`` read together (s)."""
+        mono = time.monotonic()
+        return _node.now_s(self), mono
 
     # ------------------------------------------------------------------ input
     def _drop(self, topic: str, exc: M.MalformedMessage) -> None:
@@ -132,6 +161,17 @@ class ControllerNode(Node):
         self.get_logger().warning(f"dropped {topic} message: {exc}", throttle_duration_sec=1.0)
         self._publish_diagnostics(_node.now_s(self))
 
+    def _known(self, xy: np.ndarray) -> np.ndarray:
+        """Which detections lie within the merge radius of a target that is no longer pending (or of a
+        detection still waiting for the next cycle)."""
+        pts = [np.array([(r.x, r.y)]) for r in self.ad.ctl.targets.values() if r.status != "pending"]
+        pts += self._dets
+        if not pts:
+            return np.zeros(len(xy), dtype=bool)
+        known = np.vstack(pts)
+        d2 = ((xy[:, None, :] - known[None, :, :]) ** 2).sum(axis=2)
+        return d2.min(axis=1) <= self.merge_r2
+
     def _on_weeds(self, msg: M.PoseArray) -> None:
         try:
             xy = M.weeds_from_msg(msg, self.frames.world, int(self.settings.max_weeds_per_message))
@@ -139,9 +179,20 @@ class ControllerNode(Node):
             self._drop("weeds", exc)
             return
         self.counts["weeds_msgs"] += 1
-        added = self.engine.add_detections(xy)
-        self.counts["weeds_new"] += added
-        if added and self.mode == "running":
+        known = self._known(xy)
+        pending = [r for r in self.ad.ctl.targets.values() if r.status == "pending"]
+        if pending:
+            pxy = np.array([(r.x, r.y) for r in pending])
+            near_pending = ((xy[:, None, :] - pxy[None, :, :]) ** 2).sum(axis=2).min(axis=1) <= self.merge_r2
+        else:
+            near_pending = np.zeros(len(xy), dtype=bool)
+        new = ~known & ~near_pending
+        self.counts["weeds_repeated"] += int((~new).sum())
+        self.counts["weeds_new"] += int(new.sum())
+        keep = ~known  # pending ones go to the controller, which refines their position
+        if keep.any():
+            self._dets.append(xy[keep])
+        if new.any() and self.mode == "running":
             self.counts["cycles_on_weeds"] += 1
             self._cycle("weeds")
 
@@ -159,26 +210,32 @@ class ControllerNode(Node):
             return
         tau = float(self.settings.speed_filter_s)
         if self.odom is None or not math.isfinite(self.speed) or tau <= 0:
-            self.speed = v
+            speed = v
         else:
             dt = max(0.0, stamp - self.odom[0])
-            k = 1.0 - math.exp(-dt / tau)
-            self.speed += k * (v - self.speed)
+            speed = self.speed + (1.0 - math.exp(-dt / tau)) * (v - self.speed)
+        # one assignment each (this runs beside the cycle's thread): the cycle reads a consistent pose
+        self.speed = speed
         self.odom = (stamp, x, y, yaw, v, now)
         self.last_fresh_receipt = now
         self.counts["odometry"] += 1
 
     def _on_reset(self, _msg: Empty) -> None:
-        if self.drives is None:
-            self.get_logger().info("reset: no drives to reset")
+        if self.hold_kind != "drive":
+            self.get_logger().info("reset: nothing to reset")
             return
-        ok, text = self.drives.reset()
-        self.get_logger().info(f"reset: {text}")
+        self._try_reset()
+
+    def _try_reset(self) -> bool:
+        ok, text = self.ad.reset()
+        self.counts["resets"] += int(ok)
+        self.get_logger().info(text) if ok else self.get_logger().error(text)
         if ok:
-            self.drive_fault = None
-            for i, y in enumerate(self.drives.positions()):
-                self.engine.set_rest(i, y, _node.now_s(self))
+            self.hold_kind = "data"  # the next cycle resumes when the odometry is fresh
+        else:
+            self.hold_reason = text
         self._publish_diagnostics(_node.now_s(self))
+        return ok
 
     # ------------------------------------------------------------------ the cycle
     def _pose_now(self, now: float) -> tuple[float, float, float]:
@@ -188,126 +245,159 @@ class ControllerNode(Node):
         v = self.speed
         return x + v * dt * math.cos(yaw), y + v * dt * math.sin(yaw), yaw
 
+    def _data_reason(self, now: float) -> str | None:
+        if self.odom is None:
+            return "no odometry yet"
+        age = now - self.odom[5]
+        if age > self.timeout:
+            return f"stale odometry ({age:.3f} s > {self.timeout:g} s)"
+        if not (math.isfinite(self.speed) and self.speed >= self.settings.min_speed):
+            return f"robot stopped ({self.speed:.3f} m/s < {self.settings.min_speed:g} m/s)"
+        return None
+
     def _cycle(self, trigger: str) -> None:
         if self._shut:
             return
-        now = _node.now_s(self)
+        now, mono = self._clocks()
         self.cycles += 1
-        if self.drives is not None and self.drive_fault is None:
-            self.drive_fault = self.drives.fault()
-        reason = None
-        if self.drive_fault is not None:
-            reason = f"drive: {self.drive_fault}"
-        elif self.odom is None:
-            reason = "no odometry yet"
-        elif now - self.odom[5] > self.timeout:
-            reason = f"stale odometry ({now - self.odom[5]:.3f} s > {self.timeout:g} s)"
-        if reason is not None:
-            self._hold(now, reason)
-        else:
-            if self.mode != "running":
-                if self.mode == "hold":
-                    self.get_logger().info(f"resuming after {now - self.hold_since:.2f} s of hold ({self.hold_reason})")
-                self.mode = "running"
-                self.hold_reason = ""
+        try:
+            self._run_cycle(now, mono)
+        finally:
+            elapsed = time.monotonic() - mono
+            self.cycle_times.append(elapsed)
+            s = self.settings
+            if s.markers_rate > 0 and now - self._last_markers >= 1.0 / s.markers_rate:
+                self._publish_markers(now, mono)
+            if s.diagnostics_rate > 0 and now - self._last_diag >= 1.0 / s.diagnostics_rate:
                 self._publish_diagnostics(now)
-            out = self.engine.cycle(now, self._pose_now(now), self.speed)
-            self._last_out = out
-            self.last_plan_s = out.plan_time_s
-            self._publish_valves(now, [(s.head, s.t_open, s.t_close) for s in out.sprays])
-            if out.changed or now - self._last_traj >= self.settings.trajectory_keepalive_s:
-                self._publish_traj(out)
-            if self.drives is not None:
-                self.drives.apply(out, now)
-            self.engine.forget(now)
-        elapsed = _node.now_s(self) - now
-        self.cycle_times.append(elapsed)
-        if elapsed > self.deadline:
-            self.overruns += 1
-        if self.settings.markers_rate > 0 and now - self._last_markers >= 1.0 / self.settings.markers_rate:
-            self._publish_markers(now)
-        if self.settings.diagnostics_rate > 0 and now - self._last_diag >= 1.0 / self.settings.diagnostics_rate:
-            self._publish_diagnostics(now)
 
-    def _hold(self, now: float, reason: str) -> None:
-        first = self.mode != "hold"
+    def _run_cycle(self, now: float, mono: float) -> None:
+        if self.hold_kind == "drive":
+            if self.safety.drive_auto_reset and now - self._last_retry >= self.safety.drive_retry_s:
+                self._last_retry = now
+                self._try_reset()
+            if self.hold_kind == "drive":
+                self._publish_valves(now, mono, [])
+                return
+        reason = self._data_reason(now)
+        if reason is not None:
+            self._hold(now, mono, reason, "data")
+            return
+        if self.mode != "running":
+            if self.mode == "hold" and not self.ad.running:
+                ok, text = self.ad.reset()
+                if not ok:
+                    self._hold(now, mono, text, "drive")
+                    return
+            if self.mode == "hold":
+                self.get_logger().info(f"resuming after {now - self.hold_since:.2f} s of hold ({self.hold_reason})")
+            self.mode, self.hold_kind, self.hold_reason = "running", None, ""
+            self._publish_diagnostics(now)
+        dets = np.vstack(self._dets) if self._dets else np.zeros((0, 2))
+        self._dets = []
+        rep = self.ad.step(dets, self._pose_now(now), self.speed, mono)
+        self.last_plan_s = rep.plan_s
+        self.overruns += int(rep.overrun)
+        self.fallbacks += int(rep.fallbacks)
+        if not self.ad.running:  # the controller tripped itself: a drive fault or a lost drive
+            self._hold(now, mono, f"drive: {self.ad.fault}", "drive")
+            return
+        self._publish_valves(now, mono, self.ad.sprays(mono))
+        self._maybe_publish_traj(now, mono)
+
+    def _hold(self, now: float, mono: float, reason: str, kind: str) -> None:
+        first = self.mode != "hold" or (kind == "drive" and self.hold_kind != "drive")
         if first:
-            if self.drives is not None:
-                self.drives.hold()  # valves closed and axes halted before anything is published
-            out = self.engine.hold(now)
-            if self.drives is not None:
-                for i, y in enumerate(self.drives.positions()):
-                    self.engine.set_rest(i, y, now)
-            self._publish_traj(out)
-            self.mode = "hold"
-            self.hold_reason = reason
+            self.ad.trip(reason, mono)  # valves closed and axes halted before anything is published
+            self._publish_standstill(now, mono)
+            self.mode, self.hold_kind = "hold", kind
             self.hold_since = now
             self.hold_cycle = self.cycles
             self.holds += 1
             self.get_logger().warning(f"hold: valves closed, heads stopped: {reason}")
         self.hold_reason = reason
-        self._publish_valves(now, [])
+        self._publish_valves(now, mono, [])
         if first:
             self._publish_diagnostics(now)
 
     # ------------------------------------------------------------------ output
-    def _publish_valves(self, now: float, intervals: list[tuple[int, float, float]]) -> None:
-        self.pub_valves.publish(M.valves_trajectory(now, self.frames.base, self.n, intervals))
+    def _publish_valves(self, now: float, mono: float, intervals: list[tuple[int, float, float]]) -> None:
+        off = now - mono
+        ros_iv = [(i, a + off, b + off) for i, a, b in intervals]
+        self.pub_valves.publish(M.valves_trajectory(now, self.frames.base, self.n, ros_iv))
         self.counts["valve_msgs"] += 1
 
-    def _publish_traj(self, out: CycleOutput) -> None:
-        self.pub_traj.publish(M.joint_trajectory(out.t0, self.frames.base, self.head_names, out.t, out.p, out.v,
-                                                 out.a))
-        self._last_traj = out.t0
+    def _maybe_publish_traj(self, now: float, mono: float) -> None:
+        dt = float(self.settings.trajectory_dt)
+        horizon = min(max(self.ad.horizon_end(mono) - mono, 0.0), 30.0)
+        m = int(math.floor(horizon / dt + 1e-9)) + 2
+        t_rel = np.arange(m) * dt
+        P, V, A = self.ad.sample(mono + t_rel)
+        last = self._last_traj
+        changed = True
+        if last is not None and now - last[0] < self.settings.trajectory_keepalive_s:
+            s0, t0, P0 = last
+            u = now + t_rel - s0
+            if abs((s0 + t0[-1]) - (now + t_rel[-1])) <= dt + 1e-9 and u[0] >= t0[0]:
+                old = np.array([np.interp(u, t0, P0[i]) for i in range(self.n)])
+                changed = float(np.abs(old - P).max()) > CHANGE_TOL_M
+        if changed:
+            self._send_traj(now, t_rel, P, V, A)
+
+    def _send_traj(self, now: float, t_rel: np.ndarray, P: np.ndarray, V: np.ndarray, A: np.ndarray) -> None:
+        self.pub_traj.publish(M.joint_trajectory(now, self.frames.base, self.head_names, t_rel, P, V, A))
+        self._last_traj = (now, t_rel, P)
         self.counts["trajectories"] += 1
 
-    def _publish_markers(self, now: float) -> None:
+    def _publish_standstill(self, now: float, mono: float) -> None:
+        P, _, _ = self.ad.sample(np.array([mono]))
+        z = np.zeros_like(P)
+        self._send_traj(now, np.zeros(1), P, z, z)
+
+    def _publish_markers(self, now: float, mono: float) -> None:
         self._last_markers = now
         if self.odom is None:
             return
-        e = self.engine
-        recent = (e.status == PENDING) | (e.status == COMMITTED) | (
-            ((e.status == SPRAYED) | (e.status == MISSED)) & (now - e.t_done < FORGET_AFTER_S))
-        pose = self._pose_now(now) if self.mode == "running" else self.odom[1:4]
-        out = self._last_out
-        heads_y = out.heads_now if out is not None else e.base_y
-        heads_xy = tool_to_world(-e.offsets, heads_y, pose, e.mount_x, e.mount_y)
-        routes = [e.xy[np.asarray(r, dtype=np.int64)] if out is not None and r else np.zeros((0, 2))
-                  for r in (out.routes if out is not None else [[]] * self.n)]
-        self.pub_markers.publish(M.markers(now, self.frames.world, e.xy[recent], e.status[recent], routes,
-                                           heads_xy, self.footprint))
+        running = self.mode == "running"
+        pose = self._pose_now(now) if running else self.odom[1:4]
+        xy, st = self.ad.targets()
+        P, _, _ = self.ad.sample(np.array([mono]))
+        heads_xy = tool_to_world(-self.ad.offsets, P[:, 0], pose, self.ad.mount_x, self.ad.mount_y)
+        routes = self.ad.routes(mono, pose, self.speed if running else 0.0)
+        self.pub_markers.publish(M.markers(now, self.frames.world, xy, st, routes, heads_xy, self.footprint))
 
     def diagnostics(self, now: float) -> list[Any]:
         """The node's diagnostic statuses (planner, safety, input, drives)."""
         ct = np.asarray(self.cycle_times, dtype=float)
-        counts = self.engine.counts()
-        planner = {"cycles": self.cycles, "cycle_rate_hz": self.rate, "deadline_s": self.deadline,
-                   "deadline_overruns": self.overruns, "solves": self.engine.solves,
+        counts = self.ad.counts()
+        planner = {"cycles": self.cycles, "cycle_rate_hz": self.rate, "deadline_s": self.settings.deadline_s,
+                   "deadline_overruns": self.overruns, "profile_fallbacks": self.fallbacks,
                    "cycle_time_last_ms": float(ct[-1] * 1e3) if ct.size else 0.0,
                    "cycle_time_p95_ms": float(np.percentile(ct, 95) * 1e3) if ct.size else 0.0,
-                   "plan_time_last_ms": self.last_plan_s * 1e3, "duplicates": self.engine.duplicates,
+                   "plan_time_last_ms": self.last_plan_s * 1e3, "controller_state": str(self.ad.ctl.state),
                    **{f"targets_{k}": v for k, v in counts.items()}, **self.counts}
-        level = "warn" if self.overruns else "ok"
         msg = f"{counts['pending']} pending, {counts['committed']} committed, {counts['sprayed']} sprayed"
-        st = [M.status("bonnbot_controller: planner", level, msg, planner, self.get_name())]
+        st = [M.status("bonnbot_controller: planner", "warn" if self.overruns else "ok", msg, planner,
+                       self.get_name())]
         age = now - self.odom[5] if self.odom is not None else math.inf
-        safety = {"state": self.mode, "reason": self.hold_reason, "odometry_age_s": age,
-                  "odometry_timeout_s": self.timeout, "holds": self.holds, "hold_since": self.hold_since,
-                  "hold_cycle": self.hold_cycle, "last_fresh_odometry": self.last_fresh_receipt,
-                  "speed_mps": self.speed}
+        safety = {"state": self.mode, "hold": self.hold_kind or "", "reason": self.hold_reason,
+                  "odometry_age_s": age, "odometry_timeout_s": self.timeout, "holds": self.holds,
+                  "hold_since": self.hold_since, "hold_cycle": self.hold_cycle,
+                  "last_fresh_odometry": self.last_fresh_receipt, "speed_mps": self.speed}
         lv = {"running": "ok", "waiting": "warn", "hold": "error"}[self.mode]
-        st.append(M.status("bonnbot_controller: safety", lv, self.mode + (f": {self.hold_reason}"
-                                                                           if self.hold_reason else ""),
-                           safety, self.get_name()))
+        text = self.mode + (f": {self.hold_reason}" if self.hold_reason else "")
+        st.append(M.status("bonnbot_controller: safety", lv, text, safety, self.get_name()))
         inp: dict[str, object] = {f"dropped.{k}": v for k, v in sorted(self.dropped.items())}
         inp["dropped_total"] = sum(self.dropped.values())
         inp["last_drop"] = self.last_drop
         st.append(M.status("bonnbot_controller: input", "warn" if self.dropped else "ok",
                            f"{sum(self.dropped.values())} messages dropped", inp, self.get_name()))
-        if self.drives is not None:
-            dv = self.drives.status()
-            st.append(M.status("bonnbot_controller: drives", "error" if self.drive_fault else "ok",
-                               self.drive_fault or "ok", dv, self.get_name()))
+        if self.with_drives:
+            dv: dict[str, object] = {"fault": self.ad.fault or ""}
+            dv.update(self.ad.drive_status())
+            faulted = self.hold_kind == "drive"
+            st.append(M.status("bonnbot_controller: drives", "error" if faulted else "ok",
+                               self.hold_reason if faulted else "ok", dv, self.get_name()))
         return st
 
     def _publish_diagnostics(self, now: float) -> None:
@@ -316,43 +406,33 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ shutdown
     def shutdown(self) -> None:
-        """Close the valves first (drives: the valve bank, then halt the axes), then publish the closed state."""
+        """Close the valves first (the bank, then the controller halts the axes), then publish the closed state
+        and a standstill."""
         self._shut = True
         self.timer.cancel()
-        if self.drives is not None:
-            try:
-                self.drives.shutdown()
-            except Exception:  # noqa: BLE001 - go on: the published closed state matters too
-                self.get_logger().error("drive shutdown failed", throttle_duration_sec=0.0)
-        now = _node.now_s(self)
-        self._publish_valves(now, [])
-        out = self.engine.hold(now)
-        self._publish_traj(out)
-        self.mode, self.hold_reason = "hold", "shutdown"
+        now, mono = self._clocks()
+        P, _, _ = self.ad.sample(np.array([mono]))
+        try:
+            self.ad.shutdown()
+        except Exception:  # noqa: BLE001 - go on: the published closed state matters too
+            self.get_logger().error("controller shutdown failed")
+        self._publish_valves(now, mono, [])
+        z = np.zeros_like(P)
+        self._send_traj(now, np.zeros(1), P, z, z)
+        self.mode, self.hold_kind, self.hold_reason = "hold", "data", "shutdown"
         self._publish_diagnostics(now)
         self.get_logger().info("shutdown: valves closed, heads stopped")
 
 
 def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, drives: Any = None) -> int:
-    """Run the node until SIGINT/SIGTERM (the ``bonnbot-opt ros controller`` command); ``drives`` is what
-    :func:`bonnbot_opt.commands.ros.parse_drives` returned."""
+    """Run the node until SIGINT/SIGTERM (the ``bonnbot-opt ros controller`` command)."""
     import rclpy
 
     _node.init(ros_args)
-    drive_set = None
     try:
-        node = ControllerNode(base, None)
-        if drives is not None:
-            from bonnbot_opt.ros.drives import DriveSet
-
-            drive_set = DriveSet.open(drives, node.cfg.sim.platform, node.cfg.safety)
-            node.drives = drive_set
-            for i, y in enumerate(drive_set.positions()):
-                node.engine.set_rest(i, y, _node.now_s(node))
+        node = ControllerNode(base, drives)
     except BaseException:
-        if drive_set is not None:
-            drive_set.shutdown()
         if rclpy.ok():
             rclpy.try_shutdown()
         raise
-    return _node.spin(node, node.shutdown)
+    return _node.spin(node, node.shutdown, threads=2)

@@ -20,7 +20,8 @@ At the end it prints one JSON object (and writes it to ``--report``): ``loss_pct
 localisation RMSE against the wheel odometry's, and message counts.
 
 It waits (``player.wait_s``) until something subscribes to ``weeds`` (and to ``wheel/odometry`` unless
-``player.wait_localization`` is false), then stands still for ``player.lead_in_s`` so the EKF can start.
+``player.wait_localization`` is false), then drives ``player.lead_in_s`` towards the lane before the first weed
+is seen, so that the EKF has started and the measured speed settled.
 """
 
 from __future__ import annotations
@@ -75,6 +76,8 @@ class PlayerNode(Node):
         self.create_subscription(Odometry, "odometry/filtered", self._on_estimate, QOS)
         self.create_subscription(JointTrajectory, "tool/trajectory", self._on_traj, QOS)
         self.create_subscription(JointTrajectory, "tool/valves", self._on_valves, QOS)
+        self.create_subscription(M.DiagnosticArray, "diagnostics", self._on_diag, QOS)
+        self.diag: dict[str, dict[str, str]] = {}
         self.est_t: list[float] = []
         self.est_pose: list[tuple[float, float, float]] = []
         self.valves = S.Timeline()
@@ -105,6 +108,10 @@ class PlayerNode(Node):
         if len(t):
             self.heads.add(stamp, t, P)
             self.counts["trajectory"] += 1
+
+    def _on_diag(self, msg: M.DiagnosticArray) -> None:
+        for st in msg.status:
+            self.diag[st.name] = {kv.key: kv.value for kv in st.values}
 
     def _on_valves(self, msg: JointTrajectory) -> None:
         stamp, _names, t, P, _, _ = M.trajectory_arrays(msg)
@@ -218,6 +225,7 @@ class PlayerNode(Node):
         else:
             rep["localization_rmse_m"] = None
         rep["messages"] = dict(self.counts)
+        rep["diagnostics"] = {k: v for k, v in sorted(self.diag.items()) if not k.endswith(": input")}
         rep["duration_s"] = scn.t_end - scn.t_start
         rep["config"] = {"assign": scn.sim.run.assign, "model": scn.sim.platform.model,
                          "heads": scn.sim.platform.heads, "density": scn.sim.field.density,

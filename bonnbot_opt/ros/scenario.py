@@ -2,8 +2,10 @@
 
 Frames and clocks. The world frame *is* the simulator's lane frame (``x`` along the lane, ``y`` = stroke
 coordinates, metres), so the robot drives along world ``x`` with yaw 0. Simulation time ``t`` (s) is the
-simulator's: at ``t = 0`` the first axis is at lane ``x0 = -camera.gap`` and the robot starts to move at
-``robot_speed``; before it (the *lead-in*, ``-player.lead_in_s <= t < 0``) it stands still so the EKF can start.
+simulator's: at ``t = 0`` the first axis is at lane ``x0 = -camera.gap``; the robot drives at ``robot_speed``
+throughout, also during the *lead-in* (``-player.lead_in_s <= t < 0``) in which it approaches the lane, so that
+the EKF has started and the measured speed has settled when the first weeds are seen (the simulator assumes a
+constant speed).
 The first axis is at ``base_link`` ``x = tool.x``, so on a straight run the robot's world pose is
 ``(x0 + γ·t - tool.x, -tool.y, 0)``.
 
@@ -85,11 +87,13 @@ def build(sim: Any, mount: Any, player: Any, odom_model: OdometryConfig, gnss_mo
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x9A7E]))
     run_len = gamma * (t_end + 1.0) + 1.0
     if player.speed_var == 0 and player.weave_m == 0:
-        tt = np.linspace(0.0, t_end + 1.0, int(math.ceil((t_end + 1.0) * 200)) + 1)
+        tt = np.linspace(t_start, t_end + 1.0, int(math.ceil((t_end + 1.0 - t_start) * 200)) + 1)
         truth = Trajectory(t=tt, x=start[0] + gamma * tt, y=np.full(tt.shape, start[1]), yaw=np.zeros(tt.shape))
     else:
-        truth = simulate_trajectory(run_len, gamma, rate_hz=200.0, start=start, weave_m=float(player.weave_m),
-                                    speed_var=float(player.speed_var), rng=rng)
+        back = (start[0] + gamma * t_start, start[1], start[2])
+        tr = simulate_trajectory(run_len - gamma * t_start, gamma, rate_hz=200.0, start=back,
+                                 weave_m=float(player.weave_m), speed_var=float(player.speed_var), rng=rng)
+        truth = Trajectory(t=tr.t + t_start, x=tr.x, y=tr.y, yaw=tr.yaw, roll=tr.roll, pitch=tr.pitch)
     rate = float(player.odometry_rate)
     times = t_start + np.arange(int(math.floor((t_end - t_start) * rate)) + 1) / rate
     odom = simulate_odometry(truth, times, odom_model, rng)

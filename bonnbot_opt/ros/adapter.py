@@ -1,0 +1,264 @@
+"""The thin adapter between the controller node and the plug-in controller (no ROS import).
+
+:class:`ControllerAdapter` owns an :class:`~bonnbot_opt.controller.InterventionController`, its axes and its
+valve bank, and turns what the controller decided into what the node publishes:
+
+* axes: without drives, in-process :class:`~bonnbot_opt.controller.KinematicAxis` stand-ins (the node's output
+  is then the command for whatever drive stack follows ``tool/trajectory``); with ``--drives emulate``, a
+  :class:`~bonnbot_opt.hardware.dryve.EmulatorThread` on 127.0.0.1 and one dryve
+  :class:`~bonnbot_opt.hardware.dryve.Axis` per head; with ``HOST:PORT,...``, real dryve D1 gateways. The valve
+  bank is a :class:`~bonnbot_opt.hardware.valves.SimulatedValveBank` (it records what a real bank would do;
+  latency compensation included). dryve axes count from 0 at the stroke's low end, so drives need
+  ``platform.stroke[0] = 0``.
+* the commanded head motion (:meth:`ControllerAdapter.sample`): each cycle's axis profile (QP, or the analytic
+  fallback) starts where the head's committed motion ends, so the motion at time ``t`` is that of the last
+  profile that starts at or before ``t`` (earlier ones for the committed past). This reads each head's
+  ``profile`` — the controller keeps it "for inspection and plots" on its per-head state.
+* valve intervals (:meth:`ControllerAdapter.sprays`): the committed targets of the map
+  (``TargetRecord.t_spray``, one pulse of ``max(spray_time, min_pulse_s)``) — what the controller scheduled on
+  the valve bank.
+
+Clock: the controller's (``time.monotonic`` unless given), which the dryve driver's follow threads and the
+valve bank use; the node converts to ROS time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from bonnbot_opt.errors import InvalidInputError
+
+log = logging.getLogger(__name__)
+
+STATUS_CODES = {"pending": 1, "committed": 2, "sprayed": 3, "missed": 4, "aborted": 5}
+
+
+class ControllerAdapter:
+    """See the module docstring. ``cfg``: the controller node's :class:`~bonnbot_opt.ros.config.NodeConfig`;
+    ``drives``: ``None``, ``"emulate"`` or ``[(host, port), …]`` (one per head)."""
+
+    def __init__(self, cfg: Any, drives: None | str | Sequence[tuple[str, int]] = None, *,
+                 clock: Callable[[], float] = time.monotonic, period_s: float | None = None) -> None:
+        from bonnbot_opt.controller import ControllerConfig, InterventionController, KinematicAxis
+        from bonnbot_opt.hardware.valves import SimulatedValveBank
+
+        p, c = cfg.sim.platform, cfg.controller
+        axis, spray = p.axis()
+        self.axis = axis
+        self.n = int(p.heads)
+        self.offsets = np.asarray(p.offsets(), dtype=float)
+        self.mount_x, self.mount_y = float(cfg.tool.x), float(cfg.tool.y)
+        self.clock = clock
+        if period_s is not None and c.commit_horizon_s <= period_s:
+            raise InvalidInputError("controller.commit_horizon_s",
+                                    f"must be longer than one cycle ({period_s:.4g} s), got {c.commit_horizon_s}")
+        self.config = ControllerConfig(
+            head_offsets=tuple(float(d) for d in self.offsets), axis=axis, spray_time=spray,
+            robot_speed=float(p.robot_speed), tool_x=self.mount_x, tool_y0=self.mount_y, assign=cfg.sim.run.assign,
+            profile_method=c.profile_method, profile_backend=c.profile_backend, tolerance=c.tolerance,
+            commit_horizon_s=c.commit_horizon_s, deadline_s=c.deadline_s, horizon_m=c.horizon_m,
+            merge_radius_m=c.merge_radius, axis_mode=c.axis_mode, min_pulse_s=c.min_pulse_s)
+        self.pulse = max(self.config.spray_time, self.config.min_pulse_s)
+        self.home_speed = float(c.home_speed_mps)
+        self.emulator: Any = None
+        self.drives: list[Any] = []
+        if drives is None:
+            y0 = [h.y for h in p.initial_heads()]
+            axes: list[Any] = [KinematicAxis(float(y), clock=clock) for y in y0]
+        else:
+            if abs(float(axis.stroke_lo)) > 1e-12:
+                raise InvalidInputError("platform.stroke", "drives count from 0: with --drives the stroke must "
+                                                           f"start at 0, got [{axis.stroke_lo}, {axis.stroke_hi}]")
+            axes = self._open_drives(drives, axis)
+            self.drives = axes
+        self.valves = SimulatedValveBank(self.n, clock=clock)
+        self.ctl = InterventionController(axes, self.valves, self.config, clock=clock)
+        self.axes = axes
+        self._pieces: list[list[Any]] = [[] for _ in range(self.n)]
+        self._rest = np.array([float(a.position()) if drives is None else math.nan for a in axes])
+
+    def _open_drives(self, drives: str | Sequence[tuple[str, int]], axis: Any) -> list[Any]:
+        from bonnbot_opt.hardware.dryve import Axis, AxisConfig, EmulatorThread
+
+        if drives == "emulate":
+            a_max = float(axis.a_max) if axis.a_max is not None else 10.0
+            self.emulator = EmulatorThread(axes=self.n, config=AxisConfig(
+                stroke_m=float(axis.stroke_hi - axis.stroke_lo), v_max_mps=float(axis.v_max), a_max_mps2=a_max))
+            self.emulator.start()
+            endpoints = [(self.emulator.host, port) for port in self.emulator.ports]
+        else:
+            endpoints = list(drives)  # type: ignore[arg-type]
+        return [Axis(host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"head_{k}")
+                for k, (host, port) in enumerate(endpoints)]
+
+    # ------------------------------------------------------------------ lifetime
+    def start(self) -> None:
+        """Bring the axes up (enable, home if needed), warm the solvers up; the controller runs."""
+        self.ctl.start(home=True, home_speed_mps=self.home_speed)
+        self._after_reset()
+
+    def _after_reset(self) -> None:
+        self._pieces = [[] for _ in range(self.n)]
+        self._rest = np.array([self._position(i) for i in range(self.n)])
+
+    def _position(self, i: int) -> float:
+        try:
+            y = float(self.axes[i].position())
+        except Exception:  # noqa: BLE001 - a lost drive: keep the last known rest position
+            y = float(self._rest[i]) if i < len(self._rest) and math.isfinite(self._rest[i]) else 0.0
+        return min(max(y, float(self.axis.stroke_lo)), float(self.axis.stroke_hi))
+
+    @property
+    def running(self) -> bool:
+        return str(self.ctl.state) == "running"
+
+    @property
+    def fault(self) -> str | None:
+        return self.ctl.fault
+
+    def trip(self, reason: str, now: float) -> None:
+        """Close every valve, halt every axis, abort committed targets (the controller's trip)."""
+        if self.running:
+            self.ctl.trip(reason, now=now)
+        self._after_reset()
+
+    def reset(self) -> tuple[bool, str]:
+        """The controller's reset (fault reset, enable, home if needed); ``(ok, message)``."""
+        from bonnbot_opt.controller import ControllerFaultError
+
+        was = self.ctl.fault or "not tripped"
+        try:
+            self.ctl.reset(home_speed_mps=self.home_speed)
+        except ControllerFaultError as exc:
+            return False, f"reset failed: {exc}"
+        self._after_reset()
+        return True, f"reset (was: {was})"
+
+    def shutdown(self) -> None:
+        """Valves first (stop: cancel pending commands, close all), then the controller (halts the axes), then
+        the connections and the emulator."""
+        try:
+            self.valves.stop()
+        finally:
+            try:
+                self.ctl.shutdown()
+            finally:
+                self.valves.shutdown()
+                for d in self.drives:
+                    try:
+                        d.close()
+                    except Exception:  # noqa: BLE001 - closing a dead connection
+                        log.debug("closing %s failed", d, exc_info=True)
+                if self.emulator is not None:
+                    self.emulator.stop()
+
+    # ------------------------------------------------------------------ the cycle
+    def step(self, detections: np.ndarray, pose: tuple[float, float, float], speed: float, now: float) -> Any:
+        """One controller cycle with world detections ``(n, 2)`` (m), the pose at ``now`` (controller clock, s)
+        and the forward ``speed`` (m/s); returns the controller's :class:`~bonnbot_opt.controller.CycleReport`."""
+        dets = [(float(x), float(y)) for x, y in np.asarray(detections, dtype=float).reshape(-1, 2).tolist()]
+        rep = self.ctl.step(dets, pose, now=now, speed=speed)
+        if self.running:
+            for i, h in enumerate(self.ctl.heads):
+                prof = h.profile
+                pieces = self._pieces[i]
+                if prof is not None and (not pieces or pieces[-1] is not prof):
+                    pieces.append(prof)
+                while len(pieces) > 1 and float(pieces[1].t[0]) <= now - 1.0:
+                    pieces.pop(0)
+        else:
+            self._after_reset()
+        return rep
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Commanded ``(p, v, a)`` (heads × len(t); m, m/s, m/s²) at controller-clock times ``t``."""
+        t = np.asarray(t, dtype=float)
+        P = np.empty((self.n, t.size))
+        V = np.zeros((self.n, t.size))
+        A = np.zeros((self.n, t.size))
+        for i in range(self.n):
+            P[i] = self._rest[i]
+            for prof in self._pieces[i]:
+                sel = t >= float(prof.t[0])
+                if not sel.any():
+                    continue
+                p, v = prof.at(t[sel])
+                k = np.clip(np.searchsorted(prof.t, t[sel], side="right") - 1, 0, prof.t.size - 1)
+                a = np.where(k < prof.t.size - 1, prof.a[k], 0.0)
+                v = np.where(t[sel] >= float(prof.t[-1]), 0.0, v)
+                P[i, sel], V[i, sel], A[i, sel] = p, v, a
+        lo, hi = float(self.axis.stroke_lo), float(self.axis.stroke_hi)
+        return np.clip(P, lo, hi), V, A
+
+    def horizon_end(self, now: float) -> float:
+        """The last time any head's commanded motion or spray is defined (controller clock, s)."""
+        end = now
+        for pieces in self._pieces:
+            if pieces:
+                end = max(end, float(pieces[-1].t[-1]))
+        for _, _, t1 in self.sprays(now):
+            end = max(end, t1)
+        return end
+
+    def sprays(self, now: float) -> list[tuple[int, float, float]]:
+        """``(head index, t_open, t_close)`` (controller clock) of the committed sprays not over by ``now``."""
+        idx = {hid: i for i, hid in enumerate(self.config.ids)}
+        out = []
+        for rec in self.ctl.targets.values():
+            if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
+                t0 = float(rec.t_spray)
+                if t0 + self.pulse > now:
+                    out.append((idx[rec.head], t0, t0 + self.pulse))
+        return sorted(out, key=lambda s: s[1])
+
+    def counts(self) -> dict[str, int]:
+        return self.ctl.counts()
+
+    def targets(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions ``(n, 2)`` and status codes (:data:`STATUS_CODES`) of the map's targets."""
+        recs = list(self.ctl.targets.values())
+        if not recs:
+            return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
+        xy = np.array([(r.x, r.y) for r in recs], dtype=float)
+        st = np.array([STATUS_CODES.get(r.status, 0) for r in recs], dtype=np.int8)
+        return xy, st
+
+    def routes(self, now: float, pose: tuple[float, float, float], speed: float) -> list[np.ndarray]:
+        """Per head, the world positions of its committed targets (by spray time) and then of the targets of
+        its current profile's plan (where each weed is: under the head at its passing time)."""
+        from bonnbot_opt.ros.geometry import tool_to_world
+
+        out = []
+        idx = {hid: i for i, hid in enumerate(self.config.ids)}
+        committed: list[list[tuple[float, float, float]]] = [[] for _ in range(self.n)]
+        for rec in self.ctl.targets.values():
+            if rec.status == "committed" and rec.head in idx and rec.t_spray is not None:
+                committed[idx[rec.head]].append((float(rec.t_spray), rec.x, rec.y))
+        for i in range(self.n):
+            pts = [(x, y) for _, x, y in sorted(committed[i])]
+            prof = self._pieces[i][-1] if self._pieces[i] else None
+            t_last = max((t for t, _, _ in committed[i]), default=-math.inf)
+            if prof is not None and speed > 0:
+                for tg in prof.targets:
+                    if tg.t > t_last + 1e-9 and tg.t >= now:
+                        w = tool_to_world(-self.offsets[i] + speed * (tg.t - now), tg.y, pose, self.mount_x,
+                                          self.mount_y)
+                        pts.append((float(w[0, 0]), float(w[0, 1])))
+            out.append(np.array(pts, dtype=float).reshape(-1, 2))
+        return out
+
+    def drive_status(self) -> dict[str, object]:
+        """Per drive, its state (empty without drives)."""
+        out: dict[str, object] = {}
+        for i, d in enumerate(self.drives):
+            try:
+                out[f"head_{i}"] = str(d.state())
+            except Exception as exc:  # noqa: BLE001 - a lost drive is a status, not an error here
+                out[f"head_{i}"] = f"no answer: {type(exc).__name__}"
+        return out
