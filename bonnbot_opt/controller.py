@@ -29,9 +29,10 @@ Each cycle (``now`` = the clock at the call, plan time 0):
    committed profile-position segments (or cyclic-synchronous samples) are sent to its axis when they
    changed. Only committed motion reaches a drive: if the loop stalls, the heads wait at their last target.
 
-Trip (any fault): all valves closed and pending sprays cancelled, every axis halted (its follow stopped),
-committed targets aborted; :attr:`InterventionController.fault` says why. It stays tripped until
-:meth:`InterventionController.reset` (fault reset, enable, homing if needed) succeeds.
+Trip (any fault): all valves closed and pending sprays cancelled, every axis stopped at once (its follow
+cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop deceleration; ``halt`` where an
+axis has no quick stop), committed targets aborted; :attr:`InterventionController.fault` says why. It stays
+tripped until :meth:`InterventionController.reset` (fault reset, enable, homing if needed) succeeds.
 """
 
 from __future__ import annotations
@@ -85,6 +86,7 @@ class AxisPort(Protocol):
     def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, wait: bool = True,
                **kwargs: Any) -> Any: ...
     def halt(self) -> None: ...
+    def quick_stop(self) -> None: ...
     def position(self) -> float: ...
     def enable(self) -> Any: ...
     def fault_reset(self) -> Any: ...
@@ -100,8 +102,8 @@ class ControllerConfig:
     valve ``i``. ``head_ids``: ids in the instance (default ``0..H-1``). ``axis``: stroke and limits.
     ``spray_time``: valve on-time (s). ``robot_speed``: nominal γ (m/s; :meth:`InterventionController.step`
     may pass a measured one). ``tool_x``/``tool_y0``: see the module docstring (m). ``assign``/``solver``:
-    planner choices. ``profile_method``: ``"qp"`` or ``"analytic"``; ``profile_backend``: ``"qpoases"`` or
-    ``"osqp"``; ``tolerance``: nozzle tolerance of the profiles (m). ``commit_horizon_s``; ``deadline_s``
+    planner choices. ``profile_method``: ``"qp"`` or ``"analytic"``; ``profile_backend``: ``"osqp"`` or
+    ``"qpoases"``; ``tolerance``: nozzle tolerance of the profiles (m). ``commit_horizon_s``; ``deadline_s``
     (planning + profiles, per cycle); ``horizon_m``: farthest target planned, ahead of the first axis.
     ``merge_radius_m``. ``axis_mode``: ``"pp"`` (profile-position segments) or ``"csp"`` (cyclic
     synchronous samples); ``csp_start_tolerance_m``: how far the axis may be from the samples when they are
@@ -118,7 +120,7 @@ class ControllerConfig:
     assign: str = "joint"
     solver: str | None = None
     profile_method: str = "qp"
-    profile_backend: str = "qpoases"
+    profile_backend: str = "osqp"
     tolerance: float = DEFAULT_TOLERANCE
     commit_horizon_s: float = 0.15
     deadline_s: float = 0.05
@@ -330,7 +332,7 @@ class InterventionController:
         self.state = ControllerState.RUNNING
 
     def shutdown(self) -> None:
-        """Close every valve, halt every axis (best effort); state IDLE."""
+        """Close every valve, stop every axis (best effort); state IDLE."""
         self._stop_everything()
         self.state = ControllerState.IDLE
 
@@ -586,8 +588,8 @@ class InterventionController:
         return "; ".join(problems)
 
     def trip(self, reason: str, *, now: float | None = None) -> None:
-        """Close every valve and cancel pending sprays, halt every axis, abort the committed targets;
-        FAULTED (with ``reason``) until :meth:`reset`."""
+        """Close every valve and cancel pending sprays, stop every axis (quick stop), abort the committed
+        targets; FAULTED (with ``reason``) until :meth:`reset`."""
         now = self.clock() if now is None else now
         notes = self._stop_everything()
         full = reason + (f" [{'; '.join(notes)}]" if notes else "")
@@ -616,10 +618,13 @@ class InterventionController:
                 except Exception:  # pragma: no cover
                     pass
         for i, axis in enumerate(self.axes):
+            # quick stop (controlword 02h) brakes with the quick-stop deceleration 6085h at once; a halt (bit 8)
+            # would brake with the profile deceleration of the last set-point, which a smooth profile keeps low
+            stop = getattr(axis, "quick_stop", None) or axis.halt
             try:
-                axis.halt()
+                stop()
             except Exception as exc:
-                notes.append(f"axis {i} not halted: {type(exc).__name__}: {exc}")
+                notes.append(f"axis {i} not stopped: {type(exc).__name__}: {exc}")
         return notes
 
 
@@ -690,6 +695,8 @@ class KinematicAxis:
     def halt(self) -> None:
         self.halts += 1
         self._freeze()
+
+    quick_stop = halt
 
     def _freeze(self) -> None:
         self._p0 = self.position_at(self.clock())

@@ -75,7 +75,7 @@ def profiles(instance: Instance, plan: Plan, *, method: str = "qp", backend: str
 
     ``method``: ``"qp"`` (the smooth QP profile, falling back to the analytic one on failure or past
     ``budget_s`` seconds per head; each profile's ``method`` says which was used) or ``"analytic"`` (the
-    rest-to-rest profile only). ``backend``: ``"qpoases"`` or ``"osqp"``; ``solver``: a
+    rest-to-rest profile only). ``backend``: ``"osqp"`` (default) or ``"qpoases"``; ``solver``: a
     :class:`ProfileSolver` to use (default: a process-wide one per backend, kept warm). ``options``:
     ``tolerance`` (m, default 0.002), ``dt`` (s, default 0.005), ``control`` (``"acceleration"`` → ∫a²,
     ``"jerk"`` → ∫j²), ``stop_at_targets``, ``max_move_s``, ``max_steps`` (see :class:`ProfileProblem`).

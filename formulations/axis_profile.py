@@ -265,6 +265,9 @@ def move_grid(problem: ProfileProblem, move: Move) -> Grid:
     most ``dt``; at most ``max_steps`` of them, longer then), then the spray window in ``⌈s/dt⌉`` equal
     steps, rest exactly at ``y_to`` at the end."""
     lo, hi, vmax, amax = _limits(problem)
+    # the margin keeps round-off inside the stroke, but never shuts out the move's own ends (a target at
+    # the stroke's end would otherwise leave only a sliver of room: a needlessly hard QP)
+    lo, hi = min(lo, move.y_from, move.y_to), max(hi, move.y_from, move.y_to)
     tol = max(0.0, problem.tolerance - POSITION_MARGIN)
     T = move.t_arrive - move.t_start
     m = step_bucket(int(math.ceil(T / problem.dt - 1e-9))) if T > 1e-12 else 0
@@ -384,9 +387,14 @@ class AxisQP:
     ``u`` per step, or on ``A`` at nodes 1..n for jerk control). Objective ``Σ h u²`` (∫a² or ∫j², up to the
     constant factor ``u_ref²``). Load a :class:`Grid` with :meth:`assign`; choose a QP plugin on
     :attr:`opti` and solve it elsewhere.
+
+    ``p_rows``/``v_rows`` keep only some nodes' position/velocity bounds (row ``k`` is node ``k + 1``): a
+    *relaxation*. Its optimum is the full problem's whenever it keeps the bounds left out — which a solver
+    can check from the solution (:func:`window_rows` gives the usual relaxation of a move).
     """
 
-    def __init__(self, n_steps: int, control: str = "acceleration", a_ref: float = 10.0, dt_ref: float = DEFAULT_DT):
+    def __init__(self, n_steps: int, control: str = "acceleration", a_ref: float = 10.0, dt_ref: float = DEFAULT_DT,
+                 *, p_rows: Sequence[int] | None = None, v_rows: Sequence[int] | None = None):
         import casadi
 
         if n_steps < 1:
@@ -398,18 +406,22 @@ class AxisQP:
         self.a_ref = float(a_ref)
         #: the control's scale: ``c = u_ref * u`` (m/s² or m/s³)
         self.u_ref = self.a_ref if control == "acceleration" else self.a_ref / dt_ref
+        #: the nodes (1..n, as row indices 0..n-1) whose position / velocity bounds are constraints
+        self.p_rows = np.arange(n) if p_rows is None else np.asarray(sorted(set(p_rows)), dtype=int)
+        self.v_rows = np.arange(n) if v_rows is None else np.asarray(sorted(set(v_rows)), dtype=int)
+        n_p, n_v = len(self.p_rows), len(self.v_rows)
         opti = casadi.Opti("conic")
         self.opti = opti
         self.u = opti.variable(n)
         self.h = opti.parameter(n)
-        self.LP = opti.parameter(n, n)
-        self.LV = opti.parameter(n, n)
-        self.P_off = opti.parameter(n)
-        self.V_off = opti.parameter(n)
-        self.p_lo = opti.parameter(n)
-        self.p_hi = opti.parameter(n)
-        self.v_lo = opti.parameter(n)
-        self.v_hi = opti.parameter(n)
+        self.LP = opti.parameter(n_p, n)
+        self.LV = opti.parameter(n_v, n)
+        self.P_off = opti.parameter(n_p)
+        self.V_off = opti.parameter(n_v)
+        self.p_lo = opti.parameter(n_p)
+        self.p_hi = opti.parameter(n_p)
+        self.v_lo = opti.parameter(n_v)
+        self.v_hi = opti.parameter(n_v)
         self.a_lo = opti.parameter(n)
         self.a_hi = opti.parameter(n)
         c = self.u * self.u_ref
@@ -444,8 +456,10 @@ class AxisQP:
             raise InvalidInputError("grid", f"has {grid.n} {grid.control} steps, the QP {self.n} {self.control}")
         m = condensed(grid)
         a_lo, a_hi = (grid.a_lo, grid.a_hi) if self.control == "acceleration" else (grid.a_lo[1:], grid.a_hi[1:])
-        out = [grid.h, m["LP"], m["LV"], m["P_off"], m["V_off"], grid.p_lo[1:], grid.p_hi[1:], grid.v_lo[1:],
-               grid.v_hi[1:], np.maximum(a_lo, -1e20), np.minimum(a_hi, 1e20)]
+        pr, vr = self.p_rows, self.v_rows
+        out = [grid.h, m["LP"][pr], m["LV"][vr], m["P_off"][pr], m["V_off"][vr], grid.p_lo[1:][pr],
+               grid.p_hi[1:][pr], grid.v_lo[1:][vr], grid.v_hi[1:][vr], np.maximum(a_lo, -1e20),
+               np.minimum(a_hi, 1e20)]
         if self.control == "jerk":
             out += [m["LA"], m["A_off"]]
         return out
@@ -454,6 +468,17 @@ class AxisQP:
         """Load ``grid``'s numbers into the parameters (for ``opti.solve()``)."""
         for par, val in zip(self.parameters, self.values(grid), strict=True):
             self.opti.set_value(par, val)
+
+
+def window_rows(grid: Grid) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The relaxation of a move's QP that keeps only what binds in a typical move: the position bounds of the
+    nodes in the spray window (and wherever they are tighter than the stroke) and the velocity bound where it
+    is fixed (the rest at the end). Rows as for :class:`AxisQP` (row ``k`` is node ``k + 1``)."""
+    lo, hi = grid.p_lo[1:], grid.p_hi[1:]
+    stroke_lo, stroke_hi = float(np.min(grid.p_lo)), float(np.max(grid.p_hi))
+    p_rows = tuple(int(k) for k in np.nonzero(grid.window[1:] | (lo > stroke_lo) | (hi < stroke_hi))[0])
+    v_rows = tuple(int(k) for k in np.nonzero(grid.v_lo[1:] == grid.v_hi[1:])[0])
+    return p_rows, v_rows
 
 
 def integrate(grid: Grid, control_values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

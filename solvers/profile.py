@@ -1,5 +1,5 @@
 """The axis-profile solver: the CasADi QP of :mod:`bonnbot_opt.formulations.axis_profile` solved with
-qpOASES (default) or OSQP through CasADi (never HiGHS: DESIGN §5), with the analytic rest-to-rest
+OSQP (default) or qpOASES through CasADi (never HiGHS: DESIGN §5), with the analytic rest-to-rest
 profile as the fallback.
 
 Result: an :class:`AxisProfile` — samples ``t, p, v, a`` (numpy arrays; s of plan time, m, m/s, m/s²;
@@ -10,8 +10,11 @@ How it stays fast and warm between control cycles:
 
 * with ``stop_at_targets`` (the default) the QP splits exactly into one small QP per move, each on a
   grid of at most ``dt`` steps whose count comes from a small set of sizes; one ``casadi.Opti`` problem is
-  built per size and kept, all data being parameters, so that qpOASES hot-starts from the working set of
-  the last move of that size (OSQP gets the last solution as its primal warm start);
+  built per size and kept, all data being parameters, so that OSQP starts from the last solution of that
+  size (primal warm start) and qpOASES hot-starts from its last working set;
+* each move is first solved as a relaxation that keeps only the bounds that bind in a typical move (the
+  window, the rest at the end: :func:`~bonnbot_opt.formulations.axis_profile.window_rows`); when its
+  optimum keeps every other bound it *is* the full QP's optimum, otherwise the full QP is solved;
 * a move whose QP data equal one already solved (the same move seen again in the next cycle, shifted in
   time) reuses that solution (an LRU cache).
 
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import logging
 import math
 import os
@@ -45,6 +49,7 @@ from bonnbot_opt.formulations.axis_profile import (
     Move,
     ProfileProblem,
     Target,
+    condensed,
     evaluate_phases,
     horizon_grid,
     integrate,
@@ -52,6 +57,7 @@ from bonnbot_opt.formulations.axis_profile import (
     moves,
     rest_to_rest_phases,
     stop_phases,
+    window_rows,
 )
 from bonnbot_opt.kinematics import move_time_scalar
 from bonnbot_opt.model import HeadId
@@ -59,7 +65,7 @@ from bonnbot_opt.model import HeadId
 log = logging.getLogger(__name__)
 
 BACKENDS = ("qpoases", "osqp")
-DEFAULT_BACKEND = "qpoases"
+DEFAULT_BACKEND = "osqp"
 #: Default time budget (s) for one axis profile; past it the solver falls back.
 DEFAULT_BUDGET_S = 0.1
 #: Profile-position segments of a QP profile arrive up to this much (s) before the window, slack allowing.
@@ -68,6 +74,7 @@ PP_ARRIVAL_MARGIN_S = 0.02
 REL_TOL = 1e-6
 ABS_A_TOL = 1e-6
 POS_TOL = 1e-7
+STROKE_TOL = 1e-9
 
 
 # --------------------------------------------------------------------------- results
@@ -280,10 +287,38 @@ def analytic_profile(problem: ProfileProblem, reason: str = "", *, method: str =
     return prof
 
 
-def _self_check(grid: Grid, p: np.ndarray, v: np.ndarray, a: np.ndarray, v_max: float, a_max: float | None) -> str:
-    """Empty string when the integrated QP solution keeps the grid's bounds (with the check tolerances)."""
+def _exact_end(grid: Grid, c: np.ndarray) -> np.ndarray:
+    """The controls with the least-norm correction that puts the end state exactly where the grid fixes it
+    (an iterative solver stops within its tolerance, ~1e-10 m; the next move starts from the exact rest)."""
+    fixed = []
+    p, v, a = integrate(grid, c)
+    m = condensed(grid)
+    if grid.p_lo[-1] == grid.p_hi[-1]:
+        fixed.append((m["LP"][-1], p[-1] - grid.p_lo[-1]))
+    if grid.v_lo[-1] == grid.v_hi[-1]:
+        fixed.append((m["LV"][-1], v[-1] - grid.v_lo[-1]))
+    if grid.control == "jerk" and grid.a_lo[-1] == grid.a_hi[-1]:
+        fixed.append((m["LA"][-1], a[-1] - grid.a_lo[-1]))
+    if not fixed:
+        return c
+    A = np.vstack([row for row, _ in fixed])
+    r = np.array([res for _, res in fixed])
+    if not np.all(np.abs(r) < 1e-6):  # not round-off: leave it to the check
+        return c
+    try:
+        return c - A.T @ np.linalg.solve(A @ A.T, r)
+    except np.linalg.LinAlgError:
+        return c
+
+
+def _self_check(grid: Grid, p: np.ndarray, v: np.ndarray, a: np.ndarray, v_max: float, a_max: float | None,
+                stroke: tuple[float, float] | None = None) -> str:
+    """Empty string when the integrated QP solution keeps the grid's bounds (with the check tolerances) and
+    the ``stroke`` (within :data:`STROKE_TOL`, as the independent check)."""
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
         return "non-finite solution"
+    if stroke is not None and (np.min(p) < stroke[0] - STROKE_TOL or np.max(p) > stroke[1] + STROKE_TOL):
+        return f"stroke left by {max(stroke[0] - np.min(p), np.max(p) - stroke[1]):.3g} m"
     if np.any(p[1:] < grid.p_lo[1:] - POS_TOL) or np.any(p[1:] > grid.p_hi[1:] + POS_TOL):
         k = int(np.argmax(np.maximum(grid.p_lo[1:] - p[1:], p[1:] - grid.p_hi[1:]))) + 1
         return f"position bound broken at t={grid.t[k]:.4f} s by {max(grid.p_lo[k] - p[k], p[k] - grid.p_hi[k]):.3g} m"
@@ -302,14 +337,16 @@ def _self_check(grid: Grid, p: np.ndarray, v: np.ndarray, a: np.ndarray, v_max: 
 class ProfileSolver:
     """Solves :class:`ProfileProblem` s; keeps its CasADi problems (one per grid size) warm between calls.
 
-    ``backend``: ``"qpoases"`` (active set, exact; default) or ``"osqp"`` (ADMM, polished);
+    ``backend``: ``"osqp"`` (ADMM, polished; default, the faster here) or ``"qpoases"`` (active set);
     ``budget_s``: default time budget per profile (s); ``cache_size``: solved moves remembered;
-    ``backend_options``: extra CasADi plugin options. Not thread-safe across concurrent calls (a lock
+    ``backend_options``: extra CasADi plugin options; ``rescue``: the backend that retries a move this one
+    gives up on (``"auto"``: qpOASES behind OSQP, none behind qpOASES). Not thread-safe across concurrent calls (a lock
     serialises them).
     """
 
     def __init__(self, backend: str = DEFAULT_BACKEND, *, budget_s: float | None = DEFAULT_BUDGET_S,
-                 cache_size: int = 2048, backend_options: dict[str, Any] | None = None) -> None:
+                 cache_size: int = 2048, backend_options: dict[str, Any] | None = None,
+                 rescue: str | None = "auto") -> None:
         if backend not in BACKENDS:
             raise InvalidInputError("backend", f"must be one of {', '.join(BACKENDS)}, got {backend!r} "
                                     "(HiGHS through CasADi is not allowed: DESIGN §5)")
@@ -319,9 +356,16 @@ class ProfileSolver:
         self.budget_s = budget_s
         self.cache_size = int(cache_size)
         self.backend_options = dict(backend_options or {})
-        self._qps: dict[tuple[int, str, float], tuple[AxisQP, Any]] = {}
-        self._warm: dict[tuple[int, str, float], np.ndarray] = {}
-        self._called: set[tuple[int, str, float]] = set()
+        if rescue == "auto":
+            rescue = "qpoases" if backend == "osqp" else None
+        if rescue is not None and rescue not in BACKENDS:
+            raise InvalidInputError("rescue", f"must be one of {', '.join(BACKENDS)} or None, got {rescue!r}")
+        #: the backend asked when this one gives up on a move (OSQP's infeasibility test can misfire on a
+        #: feasible but nearly degenerate move; qpOASES, an active-set method, settles it)
+        self._rescue = ProfileSolver(rescue, budget_s=None, cache_size=0, rescue=None) if rescue else None
+        self._qps: dict[tuple, tuple[AxisQP, Any]] = {}
+        self._warm: dict[tuple, np.ndarray] = {}
+        self._called: set[tuple] = set()
         self._solutions: OrderedDict[bytes, np.ndarray] = OrderedDict()
         self._lock = threading.RLock()
         #: Counters: QP solves, cache hits, fallbacks, problems built.
@@ -339,15 +383,17 @@ class ProfileSolver:
         opts.update(self.backend_options)
         return opts
 
-    def qp(self, n: int, control: str, a_ref: float) -> AxisQP:
-        """The kept :class:`AxisQP` for ``n`` steps (built, with its plugin, on first use)."""
-        return self._entry(n, control, a_ref)[0]
+    def qp(self, n: int, control: str, a_ref: float, rows: tuple | None = None) -> AxisQP:
+        """The kept :class:`AxisQP` for ``n`` steps (built, with its plugin, on first use); ``rows``:
+        ``(p_rows, v_rows)`` of a relaxation, ``None`` for the full problem."""
+        return self._entry(n, control, a_ref, rows)[0]
 
-    def _entry(self, n: int, control: str, a_ref: float) -> tuple[AxisQP, Any]:
-        key = (n, control, a_ref)
+    def _entry(self, n: int, control: str, a_ref: float, rows: tuple | None = None) -> tuple[AxisQP, Any]:
+        key = (n, control, a_ref, rows)
         entry = self._qps.get(key)
         if entry is None:
-            qp = AxisQP(n, control, a_ref)
+            p_rows, v_rows = rows if rows is not None else (None, None)
+            qp = AxisQP(n, control, a_ref, p_rows=p_rows, v_rows=v_rows)
             qp.opti.solver(self.backend, self._plugin_options(n))
             # one CasADi function per size: parameters and the warm start in, the controls out
             with _c_stdout_silenced(self.backend == "qpoases"):
@@ -356,16 +402,22 @@ class ProfileSolver:
             self.counters["structures"] += 1
         return entry
 
-    def warm_up(self, sizes: Sequence[int], control: str = "acceleration", a_ref: float = 10.0) -> None:
-        """Build the problems for these step counts now (so that a control loop's first cycles are fast)."""
+    def warm_up(self, sizes: Sequence[int], control: str = "acceleration", a_ref: float = 10.0,
+                spray_steps: int = 3) -> None:
+        """Build the problems of moves with these step counts (``spray_steps`` of them in the window) now, so
+        that a control loop's first cycles are fast."""
         with self._lock:
             for n in sizes:
-                self._entry(int(n), control, a_ref)
+                n = int(n)
+                w = min(spray_steps, n - 1)
+                rows = (tuple(range(n - w - 1, n)), (n - 1,))
+                self._entry(n, control, a_ref, rows)
 
-    def _solve_grid(self, grid: Grid, a_ref: float) -> tuple[np.ndarray | None, str]:
-        """Control values per step (m/s² or m/s³) of the grid's QP, or ``None`` and why not."""
-        qp, fn = self._entry(grid.n, grid.control, a_ref)
-        key = (grid.n, grid.control, a_ref)
+    def _solve_grid(self, grid: Grid, a_ref: float, rows: tuple | None = None) -> tuple[np.ndarray | None, str]:
+        """Control values per step (m/s² or m/s³) of the grid's QP (or of its relaxation ``rows``), or
+        ``None`` and why not."""
+        qp, fn = self._entry(grid.n, grid.control, a_ref, rows)
+        key = (grid.n, grid.control, a_ref, rows)
         warm = self._warm.get(key)
         if warm is None:
             warm = np.zeros(grid.n)
@@ -378,8 +430,24 @@ class ProfileSolver:
             msg = " ".join(str(exc).split())
             return None, f"{self.backend} found no solution ({msg[-120:]})"
         self.counters["qp_solves"] += 1
-        self._warm[key] = u
+        if not np.all(np.isfinite(u)):
+            return None, f"{self.backend} returned a non-finite solution"
         return u * qp.u_ref, ""
+
+    def _checked(self, grid: Grid, a_ref: float, rows: tuple | None, axis: Any
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | str:
+        """Solve, make the end state exact, integrate and check; the controls and ``(p, v, a)``, or why not.
+        Only a solution that passes becomes the next warm start of its problem size."""
+        c, why = self._solve_grid(grid, a_ref, rows)
+        if c is None:
+            return why
+        c = _exact_end(grid, c)
+        p, v, a = integrate(grid, c)
+        why = _self_check(grid, p, v, a, axis.v_max, axis.a_max, (axis.stroke_lo, axis.stroke_hi))
+        if why:
+            return why
+        self._warm[(grid.n, grid.control, a_ref, rows)] = c / self._entry(grid.n, grid.control, a_ref, rows)[0].u_ref
+        return c, p, v, a
 
     # -- the public entry ---------------------------------------------------------------------------
     def solve(self, problem: ProfileProblem, *, budget_s: float | None = -1.0) -> AxisProfile:
@@ -415,7 +483,7 @@ class ProfileSolver:
         if problem.stop_at_targets:
             parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
             mv_list = moves(problem)
-            hits = solves = 0
+            hits = solves = full = rescued = 0
             for mv in mv_list:
                 if budget is not None and time.perf_counter() - t_clock > budget:
                     return f"time budget {budget * 1e3:.3g} ms exceeded after {len(parts)} of {len(mv_list)} moves"
@@ -430,15 +498,22 @@ class ProfileSolver:
                 if c is not None:
                     self._solutions.move_to_end(key)
                     hits += 1
+                    p, v, a = integrate(grid, c)
                 else:
-                    c, why = self._solve_grid(grid, problem.a_ref)
-                    if c is None:
-                        return f"move to target {mv.index}: {why}"
+                    # the relaxation first (only the window's bounds and the rest at the end); its optimum is
+                    # the full QP's when it keeps every other bound, else the full QP is solved
                     solves += 1
-                p, v, a = integrate(grid, c)
-                why = _self_check(grid, p, v, a, ax.v_max, ax.a_max)
-                if why:
-                    return f"move to target {mv.index}: {why}"
+                    res = self._checked(grid, problem.a_ref, window_rows(grid), ax)
+                    if isinstance(res, str):
+                        full += 1
+                        res = self._checked(grid, problem.a_ref, None, ax)
+                    if isinstance(res, str) and self._rescue is not None:
+                        # an iterative solver can give up on a hard but feasible move: ask the other one
+                        rescued += 1
+                        res = self._rescue._checked(grid, problem.a_ref, None, ax)
+                    if isinstance(res, str):
+                        return f"move to target {mv.index}: {res}"
+                    c, p, v, a = res
                 if key not in self._solutions:
                     self._solutions[key] = c
                     while len(self._solutions) > self.cache_size:
@@ -447,17 +522,15 @@ class ProfileSolver:
                 parts.append((grid.t, p, v, a))
             self.counters["cache_hits"] += hits
             t, p, v, a = self._assemble(problem, mv_list, parts)
-            stats = {"moves": len(mv_list), "qp_solves": solves, "cache_hits": hits}
+            stats = {"moves": len(mv_list), "qp_solves": solves, "full_qp_solves": full, "rescued": rescued,
+                     "cache_hits": hits}
         else:
             mv_list = moves(replace(problem, max_move_s=None))
             grid = horizon_grid(problem)
-            c, why = self._solve_grid(grid, problem.a_ref)
-            if c is None:
-                return why
-            t, (p, v, a) = grid.t, integrate(grid, c)
-            why = _self_check(grid, p, v, a, ax.v_max, ax.a_max)
-            if why:
-                return why
+            res = self._checked(grid, problem.a_ref, None, ax)
+            if isinstance(res, str):
+                return res
+            t, (_, p, v, a) = grid.t, res
             stats = {"moves": len(mv_list), "qp_solves": 1, "grid_steps": grid.n}
         if budget is not None and time.perf_counter() - t_clock > budget:
             return f"time budget {budget * 1e3:.3g} ms exceeded"
@@ -508,15 +581,17 @@ def _c_stdout_silenced(active: bool = True) -> Iterator[None]:
     try:
         saved = os.dup(1)
     except OSError:  # no usable fd 1
-        yield
-        return
+        saved = None
     try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+        # CasADi routes its plugins' output through Python's sys.stdout, qpOASES itself may write to fd 1
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
+            if saved is not None:
+                os.dup2(null.fileno(), 1)
             yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        if saved is not None:
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 _DEFAULT: dict[str, ProfileSolver] = {}

@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--assign", default="joint", choices=["distance", "static", "dynamic", "joint"])
     p.add_argument("--solver", default=None, help="route solver (default: flow for joint, dag-dp otherwise)")
     p.add_argument("--method", default="qp", choices=["qp", "analytic"], help="qp (default) or analytic")
-    p.add_argument("--backend", default="qpoases", choices=["qpoases", "osqp"], help="QP solver through CasADi")
+    p.add_argument("--backend", default="osqp", choices=["osqp", "qpoases"], help="QP solver through CasADi "
+                                                                              "(default osqp)")
     p.add_argument("--control", default="acceleration", choices=["acceleration", "jerk"],
                    help="QP control: acceleration (minimise ∫a²) or jerk (∫j²)")
     p.add_argument("--tolerance", type=float, default=0.002, help="nozzle tolerance at a target (m, default 0.002)")

@@ -127,7 +127,7 @@ def _one_plan(seed: int = 5) -> tuple[bonnbot_opt.Instance, bonnbot_opt.Plan]:
 def test_fallback_when_the_qp_fails(monkeypatch):
     inst, plan = _one_plan()
     solver = ProfileSolver(budget_s=None)
-    monkeypatch.setattr(solver, "_solve_grid", lambda grid, a_ref: (None, "injected failure"))
+    monkeypatch.setattr(ProfileSolver, "_solve_grid", lambda self, grid, a_ref, rows=None: (None, "injected failure"))
     profs = profiles(inst, plan, solver=solver)
     busy = [p for p in profs.values() if p.targets]
     assert busy and all(p.method == "fallback" for p in busy)
@@ -140,10 +140,10 @@ def test_fallback_when_the_qp_raises(monkeypatch):
     inst, plan = _one_plan()
     solver = ProfileSolver(budget_s=None)
 
-    def boom(grid, a_ref):
+    def boom(self, grid, a_ref, rows=None):
         raise RuntimeError("solver crashed")
 
-    monkeypatch.setattr(solver, "_solve_grid", boom)
+    monkeypatch.setattr(ProfileSolver, "_solve_grid", boom)
     profs = profiles(inst, plan, solver=solver)
     assert all(p.method == "fallback" and "solver crashed" in p.reason for p in profs.values() if p.targets)
     assert check_profiles(inst, plan, profs, tolerance=TOL).ok
