@@ -164,7 +164,8 @@ class AxisProfile:
 
     def smoothness(self) -> dict[str, float]:
         """``int_a2`` = ∫a² dt (m²/s³), ``peak_a`` = max |a| (m/s²), ``peak_v`` (m/s), ``int_j2`` = ∫j² dt
-        from the acceleration's jumps spread over one step (a comparison figure only), ``duration`` (s)."""
+        from the acceleration's jumps spread over one step (a comparison figure only), ``duration`` (s).
+        ``inf`` for an analytic profile of the paper's model (``a_max = None``: the velocity jumps)."""
         h = np.diff(self.t)
         a = self.a[:-1]
         fin = np.isfinite(a)
@@ -172,6 +173,9 @@ class AxisProfile:
         jumps = np.diff(self.a)
         hj = np.maximum(h, 1e-12)
         int_j2 = float(np.sum(np.where(np.isfinite(jumps), jumps, 0.0) ** 2 / hj)) if h.size else 0.0
+        if self.stats.get("impulsive"):  # the paper's model: velocity steps, unbounded acceleration
+            return {"int_a2": math.inf, "peak_a": math.inf, "peak_v": float(np.max(np.abs(self.v))),
+                    "int_j2": math.inf, "duration": float(self.t[-1] - self.t[0])}
         return {"int_a2": int_a2, "peak_a": float(np.max(np.abs(self.a))) if self.a.size else 0.0,
                 "peak_v": float(np.max(np.abs(self.v))) if self.v.size else 0.0, "int_j2": int_j2,
                 "duration": float(self.t[-1] - self.t[0]) if self.t.size else 0.0}
@@ -183,7 +187,7 @@ class AxisProfile:
             "targets": [{"id": tg.id, "t": tg.t, "y": tg.y} for tg in self.targets],
             "segments": [{"t_start": s.t_start, "p_target": s.p_target, "v": s.v if math.isfinite(s.v) else None,
                           "a": s.a if math.isfinite(s.a) else None} for s in self.segments],
-            "smoothness": self.smoothness(),
+            "smoothness": {k: (v if math.isfinite(v) else None) for k, v in self.smoothness().items()},
         }
         if samples:
             d.update(t=self.t.tolist(), p=self.p.tolist(), v=self.v.tolist(),
@@ -281,8 +285,10 @@ def analytic_profile(problem: ProfileProblem, reason: str = "", *, method: str =
         v[0] = problem.v0
     if ax.a_max is None:
         a = np.zeros_like(p)  # velocity jumps: no finite acceleration to report
+    impulsive = ax.a_max is None and any(mv.distance > 1e-12 for mv in mv_list)
     prof = AxisProfile(ts, p, v, a, tuple(segs), method, problem.head, problem.targets, tuple(mv_list),
-                       problem.spray_time, problem.tolerance, reason, "analytic", 0.0, {"moves": len(mv_list)})
+                       problem.spray_time, problem.tolerance, reason, "analytic", 0.0,
+                       {"moves": len(mv_list), "impulsive": impulsive})
     prof.solve_time_s = time.perf_counter() - t_clock
     return prof
 
@@ -528,6 +534,8 @@ class ProfileSolver:
             mv_list = moves(replace(problem, max_move_s=None))
             grid = horizon_grid(problem)
             res = self._checked(grid, problem.a_ref, None, ax)
+            if isinstance(res, str) and self._rescue is not None:
+                res = self._rescue._checked(grid, problem.a_ref, None, ax)
             if isinstance(res, str):
                 return res
             t, (_, p, v, a) = grid.t, res

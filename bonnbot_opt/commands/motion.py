@@ -100,8 +100,10 @@ def _profile(args: argparse.Namespace) -> int:
         path = plot_profiles(inst, profs, args.plot, bang=bang)
         log.info("wrote %s", path)
     if args.format == "json":
+        clean = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
+                 for r in rows]
         out = {"profiles": {str(h): p.to_dict(samples=args.samples) for h, p in profs.items()},
-               "check": check.to_dict(), "rows": rows}
+               "check": check.to_dict(), "rows": clean}
         sys.stdout.write(dump_json(out))
     else:
         sys.stdout.write(format_table(rows, ["head", "targets", "method", "int_a2", "bang_int_a2", "peak_a",

@@ -4,6 +4,7 @@ hundred, the fallback when the QP fails, Ruckig as the physical limit, the QP's 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -282,3 +283,32 @@ def test_empty_route_and_moving_start():
     rep = check_samples(fb.t, fb.p, stroke=(0, 1.3), v_max=5, a_max=10, targets=[(1.0, 0.5)], spray_time=0.011,
                         tolerance=TOL)
     assert rep.ok, rep.errors
+
+
+@pytest.mark.parametrize("backend", ["osqp", "qpoases"])
+def test_the_undivided_horizon_qp_and_full_dt_grids(backend):
+    """Without rest at the targets the moves couple: one QP over the horizon; and a grid of ``dt`` always."""
+    ax = AxisLimits()
+    pr = ProfileProblem(0.0, 0.2, (Target(0.25, 0.35), Target(0.45, 0.3), Target(0.85, 0.55)), ax, 0.011,
+                        stop_at_targets=False)
+    solver = ProfileSolver(backend, budget_s=None)
+    prof = solver.solve(pr)
+    assert prof.method == "qp", prof.reason
+    targets = [(tg.t, tg.y) for tg in pr.targets]
+    rep = check_samples(prof.t, prof.p, stroke=(0, 1.3), v_max=5, a_max=10, targets=targets, spray_time=0.011,
+                        tolerance=pr.tolerance)
+    assert rep.ok, rep.errors
+    rest = solver.solve(replace(pr, stop_at_targets=True, max_steps=None))
+    assert rest.method == "qp" and np.all(np.diff(rest.t) <= pr.dt + 1e-12)
+    # resting at the targets can only cost smoothness
+    assert prof.smoothness()["int_a2"] <= rest.smoothness()["int_a2"] * (1 + 1e-3)
+
+
+def test_paper_model_profiles():
+    inst = random_instance(10, 2, 10.0, "paper", 2)
+    plan = bonnbot_opt.plan(inst)
+    for method in ("qp", "analytic"):
+        profs = profiles(inst, plan, method=method)
+        assert check_profiles(inst, plan, profs, tolerance=TOL, ruckig=True).ok
+    bang = profiles(inst, plan, method="analytic")
+    assert any(math.isinf(p.smoothness()["int_a2"]) for p in bang.values() if p.targets)
