@@ -1,4 +1,5 @@
-"""``simulate`` (one online run) and ``sweep`` (a grid × seeds, resumable, local or Dask)."""
+"""``simulate`` (one online run; ``--perception``: on the perception chain's weed map) and ``sweep`` (a grid × seeds,
+resumable, local or Dask)."""
 
 from __future__ import annotations
 
@@ -34,6 +35,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-bound", action="store_true", help="skip the offline bound")
     s.add_argument("--replan-every-frame", action="store_true",
                    help="solve in every frame even when nothing new is known (same result, slower)")
+    g = s.add_argument_group(
+        "perception", "--perception: the lane is a synthetic row (rendered frames, wheel odometry, GNSS) and the "
+        "planner's targets are the weeds the detector + tracker report, placed with the pose estimate; the hit "
+        "test uses the true stems, so detection and localisation error show up as loss "
+        "(bonnbot_opt.sim.perception_link)")
+    g.add_argument("--perception", action="store_true", help="run on the perception chain's weed map")
+    g.add_argument("--detector", default=None, choices=["truth", "boxes", "oracle", "exg"],
+                   help="truth: every visible plant at its stem; boxes: ground-truth boxes; oracle: the simulated "
+                        "detector (default); exg: excess green")
+    g.add_argument("--localization", default=None, choices=["ekf", "ekf-local", "odometry", "truth"],
+                   help="pose of the tracker, the map and the sprays: ekf (GNSS + odometry, default), ekf-local "
+                        "(the EKF's slip-corrected odometry), odometry (wheels alone), truth")
+    g.add_argument("--tracker", default=None, choices=["dr", "iou"], help="tracker (default dr)")
+    g.add_argument("--report", default=None, choices=["end", "confirmed"],
+                   help="when a weed becomes known: when its track ends (default) or once it is confirmed")
+    g.add_argument("--crop", default=None, choices=["sugar_beet", "corn"], help="the row's crop (default sugar_beet)")
     add_format_argument(s)
     s.set_defaults(func=_simulate)
 
@@ -127,9 +144,50 @@ def simulate_once(cfg, plot: Path | None = None) -> dict[str, Any]:
     return out
 
 
+PERCEPTION_FLAGS = ("detector", "localization", "tracker", "report", "crop")
+
+
+def perception_spec(args: argparse.Namespace):
+    """The :class:`~bonnbot_opt.sim.perception_link.PerceptionSpec` of the flags (``None`` without
+    ``--perception``; a perception flag without it is an error)."""
+    from bonnbot_opt.errors import InvalidInputError
+
+    given = {k: getattr(args, k, None) for k in PERCEPTION_FLAGS if getattr(args, k, None) is not None}
+    if not getattr(args, "perception", False):
+        if given:
+            k = next(iter(given))
+            raise InvalidInputError(f"--{k}", "only applies with --perception")
+        return None
+    if args.field is not None:
+        raise InvalidInputError("--field", "does not apply with --perception (it makes its own field, a synthetic "
+                                "row with imagery; a map has none)")
+    from bonnbot_opt.sim.perception_link import PerceptionSpec
+
+    return PerceptionSpec(**given).validate()
+
+
+def simulate_perception_once(cfg, spec, plot: Path | None = None) -> dict[str, Any]:
+    """Run ``cfg`` once on the perception chain's weed map; the result object ``simulate --perception`` prints:
+    the ``simulate`` figures plus ``perception`` (:func:`bonnbot_opt.sim.perception_link.run_once`)."""
+    from bonnbot_opt.sim.perception_link import run_once
+
+    out, result, prun = run_once(cfg, spec)
+    if not cfg.run.bound:
+        out["bound_loss_pct"] = None
+    out.update({k: v for k, v in prun.field.summary().items() if k != "weeds"})
+    out["seed"] = cfg.run.seed
+    out["config"] = cfg.to_dict()
+    if plot is not None:
+        from bonnbot_opt.sim.plots import plot_run
+
+        out["plot"] = str(plot_run(result, plot))
+    return out
+
+
 def _simulate(args: argparse.Namespace) -> int:
+    spec = perception_spec(args)
     cfg = build_config(args)
-    out = simulate_once(cfg, args.plot)
+    out = simulate_once(cfg, args.plot) if spec is None else simulate_perception_once(cfg, spec, args.plot)
     if args.format == "json":
         print(json.dumps(_finite(out), indent=2, allow_nan=False))
         return 0
@@ -139,6 +197,9 @@ def _simulate(args: argparse.Namespace) -> int:
             "wall_s", "bound_solve_s", "density_observed", "chi2_p", "uniform_5pct"]
     rows = [{"metric": k, "value": out.get(k)} for k in keys if k in out]
     rows.append({"metric": "travel_per_head_m", "value": " ".join(f"{t:.3f}" for t in out["travel_per_head_m"])})
+    for k, v in (out.get("perception") or {}).items():
+        if not isinstance(v, list | dict):
+            rows.append({"metric": f"perception.{k}", "value": v})
     sys.stdout.write(format_table(rows))
     if "plot" in out:
         print(f"wrote {out['plot']}")

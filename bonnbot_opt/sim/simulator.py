@@ -15,7 +15,9 @@ Each frame (:meth:`Simulator.make_step`) runs five steps in order:
    at ``k·L − gap``, and its weeds become known ``latency`` seconds later (at the first frame at or after
    that): the paper's "set of detected weeds". A weed is detected with probability ``detect_prob`` (when
    it lies inside the view's width) at its true position plus Gaussian noise ``position_noise`` (drawn once
-   per weed, from the run's seed, so every strategy sees the same detections).
+   per weed, from the run's seed, so every strategy sees the same detections). The stand-in is pluggable: a
+   :class:`Detections` passed as ``det`` (e.g. the perception chain's, :mod:`bonnbot_opt.sim.perception_link`)
+   gives its own targets and release times instead.
 3. :meth:`~Simulator.planner_step` — for the dividing strategies (``distance``, ``static``, ``dynamic``) each
    new batch is divided among the heads once, with the heads' committed positions, and the batch's weeds no
    head can reach are dropped; then every head's route over its own pending weeds is re-planned with the
@@ -29,7 +31,8 @@ Each frame (:meth:`Simulator.make_step`) runs five steps in order:
    ``(y_target, T + spray_time)``. Several targets can be committed in one frame.
 5. :meth:`~Simulator.valves_step` — every committed target whose passing time falls before the next frame
    is sprayed at that time; the footprint (a disc of ``footprint`` diameter centred on the detected position,
-   where the nozzle is at that time) is tested against the true position of every weed and every crop of the
+   where the nozzle is at that time — :meth:`Detections.aim`, which a source with a pose estimate moves by the
+   localisation error) is tested against the true position of every weed and every crop of the
    field (a spray can also hit a neighbour weed, or a crop). The robot's travel during the valve time
    (``γ·s`` = 5.5 mm for 11 ms) is not smeared into the footprint.
 
@@ -106,6 +109,16 @@ class Detections:
     available: np.ndarray
     segment: np.ndarray
 
+    #: Field weed behind each target (``-1``: none, e.g. a false positive); ``None``: target ``j`` is weed ``j``
+    #: (the built-in stand-in). Other sources of detections (:mod:`bonnbot_opt.sim.perception_link`) set it.
+    weed_index: np.ndarray | None = None
+
+    def aim(self, target: int, t: float) -> np.ndarray:
+        """Where a spray aimed at ``target`` at time ``t`` (s) lands, lane frame (m). The built-in stand-in knows
+        the robot's pose exactly, so it lands on the detected position; a source with a pose estimate overrides
+        this so that localisation error shows up in the hit test."""
+        return self.xy[target]
+
 
 def detections(fld: Field, camera: Camera, stroke: tuple[float, float], robot_speed: float, seed: int) -> Detections:
     """The detector stand-in's output for ``fld`` (see the module docstring, step 2)."""
@@ -162,10 +175,15 @@ class Simulator:
     """One online run of ``assign`` on ``field`` (made from ``config.field`` and the seed when not given).
 
     Use :meth:`run`, or drive it frame by frame with :meth:`make_step` (``True`` while frames remain).
+
+    ``det`` replaces the detector stand-in's output (step 2) with another source's targets in the lane frame —
+    their positions, when each becomes known, the field weed behind each (``weed_index``) and where a spray aimed
+    at one lands (:meth:`Detections.aim`); the perception chain is one (:mod:`bonnbot_opt.sim.perception_link`).
+    The platform, the planner and the hit test against the field's true weeds and crops are the same.
     """
 
     def __init__(self, config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
-                 reuse_plans: bool | None = None) -> None:
+                 reuse_plans: bool | None = None, det: Detections | None = None) -> None:
         config.validate()
         self.config = config
         p, cam = config.platform, config.camera
@@ -179,8 +197,14 @@ class Simulator:
         self.offsets = np.array([h.offset for h in self.heads0])
         self.x0 = -float(cam.gap)
         self.fps = float(cam.frame_rate)
-        self.det = detections(self.field, cam, tuple(p.stroke), self.gamma, config.run.seed)
-        n = self.field.n_weeds
+        # the detector stand-in's output, or (``det``) another source's targets, e.g. the perception chain's
+        given = det is not None
+        self.det = det if det is not None else detections(self.field, cam, tuple(p.stroke), self.gamma,
+                                                          config.run.seed)
+        n = len(self.det.xy)  # targets: the field's weeds for the stand-in, the reported ones for another source
+        nw = self.field.n_weeds
+        self._target_weed = (np.arange(n, dtype=np.int64) if self.det.weed_index is None
+                             else np.asarray(self.det.weed_index, dtype=np.int64))
         self.state = np.full(n, UNKNOWN, dtype=np.int8)
         self.owner = np.full(n, -1, dtype=np.int64)
         self.routes: list[list[int]] = [[] for _ in range(self.n_heads)]
@@ -189,11 +213,11 @@ class Simulator:
         self.queue: list[deque[tuple[float, int]]] = [deque() for _ in range(self.n_heads)]
         self.moves: list[Move] = []
         self.sprays: list[tuple[int, int, float]] = []
-        self.weed_hit = np.zeros(n, dtype=bool)
+        self.weed_hit = np.zeros(nw, dtype=bool)
         self.crop_hit = np.zeros(len(self.field.crops), dtype=bool)
-        self.targeted = np.zeros(n, dtype=bool)
+        self.targeted = np.zeros(nw, dtype=bool)  # field weeds that were a spray's target
         self.radius = float(p.footprint) / 2
-        self._weed_tree = cKDTree(self.field.weeds) if n else None
+        self._weed_tree = cKDTree(self.field.weeds) if nw else None
         self._crop_tree = cKDTree(self.field.crops) if len(self.field.crops) else None
         det_idx = np.nonzero(self.det.detected)[0]
         self._arrivals = det_idx[np.lexsort((det_idx, self.det.available[det_idx]))]
@@ -205,7 +229,10 @@ class Simulator:
         self.now = 0.0
         self.robot_x = self.x0
         # the last head passes the lane's end at t_end; one frame more lets the valves finish
-        self.t_end = (self.field.length - self.x0 + float(self.offsets.max())) / self.gamma
+        x_last = self.field.length
+        if given and self.det.detected.any():  # another source's targets may lie past the lane's end (estimates)
+            x_last = max(x_last, float(self.det.xy[self.det.detected, 0].max()))
+        self.t_end = (x_last - self.x0 + float(self.offsets.max())) / self.gamma
         self._joint_solver = "dag-dp" if self.n_heads == 1 else None
         warm_up()
 
@@ -299,8 +326,9 @@ class Simulator:
             while q and q[0][0] < nxt:
                 t_target, j = q.popleft()
                 self.sprays.append((i, j, t_target))
-                self.targeted[j] = True
-                centre = self.det.xy[j]
+                if self._target_weed[j] >= 0:
+                    self.targeted[self._target_weed[j]] = True
+                centre = self.det.aim(j, t_target)
                 if self._weed_tree is not None:
                     self.weed_hit[self._weed_tree.query_ball_point(centre, self.radius)] = True
                 if self._crop_tree is not None:
@@ -363,6 +391,6 @@ class Simulator:
 
 
 def simulate(config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
-             reuse_plans: bool | None = None) -> RunResult:
-    """Run one online simulation (see :class:`Simulator`)."""
-    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans).run()
+             reuse_plans: bool | None = None, det: Detections | None = None) -> RunResult:
+    """Run one online simulation (see :class:`Simulator`); ``det`` replaces the detector stand-in's output."""
+    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans, det=det).run()

@@ -1,0 +1,199 @@
+"""Perception feeds the planner (issue 5, item 7): ``simulate --perception`` and bonnbot_opt.sim.perception_link.
+
+What these tests prove:
+
+* the frames: the lane is the row's world frame shifted (no rotation, lane y to the left like the controller's
+  tool frame), the scored field is the row's true stems inside the lane, and the camera's lower edge lies
+  ``camera.gap`` ahead of the first axis;
+* the simulator's detector step is pluggable without changing the plain runs (the stand-in's own detections
+  passed explicitly give the same run);
+* with the perfect detector (every visible plant at its stem) and perfect localisation (the true pose, and
+  odometry without slip or noise) every reported target lands within a few mm of its weed, no spray misses its
+  target, and the loss equals the plain simulator's on the same field with the same weeds detected (the
+  perception chain only adds the weeds it never saw);
+* localisation error shows up as loss: on the same field and seed, odometry alone (with its slip) misses far more
+  than the EKF, and an injected spray-time pose error of 4 cm turns hits into misses while the plan (every spray:
+  head, target, time) stays the same, whereas 1 cm stays inside the 2.5 cm footprint radius;
+* the command prints the documented JSON (and the table), and bad flags give one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from sim_helpers import small_config
+
+from bonnbot_opt.cli import main
+from bonnbot_opt.localization.sensors import OdometryConfig
+from bonnbot_opt.sim.metrics import run_metrics
+from bonnbot_opt.sim.perception_link import (
+    LaneFrame,
+    PerceptionSpec,
+    geometry,
+    perceive_lane,
+    perception_metrics,
+    simulate_perception,
+)
+from bonnbot_opt.sim.simulator import Simulator, detections, simulate
+
+PERCEPTION_KEYS = ("detector", "localization", "detected", "undetected", "false_positives", "position_rmse_m",
+                   "map_rmse_m", "reported", "missed_undetected", "missed_unsprayed", "missed_aim", "plain_loss_pct")
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return small_config({"field.length": 4.0, "field.density": 20.0, "run.seed": 3})
+
+
+@pytest.fixture(scope="module")
+def perfect(cfg):
+    """Stem detector; the true pose and odometry without slip or noise (one rendering pass for both)."""
+    spec = PerceptionSpec(detector="truth", row={"odometry": OdometryConfig.perfect()})
+    return perceive_lane(cfg, spec, localizations=("truth", "odometry"))
+
+
+@pytest.fixture(scope="module")
+def noisy(cfg):
+    """The simulated detector; odometry with its default slip (6 % ± 4 %), the EKF, the EKF's local frame."""
+    return perceive_lane(cfg, PerceptionSpec(detector="oracle"), localizations=("odometry", "ekf", "ekf-local"))
+
+
+def _run(cfg, prun):
+    res = simulate_perception(cfg, prun)
+    per, sprayed = perception_metrics(res, prun)
+    return res, run_metrics(res), per
+
+
+def test_frames_and_field(cfg, perfect):
+    prun = perfect["truth"]
+    fr = prun.geometry.frame
+    pts = np.array([[1.0, -0.2], [3.5, 0.6]])
+    assert np.allclose(fr.to_world(fr.to_lane(pts)), pts)
+    assert fr.y_centre == pytest.approx(0.65)  # robot centre line = stroke centre; lane y grows to the left
+    assert np.allclose(LaneFrame(2.0, 0.65).to_lane([[2.0, 0.0]]), [[0.0, 0.65]])
+    cam = prun.row.camera
+    view_along = cam.view_m[1]
+    assert prun.geometry.axis_ahead + cfg.camera.gap == pytest.approx(cam.mount_x - view_along / 2)
+    assert fr.x0_world == pytest.approx(cam.mount_x + view_along / 2 + 0.1)  # the first frame's edge + run-in
+    fld = prun.field
+    assert fld.length == 4.0 and (fld.y_lo, fld.y_hi) == (0.0, 1.3) and fld.n_weeds > 60
+    lane = fr.to_lane(np.array([[p.x, p.y] for p in prun.row.plants if p.cls == "weed"]))
+    inside = (lane[:, 0] >= 0) & (lane[:, 0] <= 4.0) & (lane[:, 1] >= 0) & (lane[:, 1] <= 1.3)
+    assert inside.sum() == fld.n_weeds
+    assert np.allclose(np.sort(lane[inside], axis=0), np.sort(fld.weeds, axis=0))
+    # three sugar-beet lines at the plain generator's rows: y = (r + 1/2)·1.3/3
+    assert np.allclose(np.sort(fld.rows), [1.3 / 6, 0.65, 1.3 * 5 / 6])
+
+
+def test_explicit_stand_in_detections_change_nothing(cfg):
+    fld = small_config({"field.length": 3.0, "field.density": 20.0})
+    from bonnbot_opt.sim.fields import make_field
+
+    f = make_field(fld.field, (0.0, 1.3), 0)
+    a = simulate(fld, f)
+    det = detections(f, fld.camera, (0.0, 1.3), 0.5, fld.run.seed)
+    b = Simulator(fld, f, det=det).run()
+    assert np.array_equal(a.sprays, b.sprays) and np.array_equal(a.weed_hit, b.weed_hit)
+    assert a.frames == b.frames and a.collateral == b.collateral
+
+
+@pytest.mark.parametrize("loc", ["truth", "odometry"])
+def test_perfect_perception_matches_the_plain_simulator(cfg, perfect, loc):
+    prun = perfect[loc]
+    res, m, per = _run(cfg, prun)
+    fld = prun.field
+    assert per["false_positives"] == 0 and per["duplicates"] == 0
+    assert per["detected"] >= 0.95 * fld.n_weeds
+    assert per["position_rmse_m"] < 0.01 and per["missed_aim"] == 0  # measured 5.8 mm (wobble: 0.3° at 0.78 m)
+    # the plain simulator on the same field, its stand-in detecting exactly the weeds the chain reported
+    found = np.zeros(fld.n_weeds, dtype=bool)
+    wi = prun.det.weed_index
+    found[wi[wi >= 0]] = True
+    plain_det = detections(fld, cfg.camera, (0.0, 1.3), 0.5, cfg.run.seed)
+    plain_det = dataclasses.replace(plain_det, detected=plain_det.detected & found)
+    plain = run_metrics(Simulator(cfg, fld, det=plain_det).run())
+    # equal up to the release times (the chain reports weed by weed, the stand-in segment by segment): measured 0
+    assert abs(m["loss_pct"] - plain["loss_pct"]) <= 1.0, (m["loss_pct"], plain["loss_pct"])
+    full = run_metrics(simulate(cfg, fld))
+    assert m["loss_pct"] <= full["loss_pct"] + 100.0 * per["undetected"] / fld.n_weeds + 1.0
+
+
+def test_odometry_alone_loses_more_than_the_ekf(cfg, noisy):
+    out = {loc: _run(cfg, prun) for loc, prun in noisy.items()}
+    loss = {loc: m["loss_pct"] for loc, (_, m, _) in out.items()}
+    rmse = {loc: per["position_rmse_m"] for loc, (_, _, per) in out.items()}
+    assert loss["odometry"] > loss["ekf"] + 15.0, loss  # measured (seed 3): 47.9 vs 22.3
+    assert rmse["odometry"] > 1.5 * rmse["ekf"], rmse
+    # the misses are aim misses: the targets were found and sprayed
+    _, _, per = out["odometry"]
+    assert per["missed_aim"] > per["missed_undetected"] + per["missed_unsprayed"]
+    # the same detections feed every localisation: the sprays differ little in number
+    sprays = [len(r.sprays) for r, _, _ in out.values()]
+    assert max(sprays) - min(sprays) <= 0.1 * max(sprays)
+
+
+def test_spray_time_pose_error_turns_hits_into_misses(cfg, perfect):
+    prun = perfect["truth"]
+    base, m0, per0 = _run(cfg, prun)
+    for bias, more in ((0.01, False), (0.04, True)):
+        link = dataclasses.replace(prun.link, bias=np.array([bias, 0.0]))
+        biased = dataclasses.replace(prun, det=dataclasses.replace(prun.det, link=link), link=link)
+        res, m, per = _run(cfg, biased)
+        assert np.array_equal(res.sprays, base.sprays)  # the same plan: heads, targets, times
+        if more:  # measured (seed 3): 0 % → 89 % (84 of 94 weeds sprayed and missed)
+            assert m["loss_pct"] > m0["loss_pct"] + 50.0 and per["missed_aim"] > 0.75 * prun.field.n_weeds
+        else:
+            assert m["loss_pct"] == m0["loss_pct"] and per["missed_aim"] == per0["missed_aim"]
+
+
+def test_simulate_perception_json(capsys):
+    rc = main(["simulate", "--perception", "--detector", "truth", "--localization", "truth", "--length", "2",
+               "--seed", "1", "--format", "json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    for k in ("weeds", "loss_pct", "bound_loss_pct", "target_loss_pct", "sprays", "crop_hits", "travel_mean_m"):
+        assert k in out, k
+    per = out["perception"]
+    for k in PERCEPTION_KEYS:
+        assert k in per, k
+    assert per["detector"] == "truth" and per["localization"] == "truth" and out["field_kind"] == "synthetic-row"
+    assert per["detected"] + per["undetected"] == out["weeds"] > 10
+    assert out["loss_pct"] <= per["plain_loss_pct"] + 100.0 * per["undetected"] / out["weeds"] + 1e-9
+    assert per["position_rmse_m"] < 0.01
+
+
+def test_simulate_perception_table(capsys):
+    assert main(["simulate", "--perception", "--length", "1.5", "--no-bound", "--tracker", "iou"]) == 0
+    text = capsys.readouterr().out
+    assert "perception.detector" in text and "oracle" in text and "perception.position_rmse_m" in text
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--detector", "exg"], "--detector: only applies with --perception"),
+    (["--localization", "odometry"], "--localization: only applies with --perception"),
+    (["--perception", "--detector", "yolo"], "invalid choice"),
+    (["--perception", "--localization", "lidar"], "invalid choice"),
+    (["--perception", "--field", "weeds.csv"], "--field: does not apply with --perception"),
+    (["--perception", "--field-kind", "clustered"], "field.kind"),
+    (["--perception", "--rows", "0"], "field.rows"),
+])
+def test_bad_flags_one_line_exit_2(capsys, argv, needle):
+    try:
+        rc = main(["simulate", *argv])
+    except SystemExit as exc:  # argparse's own errors (bad choices) exit from the parser
+        rc = exc.code
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err
+
+
+def test_geometry_rejects_a_too_wide_stroke():
+    from bonnbot_opt.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="platform.stroke"):
+        geometry(small_config({"platform.stroke": [0.0, 2.5]}), PerceptionSpec())
+    with pytest.raises(InvalidInputError, match="perception.detector"):
+        PerceptionSpec(detector="sonar").validate()
