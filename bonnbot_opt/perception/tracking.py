@@ -58,6 +58,11 @@ class Track:
         return list(self._obs)
 
     @property
+    def interior(self) -> list[bool]:
+        """For each of :attr:`observations`: was the box wholly inside the image (not cut by its edge)?"""
+        return list(self._interior)
+
+    @property
     def world_xy(self) -> tuple[float, float]:
         """Estimated plant position (m, world): mean centre of its interior detections."""
         c = np.asarray(self._centres)

@@ -411,7 +411,7 @@ def perceive(row: SyntheticRow, detector: str = "oracle", *, localizations: Sequ
         for t in tr.confirmed_tracks():
             cf, lab = confirmed[loc].get(t.id, (t.last, t.label))
             obs = np.asarray(t.observations, dtype=float).reshape(-1, 3)
-            interior = np.asarray(t._interior, dtype=bool)  # the tracker keeps it beside the observations
+            interior = np.asarray(t.interior, dtype=bool)
             evs.append(TrackEvents(t.id, int(cf), int(ended[loc].get(t.id, n)), lab, t.label, t.hits, obs, interior))
         events[loc] = evs
     out = {loc: events["ekf" if loc == "ekf-local" else loc] for loc in localizations}
