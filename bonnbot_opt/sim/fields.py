@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.validation import number
 
 log = logging.getLogger(__name__)
 
@@ -61,33 +62,21 @@ class FieldSpec:
         """Raise :class:`InvalidInputError` (``field.<key>: rule``) for a value that makes no sense."""
         if self.kind not in FIELD_KINDS:
             raise InvalidInputError("field.kind", f"must be one of {', '.join(FIELD_KINDS)}, got {self.kind!r}")
-        _check(self.density, "field.density", lo=0.0, strict=True, unit="weeds/m²")
+        number(self.density, "field.density", lo=0.0, strict=True, unit="weeds/m²")
         if isinstance(self.rows, bool) or not isinstance(self.rows, int) or self.rows < 0:
             raise InvalidInputError("field.rows", f"must be an integer >= 0, got {self.rows!r}")
-        _check(self.length, "field.length", lo=0.0, strict=True, unit="m")
-        _check(self.crop_spacing, "field.crop_spacing", lo=0.0, strict=True, unit="m")
-        _check(self.crop_jitter, "field.crop_jitter", lo=0.0, unit="m")
-        _check(self.cluster_mean, "field.cluster_mean", lo=0.0, strict=True, unit="weeds per patch")
-        _check(self.cluster_sigma, "field.cluster_sigma", lo=0.0, strict=True, unit="m")
-        _check(self.row_fraction, "field.row_fraction", lo=0.0, hi=1.0)
-        _check(self.row_sigma, "field.row_sigma", lo=0.0, strict=True, unit="m")
+        number(self.length, "field.length", lo=0.0, strict=True, unit="m")
+        number(self.crop_spacing, "field.crop_spacing", lo=0.0, strict=True, unit="m")
+        number(self.crop_jitter, "field.crop_jitter", lo=0.0, unit="m")
+        number(self.cluster_mean, "field.cluster_mean", lo=0.0, strict=True, unit="weeds per patch")
+        number(self.cluster_sigma, "field.cluster_sigma", lo=0.0, strict=True, unit="m")
+        number(self.row_fraction, "field.row_fraction", lo=0.0, hi=1.0)
+        number(self.row_sigma, "field.row_sigma", lo=0.0, strict=True, unit="m")
         if self.kind == "map" and not self.map:
             raise InvalidInputError("field.map", "is required when field.kind is 'map' (a CSV or JSON file)")
         if self.kind == "rows" and self.rows == 0:
             raise InvalidInputError("field.rows", "must be >= 1 for a row-correlated field")
         return self
-
-
-def _check(value: Any, name: str, *, lo: float | None = None, hi: float | None = None, strict: bool = False,
-           unit: str = "") -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidInputError(name, f"must be a finite number, got {value!r}")
-    u = f" {unit}" if unit else ""
-    if lo is not None and (value <= lo if strict else value < lo):
-        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {value!r}")
-    if hi is not None and value > hi:
-        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -279,7 +268,7 @@ def load_map(path: str | Path, stroke: tuple[float, float] = (0.0, 1.3), rows: i
         if unknown:
             raise InvalidInputError(f"field.map.{sorted(unknown)[0]}", "unknown key (allowed: length, weeds, crops)")
         if "length" in data:
-            length = _check(data["length"], "field.map.length", lo=0.0, strict=True, unit="m")
+            length = number(data["length"], "field.map.length", lo=0.0, strict=True, unit="m")
         for name, out in (("weeds", weeds), ("crops", crops)):
             items = data.get(name, [])
             if not isinstance(items, list):
@@ -289,7 +278,7 @@ def load_map(path: str | Path, stroke: tuple[float, float] = (0.0, 1.3), rows: i
                     it = [it.get("x"), it.get("y")]
                 if not isinstance(it, list | tuple) or len(it) != 2:
                     raise InvalidInputError(f"field.map.{name}[{k}]", "must be [x, y] or {\"x\": .., \"y\": ..}")
-                out.append((_check(it[0], f"field.map.{name}[{k}].x"), _check(it[1], f"field.map.{name}[{k}].y")))
+                out.append((number(it[0], f"field.map.{name}[{k}].x"), number(it[1], f"field.map.{name}[{k}].y")))
     else:
         with p.open(newline="", encoding="utf-8") as fh:
             reader = csv.DictReader(fh)
@@ -305,8 +294,8 @@ def load_map(path: str | Path, stroke: tuple[float, float] = (0.0, 1.3), rows: i
                 kind = row.get("kind", "") or "weed"
                 if kind not in ("weed", "crop"):
                     raise InvalidInputError(f"field.map line {k}", f"kind must be weed or crop, got {kind!r}")
-                _check(x, f"field.map line {k} x")
-                _check(y, f"field.map line {k} y")
+                number(x, f"field.map line {k} x")
+                number(y, f"field.map line {k} y")
                 (weeds if kind == "weed" else crops).append((x, y))
     pts = weeds + crops
     for k, (x, y) in enumerate(pts):

@@ -49,7 +49,6 @@ raises :class:`~bonnbot_opt.errors.InvalidInputError` naming ``section.key`` and
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -62,20 +61,9 @@ from bonnbot_opt.assignment import STRATEGIES
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.model import AxisLimits, Head
 from bonnbot_opt.sim.fields import FieldSpec
+from bonnbot_opt.validation import coerce_field, number
 
 MODELS = ("paper", "kinematic")
-
-
-def _num(value: Any, name: str, *, lo: float | None = None, hi: float | None = None, strict: bool = False,
-         unit: str = "") -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidInputError(name, f"must be a finite number, got {value!r}")
-    u = f" {unit}" if unit else ""
-    if lo is not None and (value <= lo if strict else value < lo):
-        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {value!r}")
-    if hi is not None and value > hi:
-        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -95,23 +83,23 @@ class Platform:
     footprint: float = 0.05
 
     def validate(self) -> Platform:
-        _num(self.robot_speed, "platform.robot_speed", lo=0.0, strict=True, unit="m/s")
+        number(self.robot_speed, "platform.robot_speed", lo=0.0, strict=True, unit="m/s")
         if self.model not in MODELS:
             raise InvalidInputError("platform.model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
-        _num(self.v_max, "platform.v_max", lo=0.0, strict=True, unit="m/s")
-        _num(self.a_max, "platform.a_max", lo=0.0, strict=True, unit="m/s²")
-        _num(self.spray_time, "platform.spray_time", lo=0.0, unit="s")
+        number(self.v_max, "platform.v_max", lo=0.0, strict=True, unit="m/s")
+        number(self.a_max, "platform.a_max", lo=0.0, strict=True, unit="m/s²")
+        number(self.spray_time, "platform.spray_time", lo=0.0, unit="s")
         if not isinstance(self.stroke, tuple | list) or len(self.stroke) != 2:
             raise InvalidInputError("platform.stroke", f"must be [lo, hi] in m, got {self.stroke!r}")
-        lo = _num(self.stroke[0], "platform.stroke[0]")
-        hi = _num(self.stroke[1], "platform.stroke[1]")
+        lo = number(self.stroke[0], "platform.stroke[0]")
+        hi = number(self.stroke[1], "platform.stroke[1]")
         if hi <= lo:
             raise InvalidInputError("platform.stroke", f"must be [lo, hi] with lo < hi, got [{lo}, {hi}]")
         if isinstance(self.heads, bool) or not isinstance(self.heads, int) or self.heads < 1:
             raise InvalidInputError("platform.heads", f"must be an integer >= 1, got {self.heads!r}")
-        _num(self.workspace_depth, "platform.workspace_depth", lo=0.0, unit="m")
-        _num(self.min_axis_spacing, "platform.min_axis_spacing", lo=0.0, unit="m")
-        _num(self.footprint, "platform.footprint", lo=0.0, strict=True, unit="m")
+        number(self.workspace_depth, "platform.workspace_depth", lo=0.0, unit="m")
+        number(self.min_axis_spacing, "platform.min_axis_spacing", lo=0.0, unit="m")
+        number(self.footprint, "platform.footprint", lo=0.0, strict=True, unit="m")
         offs = self.offsets()  # checks that the heads fit the work-space
         if len(offs) > 1:
             gaps = np.diff(np.sort(offs))
@@ -125,7 +113,7 @@ class Platform:
     def offsets(self) -> np.ndarray:
         """Offsets ``d_i`` (m behind the first axis) of the heads, in head order."""
         if self.head_offsets:
-            offs = [_num(o, f"platform.head_offsets[{k}]") for k, o in enumerate(self.head_offsets)]
+            offs = [number(o, f"platform.head_offsets[{k}]") for k, o in enumerate(self.head_offsets)]
             if len(offs) != self.heads:
                 raise InvalidInputError("platform.head_offsets",
                                         f"must list one offset per head ({self.heads}), got {len(offs)}")
@@ -163,13 +151,13 @@ class Camera:
     position_noise: float = 0.0
 
     def validate(self) -> Camera:
-        _num(self.length, "camera.length", lo=0.0, strict=True, unit="m")
-        _num(self.width, "camera.width", lo=0.0, strict=True, unit="m")
-        _num(self.gap, "camera.gap", lo=0.0, unit="m")
-        _num(self.latency, "camera.latency", lo=0.0, unit="s")
-        _num(self.frame_rate, "camera.frame_rate", lo=0.0, strict=True, unit="Hz")
-        _num(self.detect_prob, "camera.detect_prob", lo=0.0, hi=1.0)
-        _num(self.position_noise, "camera.position_noise", lo=0.0, unit="m")
+        number(self.length, "camera.length", lo=0.0, strict=True, unit="m")
+        number(self.width, "camera.width", lo=0.0, strict=True, unit="m")
+        number(self.gap, "camera.gap", lo=0.0, unit="m")
+        number(self.latency, "camera.latency", lo=0.0, unit="s")
+        number(self.frame_rate, "camera.frame_rate", lo=0.0, strict=True, unit="Hz")
+        number(self.detect_prob, "camera.detect_prob", lo=0.0, hi=1.0)
+        number(self.position_noise, "camera.position_noise", lo=0.0, unit="m")
         return self
 
 
@@ -232,34 +220,6 @@ def _merge(base: dict[str, dict[str, Any]], over: Mapping[str, Mapping[str, Any]
     return out
 
 
-def _coerce(cls: type, name: str, key: str, value: Any) -> Any:
-    """Coerce a TOML value to the dataclass field's type (lists to tuples, ints to floats for float fields)."""
-    f = {f.name: f for f in dataclasses.fields(cls)}[key]
-    default = f.default if f.default is not dataclasses.MISSING else None
-    where = f"{name}.{key}"
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise InvalidInputError(where, f"must be true or false, got {value!r}")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InvalidInputError(where, f"must be an integer, got {value!r}")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InvalidInputError(where, f"must be a number, got {value!r}")
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise InvalidInputError(where, f"must be a string, got {value!r}")
-        return value
-    if isinstance(default, tuple):
-        if not isinstance(value, list | tuple):
-            raise InvalidInputError(where, f"must be a list, got {value!r}")
-        return tuple(value)
-    return value
-
-
 def from_dict(data: Mapping[str, Any]) -> SimConfig:
     """A validated :class:`SimConfig` from a nested dict (sections as in the module docstring)."""
     if not isinstance(data, Mapping):
@@ -276,7 +236,7 @@ def from_dict(data: Mapping[str, Any]) -> SimConfig:
         for k, v in vals.items():
             if k not in allowed:
                 raise InvalidInputError(f"{sec}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
-            kw[k] = _coerce(cls, sec, k, v)
+            kw[k] = coerce_field(cls, sec, k, v)
         sections[sec] = cls(**kw)
     return SimConfig(**sections).validate()
 
