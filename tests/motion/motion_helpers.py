@@ -60,7 +60,7 @@ class EmuRig:
     weeds: np.ndarray
 
     def pose(self, now: float) -> tuple[float, float, float]:
-        return (self.speed * (now - self.t0) - 1.0, 0.0, 0.0)
+        return (self.speed * (now - self.t0) - 0.5, 0.0, 0.0)
 
     def cycles(self, n: int, period: float = 0.05) -> list[Any]:
         """Run ``n`` real-time cycles; the camera sees every weed 0.2–1.2 m ahead of the first axis."""

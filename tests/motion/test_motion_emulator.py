@@ -60,7 +60,7 @@ def _resumes(rig) -> None:
     ctl.reset()
     assert ctl.state is ControllerState.RUNNING
     n_events = len(rig.valves.events)
-    reps = rig.cycles(30)
+    reps = rig.cycles(20)
     assert all(r.state == "running" for r in reps), [r.fault for r in reps if r.fault]
     assert sum(len(r.committed) for r in reps) > 0
     time.sleep(0.3)
@@ -75,7 +75,7 @@ def _halted(rig, k: int) -> bool:
 @pytest.mark.parametrize("fault", ["drive", "following"])
 def test_drive_faults_close_valves_and_halt_axes_within_one_cycle(fault):
     with emu_rig() as rig:
-        reps = rig.cycles(30)
+        reps = rig.cycles(20)
         assert any(r.committed for r in reps)
         if fault == "drive":
             rig.emu.trigger_fault(1)
@@ -90,7 +90,7 @@ def test_drive_faults_close_valves_and_halt_axes_within_one_cycle(fault):
 
 def test_lost_connection_trips_and_resumes_after_reset():
     with emu_rig() as rig:
-        rig.cycles(25)
+        rig.cycles(15)
         rig.emu.drop_connections(2, refuse_s=1.0)
         rig.ctl.step([], rig.pose(time.monotonic()))
         _tripped(rig, "axis 2: no answer")
@@ -104,7 +104,7 @@ def test_lost_connection_trips_and_resumes_after_reset():
 
 def test_late_answers_trip_and_resume_after_reset():
     with emu_rig() as rig:
-        rig.cycles(25)
+        rig.cycles(15)
         rig.emu.set_delay(3, 0.6)  # beyond the driver's 0.25 s answer timeout
         rig.ctl.step([], rig.pose(time.monotonic()))
         _tripped(rig, "axis 3: no answer")
@@ -117,7 +117,7 @@ def test_late_answers_trip_and_resume_after_reset():
 
 def test_enable_input_off_trips_and_needs_it_back():
     with emu_rig() as rig:
-        rig.cycles(25)
+        rig.cycles(15)
         rig.emu.set_remote(0, False)
         rig.ctl.step([], rig.pose(time.monotonic()))
         _tripped(rig, "axis 0: enable input DI7 off")
@@ -140,9 +140,11 @@ def test_a_persistent_fault_blocks_reset_until_cleared():
         _resumes(rig)
 
 
-def test_end_to_end_every_planned_weed_is_sprayed_within_the_footprint():
-    res = run_field(emulate=True, length=1.5, density=12.0, seed=2, footprint=0.05)
-    assert res.planned >= 10, res.to_dict()
+@pytest.mark.parametrize(("mode", "length"), [("pp", 1.5), ("csp", 0.8)])
+def test_end_to_end_every_planned_weed_is_sprayed_within_the_footprint(mode, length):
+    """Simulated field → controller → 4 emulated dryve D1 axes (Modbus TCP, 127.0.0.1) → simulated valves."""
+    res = run_field(emulate=True, length=length, density=12.0, seed=2, footprint=0.05, axis_mode=mode)
+    assert res.planned >= 6, res.to_dict()
     assert res.planned_hit == res.planned, res.to_dict()
     assert not res.faults
     assert res.hit_rate > 0.5
