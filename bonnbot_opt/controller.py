@@ -312,6 +312,7 @@ class InterventionController:
         if self.state is ControllerState.RUNNING:
             return
         try:
+            self._wait_standstill()
             self._bring_up(home=True, home_speed_mps=home_speed_mps)
         except ControllerFaultError as exc:
             self.fault = str(exc)
@@ -330,6 +331,31 @@ class InterventionController:
         log.info("intervention controller reset (was: %s)", self.fault)
         self.fault = None
         self.state = ControllerState.RUNNING
+
+    def _wait_standstill(self, timeout_s: float = 1.0, poll_s: float = 0.02) -> None:
+        """Wait (real time, at most ``timeout_s``) until no axis that answers still moves, so that the heads'
+        rest positions read at reset are where they stay (a quick stop takes up to ``v/a_max``)."""
+        deadline = time.monotonic() + timeout_s
+        last: list[float | None] = []
+        for axis in self.axes:
+            try:
+                last.append(float(axis.position()))
+            except Exception:
+                last.append(None)
+        while time.monotonic() < deadline:
+            time.sleep(poll_s)
+            moving = False
+            for i, axis in enumerate(self.axes):
+                if last[i] is None:
+                    continue
+                try:
+                    p = float(axis.position())
+                except Exception:
+                    continue
+                moving |= abs(p - last[i]) > 1e-6
+                last[i] = p
+            if not moving:
+                return
 
     def shutdown(self) -> None:
         """Close every valve, stop every axis (best effort); state IDLE."""

@@ -91,14 +91,15 @@ def test_drive_faults_close_valves_and_halt_axes_within_one_cycle(fault):
 def test_lost_connection_trips_and_resumes_after_reset():
     with emu_rig() as rig:
         rig.cycles(15)
-        rig.emu.drop_connections(2, refuse_s=1.0)
+        rig.emu.drop_connections(2, refuse_s=60.0)  # refused until told otherwise below
         rig.ctl.step([], rig.pose(time.monotonic()))
         _tripped(rig, "axis 2: no answer")
         assert "DryveConnectionError" in rig.ctl.fault
         assert all(_halted(rig, k) for k in (0, 1, 3))
-        with pytest.raises(ControllerFaultError):  # still refused
+        with pytest.raises(ControllerFaultError, match="axis 2"):  # still refused
             rig.ctl.reset()
-        time.sleep(1.0)
+        assert rig.ctl.state is ControllerState.FAULTED
+        rig.emu.drop_connections(2, refuse_s=0.0)  # the cable is back
         _resumes(rig)
 
 
