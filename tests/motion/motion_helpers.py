@@ -108,8 +108,9 @@ def emu_rig(n: int = 4, *, density: float = 20.0, seed: int = 0, **config: Any) 
 
 
 def stopped(rig: EmuRig, k: int, window_s: float = 0.08) -> bool:
-    """Axis ``k`` of the emulator does not move over ``window_s`` (after a settling pause)."""
-    time.sleep(0.35)
+    """Axis ``k`` of the emulator does not move over ``window_s`` (after a pause longer than any stop:
+    v/a_max <= 0.36 s on BonnBot-I)."""
+    time.sleep(0.5)
     p1 = rig.emu.position(k)
     time.sleep(window_s)
     return math.isclose(p1, rig.emu.position(k), abs_tol=1e-6)

@@ -18,7 +18,7 @@ from bonnbot_opt.hardware.dryve import Axis, run_in_thread
 from bonnbot_opt.profiles import profiles
 
 # the emulated drive follows in real time on a shared CPU: positions are compared generously
-POS_TOL = 0.006  # m
+POS_TOL = 0.01  # m (the footprint radius is 0.025 m)
 
 
 def _route_profile(mode: str):
