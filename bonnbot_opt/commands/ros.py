@@ -88,6 +88,10 @@ def _controller(args: argparse.Namespace) -> int:
 
     base = rcfg.load("controller", args.config)
     drives = parse_drives(args.drives, int(base.sim.platform.heads))
+    lo = float(base.sim.platform.stroke[0])
+    if drives is not None and lo != 0.0:  # checked again after the ROS parameters (the adapter)
+        raise InvalidInputError("platform.stroke", f"drives count from 0: with --drives the stroke must start at 0, "
+                                                   f"got [{lo}, {base.sim.platform.stroke[1]}]")
     _require_ros()
     from bonnbot_opt.ros import controller_node
 

@@ -263,6 +263,8 @@ def valve_states(n: int, intervals: Sequence[tuple[int, float, float]], now: flo
         if t <= 0.0:
             cols[0] = cur.copy()
             continue
+        if np.array_equal(cur, cols[-1]):  # nothing changes (back-to-back pulses of one valve)
+            continue
         times.append(t)
         cols.append(cur.copy())
     return np.array(times), np.column_stack(cols)

@@ -1,0 +1,69 @@
+"""Player + localisation + controller, three processes on loopback, against the plain simulator on the same field.
+
+One TOML file configures all three nodes (each reads the sections it owns). The player plays a 3 m lane at
+λ = 20 weeds/m² with 4 heads (kinematic model) at real rate, the localisation node fuses its wheel odometry and
+GNSS, the controller plans and sprays, and the player scores the executed valve events against the true field;
+``--compare`` runs the plain simulator (:func:`bonnbot_opt.sim.simulator.simulate`) on the same field.
+
+Tolerance: the hit count may differ from the simulator's by at most ``max(3, 8 %)`` of the field's weeds. What
+can differ: the detections are put into the world with the EKF's pose (RTK-grade GNSS here, 1 cm) and sprayed
+with it, and the controller's cycles run on the wall clock beside the message traffic rather than at the
+simulator's frame instants. Offline, with true poses and exact frame timing, the controller hits the simulator's
+count to ±1 weed (``test_ros_units``). Two settings keep what is measured the message timing, not the shared
+machine's load: analytic profiles (the QP profiles overran the controller's 50 ms deadline in up to a third of
+the cycles with three ROS processes and other tests on two cores; a dropped cycle can lose a weed — 52 to 61
+hits of 61 were seen that way), and a 0.5 s odometry timeout (0.2 s gaps in ``odometry/filtered`` occurred under
+that load, and each one trips the controller, as it must; the 0.2 s default is tested in
+``test_ros_controller``).
+"""
+
+from __future__ import annotations
+
+import json
+
+TOML = """
+[platform]
+model = "kinematic"
+heads = 4
+
+[field]
+length = 3.0
+density = 20.0
+
+[run]
+seed = 0
+
+[safety]
+odometry_timeout_s = 0.5
+
+[controller]
+profile_method = "analytic"
+
+[gnss_model]
+sigma_horizontal = 0.01
+
+[odometry_model]
+slip_std = 0.005
+"""
+
+
+def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noqa: ANN001
+    cfg = ros.folder / "platform.toml"
+    cfg.write_text(TOML)
+    report = ros.folder / "report.json"
+    ctl = ros.start("controller", "ros", "controller", "--config", str(cfg))
+    loc = ros.start("localization", "ros", "localization", "--config", str(cfg))
+    player = ros.start("player", "ros", "play-sim", "--config", str(cfg), "--compare", "--report", str(report))
+    rc = player.wait(150.0)
+    assert rc == 0, ros.logs()
+    assert ctl.alive() and loc.alive(), ros.logs()
+    rep = json.loads(report.read_text())
+    sim = rep["simulator"]
+    assert rep["weeds"] == sim["weeds"] > 30
+    tol = max(3, round(0.08 * rep["weeds"]))
+    assert abs(rep["hit"] - sim["hit"]) <= tol, json.dumps(rep, indent=1)
+    # the localisation tracked the run better than the wheel odometry alone
+    assert rep["localization_rmse_m"] < rep["odometry_rmse_m"], rep
+    assert rep["messages"]["projected_with_truth"] == 0  # every detection went through the estimated pose
+    planner = rep["diagnostics"]["bonnbot_controller: planner"]
+    assert int(planner["targets_sprayed"]) > 0

@@ -1,0 +1,157 @@
+"""The localisation node in its own process: simulated wheel odometry and GNSS in, ``odometry/filtered`` out.
+
+The probe plays a simulated run (:mod:`bonnbot_opt.localization.sensors`: weaving trajectory, wheel slip,
+RTK-grade GNSS with outages and outliers) with each message stamped at its measurement time, at four times real
+rate (the node works on stamps). Nothing here asserts how fast anything happened.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from ros_probe import latest_diag
+from sensor_msgs.msg import Imu, NavSatFix
+from std_msgs.msg import Float64
+
+from bonnbot_opt.localization.ekf import EkfConfig, run_ekf
+from bonnbot_opt.localization.nmea import LocalTangentPlane
+from bonnbot_opt.localization.sensors import (
+    GnssConfig,
+    OdometryConfig,
+    simulate_gnss,
+    simulate_odometry,
+    simulate_trajectory,
+)
+from bonnbot_opt.ros import messages as M
+
+RATE = 50.0
+SPEEDUP = 4.0
+
+
+def _run(seed: int = 7, length_m: float = 6.0):  # noqa: ANN202
+    rng = np.random.default_rng(seed)
+    traj = simulate_trajectory(length_m, 0.5, rng=rng, weave_m=0.03)
+    times = np.arange(0.0, float(traj.t[-1]), 1.0 / RATE)
+    odom = simulate_odometry(traj, times, OdometryConfig(slip_std=0.005), rng)
+    gnss = simulate_gnss(traj, GnssConfig(), rng, t0=0.05)
+    return traj, odom, gnss
+
+
+def _events(odom, gnss, t0: float):  # noqa: ANN001, ANN202
+    ltp = LocalTangentPlane()
+    ev = []
+    for k, t in enumerate(odom.t.tolist()):
+        ev.append((t, 1, M.odometry_msg(t0 + t, "odom", "base_link", (odom.x[k], odom.y[k], odom.yaw[k]),
+                                        odom.ds[k] * RATE, odom.dtheta[k] * RATE)))
+    for k, t in enumerate(gnss.t.tolist()):
+        lat, lon, alt = ltp.to_geodetic(float(gnss.x[k]), float(gnss.y[k]), 0.0)
+        ev.append((t, 0, M.navsatfix_msg(t0 + t, "gnss", float(lat), float(lon), float(alt),
+                                         GnssConfig().sigma_axis)))
+        if math.isfinite(gnss.heading[k]):
+            ev.append((t, 0, M.imu_heading_msg(t0 + t, "gnss", float(gnss.heading[k]), math.radians(0.3))))
+    ev.sort(key=lambda e: (e[0], e[1]))
+    return ev
+
+
+def test_localization_node_tracks_better_than_wheel_odometry(ros) -> None:  # noqa: ANN001
+    node = ros.start("localization", "ros", "localization")
+    pr = ros.probe
+    pubs = {Odometry: pr.publisher(Odometry, "wheel/odometry"), NavSatFix: pr.publisher(NavSatFix, "gnss/fix"),
+            Imu: pr.publisher(Imu, "gnss/heading")}
+    out = pr.record(Odometry, "odometry/filtered")
+    diag = pr.record(DiagnosticArray, "diagnostics")
+    assert all(pr.wait_matched(p, 40.0) for p in pubs.values()), ros.logs()
+    traj, odom, gnss = _run()
+    t0 = math.floor(pr.now()) - 100.0  # stamps in the past are fine: the node works on stamps
+    wall0 = pr.now()
+    for t, _, msg in _events(odom, gnss, t0):
+        while pr.now() - wall0 < t / SPEEDUP:
+            pr.spin_for(0.002)
+        pubs[type(msg)].publish(msg)
+    n_expected = int(np.sum(odom.t > gnss.t[0]))  # one per odometry message from the first fix on
+    # best-effort subscriptions (sensor QoS, as robot_localization's) may lose a few on a busy machine
+    assert pr.spin_until(lambda: len(out) >= 0.9 * n_expected, 20.0), (len(out), n_expected, ros.logs())
+    pr.spin_for(1.2)
+    assert node.alive(), ros.logs()
+
+    st = np.array([M.stamp_s(m.header.stamp) - t0 for m in out.msgs])
+    est = np.array([M.odometry_2d(m, "map")[1:3] for m in out.msgs])
+    assert all(m.child_frame_id == "base_link" for m in out.msgs)
+    cov = np.array([np.asarray(m.pose.covariance).reshape(6, 6)[[0, 1, 5], [0, 1, 5]] for m in out.msgs])
+    assert np.all(cov > 0)
+    tx, ty, _ = traj.at(st)
+    node_err = np.hypot(est[:, 0] - tx, est[:, 1] - ty)
+    ox, oy = np.interp(st, odom.t, odom.x), np.interp(st, odom.t, odom.y)
+    odo_err = np.hypot(ox - tx, oy - ty)
+    node_rmse, odo_rmse = float(np.sqrt(np.mean(node_err ** 2))), float(np.sqrt(np.mean(odo_err ** 2)))
+    offline = run_ekf(odom, gnss, EkfConfig(), backend="fast")
+    fx, fy, _ = traj.at(offline.t)
+    off_rmse = float(np.sqrt(np.mean((offline.x - fx) ** 2 + (offline.y - fy) ** 2)))
+    assert node_rmse < 0.5 * odo_rmse, (node_rmse, odo_rmse)
+    assert node_rmse < 0.05, node_rmse
+    assert node_rmse < 1.5 * off_rmse + 0.005, (node_rmse, off_rmse)  # the same filter as offline, give or take
+    d = latest_diag(diag, "ekf")
+    assert d is not None and int(d["fixes_used"]) > 0.8 * len(gnss.t), d
+
+
+def test_localization_node_survives_malformed_input_and_takes_float64_yaw(ros) -> None:  # noqa: ANN001
+    node = ros.start("localization", "ros", "localization", "--ros-args", "-p", "gnss.heading_type:=float64")
+    pr = ros.probe
+    p_odom, p_fix = pr.publisher(Odometry, "wheel/odometry"), pr.publisher(NavSatFix, "gnss/fix")
+    p_yaw = pr.publisher(Float64, "gnss/heading")
+    out = pr.record(Odometry, "odometry/filtered")
+    diag = pr.record(DiagnosticArray, "diagnostics")
+    assert all(pr.wait_matched(p, 40.0) for p in (p_odom, p_fix, p_yaw)), ros.logs()
+    ltp = LocalTangentPlane()
+    now = pr.now()
+
+    def publish_malformed() -> None:
+        """Non-finite fix, no fix, non-finite yaw, wrong odometry frame, non-finite odometry, zero quaternion."""
+        p_fix.publish(M.navsatfix_msg(now, "gnss", math.nan, 6.99, 180.0, 0.02))
+        no_fix = M.navsatfix_msg(now, "gnss", 50.6245, 6.992, 180.0, 0.02)
+        no_fix.status.status = -1
+        p_fix.publish(no_fix)
+        p_yaw.publish(Float64(data=math.nan))
+        p_odom.publish(M.odometry_msg(now, "map", "base_link", (0.0, 0.0, 0.0), 0.0, 0.0))
+        p_odom.publish(M.odometry_msg(now, "odom", "base_link", (math.inf, 0.0, 0.0), 0.0, 0.0))
+        zq = M.odometry_msg(now, "odom", "base_link", (0.0, 0.0, 0.0), 0.0, 0.0)
+        zq.pose.pose.orientation.w = 0.0
+        p_odom.publish(zq)
+
+    def dropped() -> dict[str, str]:
+        return latest_diag(diag, "ekf") or {}
+
+    keys = ["dropped.gnss/fix.nan", "dropped.gnss/fix.status", "dropped.gnss/heading.nan",
+            "dropped.wheel/odometry.frame", "dropped.wheel/odometry.nan", "dropped.wheel/odometry.quaternion"]
+    # best effort: the node's subscriptions may match a moment after the probe's publishers saw them; repeat
+    for _ in range(40):
+        publish_malformed()
+        if pr.spin_until(lambda: all(int(dropped().get(k, 0)) >= 1 for k in keys), 0.5):
+            break
+    assert all(int(dropped().get(k, 0)) >= 1 for k in keys), (dropped(), ros.logs())
+    assert len(out) == 0 and dropped().get("odometry") == "0"
+    assert node.alive()
+    # then good data: a fix, a Float64 yaw (rad, ENU) and odometry driving along the heading
+    yaw = 0.3
+    e, n = 2.0, 1.0
+    lat, lon, alt = ltp.to_geodetic(e, n, 0.0)
+    p_fix.publish(M.navsatfix_msg(now, "gnss", float(lat), float(lon), float(alt), 0.01))
+    p_yaw.publish(Float64(data=yaw))
+    pr.spin_for(0.3)
+    for k in range(60):
+        t = now + 0.02 * k
+        d = 0.01 * k
+        p_odom.publish(M.odometry_msg(t, "odom", "base_link", (d, 0.0, 0.0), 0.5, 0.0))
+        pr.spin_for(0.005)
+    # a message whose stamp goes back in time is dropped too
+    p_odom.publish(M.odometry_msg(now - 5.0, "odom", "base_link", (0.0, 0.0, 0.0), 0.5, 0.0))
+    assert pr.spin_until(lambda: len(out) > 40 and int(dropped().get("dropped.wheel/odometry.time", 0)) >= 1, 20.0), \
+        (len(out), dropped(), ros.logs())
+    _, x, y, yaw_out, _, _ = M.odometry_2d(out.last(), "map")
+    # started at the fix, driven 0.59 m (odometry) along yaw 0.3 rad; the fix covariance said 1 cm
+    assert abs(yaw_out - yaw) < math.radians(2)
+    assert math.hypot(x - (e + 0.59 * math.cos(yaw)), y - (n + 0.59 * math.sin(yaw))) < 0.05
+    assert node.alive(), ros.logs()

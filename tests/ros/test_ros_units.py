@@ -1,0 +1,267 @@
+"""The ROS package's parts that need no DDS: configuration, frames, message conversions, scoring, the adapter
+on a simulated clock, and the CLI's input errors. Nothing here starts a ROS participant (no network namespace
+needed); message classes are imported, which sends nothing."""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bonnbot_opt.cli import main as cli_main
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.ros import config as rcfg
+from bonnbot_opt.ros import geometry as G
+from bonnbot_opt.ros import ros_available
+from bonnbot_opt.ros import scenario as S
+
+REPO = Path(__file__).resolve().parents[2]
+needs_msgs = pytest.mark.skipif(not ros_available(), reason="ROS 2 message packages not installed ([ros] extra)")
+
+
+# ------------------------------------------------------------------------------------------- rclpy stays here
+def test_importing_the_package_and_the_cli_does_not_import_rclpy() -> None:
+    code = ("import sys\nimport bonnbot_opt.ros, bonnbot_opt.ros.config, bonnbot_opt.ros.geometry, "
+            "bonnbot_opt.ros.scenario, bonnbot_opt.ros.adapter, bonnbot_opt.commands.ros\n"
+            "from bonnbot_opt.cli import build_parser\nbuild_parser()\n"
+            "assert 'rclpy' not in sys.modules, 'rclpy imported'\n")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, timeout=120)
+
+
+def test_nothing_outside_the_ros_package_imports_rclpy() -> None:
+    pattern = re.compile(r"^\s*(import rclpy|from rclpy)", re.M)
+    offenders = []
+    for top in ("bonnbot_opt", "formulations", "solvers", "hardware", "benchmarks"):
+        for path in (REPO / top).rglob("*.py"):
+            rel = path.relative_to(REPO).as_posix()
+            if rel.startswith("bonnbot_opt/ros/") or rel == "benchmarks/bench_ros.py":
+                continue
+            if pattern.search(path.read_text(encoding="utf-8", errors="replace")):
+                offenders.append(rel)
+    assert not offenders
+
+
+# ---------------------------------------------------------------------------------------------- configuration
+def test_config_defaults_toml_and_parameters() -> None:
+    base = rcfg.load("controller")
+    flat = base.flat()
+    assert flat["platform.heads"] == 4 and flat["safety.odometry_timeout_s"] == 0.2
+    assert flat["controller.profile_method"] == "qp" and flat["platform.head_offsets"] == []
+    assert rcfg.unflatten(flat)["tool"] == {"x": 0.0, "y": -0.65}
+    again = rcfg.from_parameters("controller", base, {"platform.heads": 2, "safety.odometry_timeout_s": 1,
+                                                      "ekf.gating": False, "use_sim_time": False})
+    assert again.sim.platform.heads == 2 and again.safety.odometry_timeout_s == 1.0
+    assert rcfg.unknown_overrides("controller", ["safety.odometry_timeout", "ekf.x", "qos_overrides.a"],
+                                  set(flat)) == ["safety.odometry_timeout"]
+    with pytest.raises(InvalidInputError, match="platform.heads: must be an integer >= 1"):
+        rcfg.from_parameters("controller", base, {"platform.heads": 0})
+    with pytest.raises(InvalidInputError, match="controller.deadline_s: must be shorter"):
+        rcfg.from_parameters("controller", base, {"controller.deadline_s": 0.2})
+
+
+def test_one_toml_file_for_every_node(tmp_path: Path) -> None:
+    f = tmp_path / "p.toml"
+    f.write_text('[platform]\nheads = 2\nmodel = "kinematic"\n[ekf]\ngating = false\n[gnss]\nheading_type = "float64"\n'
+                 "[player]\nlead_in_s = 0.5\n[gnss_model]\noutlier_range_m = [0.5, 2.0]\n")
+    c = rcfg.load("controller", f)
+    loc = rcfg.load("localization", f)
+    pl = rcfg.load("player", f)
+    assert c.sim.platform.heads == 2 and loc.ekf.gating is False and loc.gnss.heading_type == "float64"
+    assert pl.player.lead_in_s == 0.5 and pl.gnss_model.outlier_range_m == (0.5, 2.0)
+    assert pl.gnss.heading_type == "float64"
+    f.write_text("[nonsense]\na = 1\n")
+    with pytest.raises(InvalidInputError, match="nonsense: unknown section"):
+        rcfg.load("controller", f)
+    f.write_text("[ekf]\ngatin = false\n")  # a typo in another node's section is caught too
+    with pytest.raises(InvalidInputError, match="ekf.gatin: unknown key"):
+        rcfg.load("controller", f)
+    f.write_text('[gnss]\nheading_type = "compass"\n')
+    with pytest.raises(InvalidInputError, match="gnss.heading_type: must be one of imu, float64"):
+        rcfg.load("localization", f)
+
+
+def test_overrides_for_the_player() -> None:
+    base = rcfg.load("player")
+    c = rcfg.with_overrides("player", base, ["heads=2", "field.length=5", "gnss_model.sigma_horizontal=0.01"])
+    assert c.sim.platform.heads == 2 and c.sim.field.length == 5.0 and c.gnss_model.sigma_horizontal == 0.01
+    with pytest.raises(InvalidInputError, match="ambiguous"):
+        rcfg.with_overrides("player", base, ["length=3"])
+    with pytest.raises(InvalidInputError, match="unknown config key"):
+        rcfg.with_overrides("player", base, ["nokey=3"])
+    with pytest.raises(InvalidInputError, match="expected KEY=VALUE"):
+        rcfg.with_overrides("player", base, ["heads"])
+
+
+# ----------------------------------------------------------------------------------------------------- frames
+def test_frames_round_trip() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        pose = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-math.pi, math.pi))
+        pts = rng.uniform(-3, 3, (7, 2))
+        xa, ys = G.world_to_tool(pts, pose, 0.3, -0.65)
+        np.testing.assert_allclose(G.tool_to_world(xa, ys, pose, 0.3, -0.65), pts, atol=1e-12)
+        q = G.quaternion_from_yaw(pose[2])
+        assert abs(G.wrap(G.yaw_from_quaternion(*q) - pose[2])) < 1e-12
+        a = tuple(rng.uniform(-2, 2, 3))
+        back = G.compose(G.inverse(a), G.compose(a, pose))
+        np.testing.assert_allclose(back, pose, atol=1e-9)
+    # straight ahead, on the robot's centre line: the middle of a 1.3 m stroke mounted at y = -0.65
+    xa, ys = G.world_to_tool(np.array([[2.0, 1.0]]), (1.0, 1.0, 0.0), 0.0, -0.65)
+    assert xa[0] == pytest.approx(1.0) and ys[0] == pytest.approx(0.65)
+    with pytest.raises(ValueError):
+        G.yaw_from_quaternion(0.0, 0.0, 0.0, 0.0)
+
+
+# --------------------------------------------------------------------------------------------------- messages
+@needs_msgs
+def test_message_conversions_and_input_checks() -> None:
+    from bonnbot_opt.ros import messages as M
+
+    xy = np.array([[1.0, 0.2], [1.5, 0.9]])
+    msg = M.pose_array(xy, "map", 12.5)
+    np.testing.assert_allclose(M.weeds_from_msg(msg, "map", 10), xy)
+    for bad, reason in ((M.pose_array(xy, "odom", 0.0), "frame"), (M.pose_array(np.zeros((0, 2)), "map", 0.0), "empty"),
+                        (M.pose_array(np.array([[1.0, math.nan]]), "map", 0.0), "nan")):
+        with pytest.raises(M.MalformedMessage) as exc:
+            M.weeds_from_msg(bad, "map", 10)
+        assert exc.value.reason == reason
+    with pytest.raises(M.MalformedMessage, match="too_many"):
+        M.weeds_from_msg(msg, "map", 1)
+    od = M.odometry_msg(3.25, "map", "base_link", (1.0, 2.0, 0.5), 0.4, 0.1, np.diag([1e-4, 2e-4, 3e-4]))
+    t, x, y, yaw, v, w = M.odometry_2d(od, "map")
+    assert (t, x, y, v, w) == (3.25, 1.0, 2.0, 0.4, 0.1) and yaw == pytest.approx(0.5)
+    cov = np.asarray(od.pose.covariance).reshape(6, 6)
+    assert cov[0, 0] == 1e-4 and cov[1, 1] == 2e-4 and cov[5, 5] == 3e-4
+    P = np.array([[0.1, 0.2, 0.3], [1.0, 1.1, 1.2]])
+    tr = M.joint_trajectory(5.0, "base_link", ["head_0", "head_1"], np.array([0.0, 0.01, 0.02]), P, P * 0, P * 0)
+    s, names, t_rel, P2, V2, _ = M.trajectory_arrays(tr)
+    assert s == 5.0 and names == ["head_0", "head_1"]
+    np.testing.assert_allclose(t_rel, [0, 0.01, 0.02])
+    np.testing.assert_allclose(P2, P)
+    assert M.stamp_s(M.time_msg(1797106822.7976556)) == pytest.approx(1797106822.7976556, abs=1e-6)
+
+
+@needs_msgs
+def test_valve_schedule_points() -> None:
+    from bonnbot_opt.ros import messages as M
+
+    # valve 0 open now until 10.02; valve 1 from 10.5 to 10.511; valve 0 again back to back 11.0-11.01-11.02
+    t, st = M.valve_states(2, [(0, 9.9, 10.02), (1, 10.5, 10.511), (0, 11.0, 11.01), (0, 11.01, 11.02),
+                               (1, 8.0, 9.0)], now=10.0)
+    np.testing.assert_allclose(t, [0.0, 0.02, 0.5, 0.511, 1.0, 1.02], atol=1e-9)
+    np.testing.assert_array_equal(st, [[1, 0, 0, 0, 1, 0], [0, 0, 1, 0, 0, 0]])
+    t, st = M.valve_states(3, [], now=1.0)
+    assert t.tolist() == [0.0] and st.tolist() == [[0.0], [0.0], [0.0]]
+
+
+# ---------------------------------------------------------------------------------------------------- scoring
+def test_timeline_executes_replacing_messages() -> None:
+    tl = S.Timeline()
+    tl.add(10.0, np.array([0.0, 0.5, 0.6]), np.array([[0.0, 1.0, 0.0]]))  # spray planned at 10.5
+    tl.add(10.3, np.array([0.0, 0.3, 0.31]), np.array([[0.0, 1.0, 0.0]]))  # re-timed: 10.6 (replaces it)
+    tl.add(11.0, np.array([0.0]), np.array([[0.0]]))
+    assert tl.rising_edges(1) == [(0, pytest.approx(10.6))]
+    heads = S.Timeline()
+    heads.add(0.0, np.array([0.0, 1.0]), np.array([[0.0, 1.0]]))
+    heads.add(0.5, np.array([0.0, 1.0]), np.array([[0.2, 0.2]]))
+    assert heads.value_at(0, 0.25, 9.0, interpolate=True) == pytest.approx(0.25)
+    assert heads.value_at(0, 0.75, 9.0, interpolate=True) == pytest.approx(0.2)
+    assert heads.value_at(0, -1.0, 9.0, interpolate=True) == 9.0
+
+
+def _scenario(**over: object) -> tuple[rcfg.NodeConfig, S.Scenario]:
+    items = ["model=kinematic", "field.length=2", "density=20"] + [f"{k}={v}" for k, v in over.items()]
+    c = rcfg.with_overrides("player", rcfg.load("player"), items)
+    return c, S.build(c.sim, c.tool, c.player, c.odometry_model, c.gnss_model)
+
+
+def test_scenario_is_the_simulators_field_and_camera() -> None:
+    from bonnbot_opt.sim.fields import make_field
+
+    c, scn = _scenario()
+    fld = make_field(c.sim.field, tuple(c.sim.platform.stroke), c.sim.run.seed)
+    np.testing.assert_array_equal(scn.field.weeds, fld.weeds)
+    released = np.concatenate([b for b in scn.batches if len(b)])
+    assert sorted(released.tolist()) == np.nonzero(scn.detections.detected)[0].tolist()
+    # the robot drives at constant speed through the lead-in; the first axis is at -gap at t = 0
+    p0, p1 = scn.truth_pose(-1.0)[0], scn.truth_pose(0.0)[0]
+    assert p1[0] - p0[0] == pytest.approx(0.5) and p1[0] + c.tool.x == pytest.approx(-c.sim.camera.gap)
+    np.testing.assert_allclose(S.perceived(scn, released[:3], 0.0, None), scn.detections.xy[released[:3]])
+    est = tuple(scn.truth_pose(0.0)[0].tolist())
+    np.testing.assert_allclose(S.perceived(scn, released[:3], 0.0, est), scn.detections.xy[released[:3]], atol=1e-12)
+
+
+@needs_msgs
+def test_adapter_on_a_simulated_clock_hits_like_the_simulator() -> None:
+    """The plug-in controller behind the adapter, fed the player's detections at the simulator's frame times with
+    true poses: the executed sprays (scored as the player scores) hit what the plain simulator hits, and every
+    commanded sample is inside the stroke and the limits."""
+    from bonnbot_opt.ros import messages as M
+    from bonnbot_opt.ros.adapter import ControllerAdapter
+    from bonnbot_opt.sim.metrics import run_metrics
+    from bonnbot_opt.sim.simulator import simulate
+
+    c, scn = _scenario()
+    cc = rcfg.with_overrides("controller", rcfg.load("controller"),
+                             ["model=kinematic", "controller.profile_method=analytic"])
+
+    class Clock:
+        t = 0.0
+
+        def __call__(self) -> float:
+            return self.t
+
+    clk = Clock()
+    ad = ControllerAdapter(cc, None, clock=clk, period_s=1 / 15)
+    ad.start()
+    valves, heads = S.Timeline(), S.Timeline()
+    try:
+        for k, tf in enumerate(scn.frame_times.tolist()):
+            clk.t = tf
+            dets = S.perceived(scn, scn.batches[k], scn.capture_times[k], None) if len(scn.batches[k]) \
+                else np.zeros((0, 2))
+            ad.step(dets, tuple(scn.truth_pose(tf)[0].tolist()), 0.5, tf)
+            t_rel, st = M.valve_states(ad.n, ad.sprays(tf), tf)
+            valves.add(tf, t_rel, st)
+            grid = np.arange(0.0, max(ad.horizon_end(tf) - tf, 0.0) + 0.02, 0.005)
+            P, V, A = ad.sample(tf + grid)
+            heads.add(tf, grid, P)
+            assert P.min() >= 0.0 and P.max() <= 1.3
+            assert np.abs(V).max() <= 5.0 * (1 + 1e-6) and np.abs(A).max() <= 10.0 * (1 + 1e-6)
+    finally:
+        ad.shutdown()
+    got = S.score(scn, valves, heads, 0.0)
+    want = run_metrics(simulate(c.sim, scn.field))
+    assert abs(got["hit"] - want["hit"]) <= 1, (got, want["hit"])
+
+
+# -------------------------------------------------------------------------------------------------------- CLI
+@pytest.mark.parametrize("argv, text", [
+    (["ros", "controller", "--drives", "127.0.0.1:502"], "--drives: needs one HOST:PORT per head (4), got 1"),
+    (["ros", "controller", "--drives", "localhost"], "--drives: item 1 'localhost' is not HOST:PORT"),
+    (["ros", "controller", "--drives", "a:1,b:2,c:x,d:4"], "--drives: item 3 'c:x': port must be an integer"),
+    (["ros", "controller", "--config", "/nonexistent.toml"], "config: file not found"),
+    (["ros", "play-sim", "--set", "nokey=1"], "nokey: unknown config key"),
+    (["ros", "play-sim", "--set", "platform.heads=0"], "platform.heads: must be an integer >= 1"),
+])
+def test_cli_input_errors_are_one_line(argv: list[str], text: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"bonnbot-opt: error: {text}"), err
+
+
+def test_cli_config_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text("[safety]\nodometry_timeout_s = -1\n")
+    assert cli_main(["ros", "localization", "--config", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["bonnbot-opt: error: safety.odometry_timeout_s: must be > 0 s, got -1.0"]
+    f.write_text("[platform]\nstroke = [0.2, 1.3]\n")
+    assert cli_main(["ros", "controller", "--config", str(f), "--drives", "emulate"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("bonnbot-opt: error: platform.stroke: drives count from 0"), err
