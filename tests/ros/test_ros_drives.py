@@ -1,0 +1,92 @@
+"""The controller node driving dryve D1 axes: emulated drives on 127.0.0.1 inside the test's network namespace.
+
+``--drives HOST:PORT,...``: the test runs the emulator (so it can inject faults) and the node connects to it;
+``--drives emulate``: the node runs its own. Timeouts are generous; nothing asserts how fast anything happened.
+"""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from ros_probe import StraightOdometry, latest_diag
+from std_msgs.msg import Empty
+from trajectory_msgs.msg import JointTrajectory
+
+from bonnbot_opt.hardware.dryve import run_in_thread
+from bonnbot_opt.ros import messages as M
+
+KINEMATIC = ("-p", "platform.model:=kinematic", "-p", "controller.profile_method:=analytic")
+
+
+def _opens(msgs: list[JointTrajectory]) -> bool:
+    return any(v > 0.5 for m in msgs for pt in m.points for v in pt.positions)
+
+
+def _state(diag) -> str:  # noqa: ANN001
+    return (latest_diag(diag, "safety") or {}).get("state", "")
+
+
+def test_drive_fault_closes_valves_holds_and_resumes_after_reset(ros) -> None:  # noqa: ANN001
+    with run_in_thread(axes=4) as emu:
+        drives = ",".join(f"{emu.host}:{p}" for p in emu.ports)
+        node = ros.start("controller", "ros", "controller", "--drives", drives, "--ros-args", *KINEMATIC)
+        pr = ros.probe
+        weeds = pr.publisher(PoseArray, "weeds")
+        reset = pr.publisher(Empty, "/controller/reset")
+        odom = StraightOdometry(pr)
+        valves = pr.record(JointTrajectory, "tool/valves")
+        diag = pr.record(DiagnosticArray, "diagnostics")
+        assert pr.wait_matched(weeds, 60.0) and pr.wait_matched(reset, 10.0), ros.logs()
+        odom.start()
+        assert pr.spin_until(lambda: _state(diag) == "running", 30.0), ros.logs()
+        # a weed ahead of head 1's sub-section: some head moves there and its valve is scheduled
+        x = odom.x_at(pr.now())
+        weeds.publish(M.pose_array(np.array([[x + 0.9, 0.3], [x + 1.0, 1.0]]), "map", pr.now()))
+        assert pr.spin_until(lambda: _opens(valves.msgs), 20.0), ros.logs()
+        t_mark = emu.trace(0)[0][-1] if len(emu.trace(0)[0]) else 0.0
+        pr.spin_for(2.5)
+        moved = [np.ptp(emu.trace(i, since=t_mark)[1]) > 0.01 for i in range(4)]
+        assert any(moved), "no emulated axis moved"
+        # a drive fault: valves closed, heads held, the reason on diagnostics
+        emu.trigger_fault(2)
+        assert pr.spin_until(lambda: _state(diag) == "hold", 20.0), ros.logs()
+        d = latest_diag(diag, "safety")
+        assert d["hold"] == "drive" and "axis 2" in d["reason"], d
+        n = len(valves)
+        pr.spin_for(0.5)
+        assert all(len(m.points) == 1 and not any(m.points[0].positions) for m in valves.msgs[n:])
+        assert latest_diag(diag, "drives")["_level"] == "2"  # ERROR
+        # it stays held with fresh odometry; ~/reset (fault reset, enable) resumes it
+        pr.spin_for(0.5)
+        assert _state(diag) == "hold"
+        reset.publish(Empty())
+        assert pr.spin_until(lambda: _state(diag) == "running", 20.0), ros.logs()
+        n = len(valves)
+        x = odom.x_at(pr.now())
+        weeds.publish(M.pose_array(np.array([[x + 0.9, 0.6]]), "map", pr.now()))
+        assert pr.spin_until(lambda: _opens(valves.msgs[n:]), 20.0), ros.logs()
+        node.signal(signal.SIGINT)
+        assert node.wait(30.0) == 130, ros.logs()
+        assert "shutdown: valves closed" in node.stderr()
+
+
+def test_emulated_drives_in_the_node(ros) -> None:  # noqa: ANN001
+    node = ros.start("controller", "ros", "controller", "--drives", "emulate", "--ros-args", *KINEMATIC)
+    pr = ros.probe
+    weeds = pr.publisher(PoseArray, "weeds")
+    odom = StraightOdometry(pr)
+    valves = pr.record(JointTrajectory, "tool/valves")
+    diag = pr.record(DiagnosticArray, "diagnostics")
+    assert pr.wait_matched(weeds, 60.0), ros.logs()
+    odom.start()
+    assert pr.spin_until(lambda: _state(diag) == "running", 30.0), ros.logs()
+    x = odom.x_at(pr.now())
+    weeds.publish(M.pose_array(np.array([[x + 0.9, 0.4]]), "map", pr.now()))
+    assert pr.spin_until(lambda: _opens(valves.msgs), 20.0), ros.logs()
+    d = latest_diag(diag, "drives")
+    assert d is not None and all("operation enabled" in d[f"head_{i}"] for i in range(4)), d
+    node.signal(signal.SIGTERM)
+    assert node.wait(30.0) == 0, ros.logs()
