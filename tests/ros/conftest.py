@@ -3,9 +3,9 @@
 DDS discovery multicasts on every interface (DESIGN §5), so no ROS participant of these tests may see a real
 network. The ``ros`` fixture, before anything of ROS starts:
 
-1. moves pytest's main thread into a fresh network namespace (``unshare(CLONE_NEWNET)`` through libc — Python
-   3.11 has no ``os.unshare``) in which the only interface is ``lo``, brings ``lo`` up (``SIOCSIFFLAGS``) and
-   checks that ``lo`` is indeed the only interface;
+1. moves pytest's main thread into a fresh network namespace (:func:`bonnbot_opt.ros.netns.private_netns`:
+   ``unshare(CLONE_NEWNET)`` through libc — Python 3.11 has no ``os.unshare``) in which the only interface is
+   ``lo``, brings ``lo`` up and checks that ``lo`` is indeed the only interface;
 2. sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` (no shared-memory
    transport, so every byte goes through this namespace's loopback) and a fresh ``ROS_DOMAIN_ID``;
 3. starts an rclpy context and a probe node in this process; node processes started with
@@ -19,13 +19,9 @@ no CAP_SYS_ADMIN) the ROS tests are skipped with that reason; CI runs as root.
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import fcntl
 import os
 import random
 import signal
-import socket
-import struct
 import subprocess
 import sys
 import time
@@ -34,57 +30,9 @@ from pathlib import Path
 
 import pytest
 
-CLONE_NEWNET = 0x40000000
-SIOCGIFFLAGS, SIOCSIFFLAGS, IFF_UP = 0x8913, 0x8914, 0x1
+from bonnbot_opt.ros.netns import isolated_environ, private_netns, why_not
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _libc() -> ctypes.CDLL:
-    return ctypes.CDLL(None, use_errno=True)
-
-
-def _loopback_up() -> None:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        req = struct.pack("16sH14x", b"lo", 0)
-        flags = struct.unpack("16sH14x", fcntl.ioctl(s, SIOCGIFFLAGS, req))[1]
-        fcntl.ioctl(s, SIOCSIFFLAGS, struct.pack("16sH14x", b"lo", flags | IFF_UP))
-
-
-@contextlib.contextmanager
-def private_netns() -> Iterator[None]:
-    """The calling thread (and every thread and process it starts) in a new network namespace with only ``lo``.
-    Raises ``PermissionError`` when unsharing is not allowed."""
-    libc = _libc()
-    orig = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
-    try:
-        if libc.unshare(CLONE_NEWNET) != 0:
-            err = ctypes.get_errno()
-            raise PermissionError(err, f"unshare(CLONE_NEWNET): {os.strerror(err)}")
-        try:
-            _loopback_up()
-            names = [n for _, n in socket.if_nameindex()]
-            assert names == ["lo"], f"the test namespace must have only loopback, has {names}"
-            yield
-        finally:
-            if libc.setns(orig, CLONE_NEWNET) != 0:  # pragma: no cover - would leave pytest isolated
-                raise OSError(ctypes.get_errno(), "setns back to the original network namespace failed")
-    finally:
-        os.close(orig)
-
-
-def _netns_allowed() -> str | None:
-    """None when a private network namespace can be made here, else why not."""
-    if not hasattr(os, "fork"):
-        return "needs Linux"
-    try:
-        with private_netns():
-            pass
-    except PermissionError as exc:
-        return (f"cannot create a network namespace ({exc.strerror}); the ROS tests need root or CAP_SYS_ADMIN "
-                "to isolate DDS traffic on loopback (DESIGN §5)")
-    except OSError as exc:  # pragma: no cover
-        return f"network namespace set-up failed: {exc}"
-    return None
 
 
 class NodeProcess:
@@ -167,7 +115,7 @@ class RosHarness:
 
 @pytest.fixture(scope="session")
 def netns_reason() -> str | None:
-    return _netns_allowed()
+    return why_not()
 
 
 @pytest.fixture
@@ -185,15 +133,15 @@ def ros(tmp_path: Path, netns_reason: str | None, monkeypatch: pytest.MonkeyPatc
     from ros_probe import Probe
 
     domain = random.SystemRandom().randint(1, 100)
-    ros_env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
-               "ROS_DOMAIN_ID": str(domain), "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
-               "RCUTILS_COLORIZED_OUTPUT": "0"}
-    for k, v in ros_env.items():
-        monkeypatch.setenv(k, v)
-    for k in ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY", "FASTRTPS_DEFAULT_PROFILES_FILE",
-              "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
-        monkeypatch.delenv(k, raising=False)
-    env = dict(os.environ)
+    extra = {"ROS_DOMAIN_ID": str(domain), "ROS_LOG_DIR": str(tmp_path / "roslog"), "PYTHONUNBUFFERED": "1",
+             "RCUTILS_COLORIZED_OUTPUT": "0"}
+    env = isolated_environ(**extra)
+    for k, v in env.items():
+        if os.environ.get(k) != v:
+            monkeypatch.setenv(k, v)
+    for k in list(os.environ):
+        if k not in env:
+            monkeypatch.delenv(k)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
     with private_netns():
         ctx = Context()
