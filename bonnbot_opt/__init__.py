@@ -7,8 +7,10 @@ The core API (DESIGN §3)::
     plan = bonnbot_opt.plan(inst, assign="joint", solver="flow")
     report = bonnbot_opt.verify(inst, plan)             # report.ok, report.errors
     plan.to_dict()
+    axis = bonnbot_opt.profiles(inst, plan)             # {head id: AxisProfile}, t/p/v/a arrays
 """
 
+from bonnbot_opt.axis_profiles import profiles
 from bonnbot_opt.errors import InvalidInputError, SolverError, SolverLimitError
 from bonnbot_opt.model import AxisLimits, Head, Instance, Plan, Route, Weed, load_instance, load_plan
 from bonnbot_opt.planner import plan
@@ -31,5 +33,6 @@ __all__ = [
     "load_instance",
     "load_plan",
     "plan",
+    "profiles",
     "verify",
 ]

@@ -3,6 +3,7 @@ editable install (this checkout) and in a wheel, and every package folder is lis
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -41,8 +42,16 @@ def test_editable_install_maps_root_folders() -> None:
 
 
 def test_wheel_contains_mapped_packages_and_imports_from_them(tmp_path: Path) -> None:
+    # build from a copy of the tracked files, so no stale build/ folder of the checkout leaks in
+    src = tmp_path / "src"
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
+                           capture_output=True, text=True).stdout.split()
+    for f in files:
+        if (ROOT / f).is_file():
+            (src / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / f, src / f)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(tmp_path), str(ROOT)], check=True, capture_output=True, timeout=300)
+                    "-w", str(tmp_path), str(src)], check=True, capture_output=True, timeout=300)
     wheel = next(tmp_path.glob("bonnbot_opt-*.whl"))
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()

@@ -72,7 +72,7 @@ def _profile(args: argparse.Namespace) -> int:
     import bonnbot_opt
     from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.profile_check import check_profiles
-    from bonnbot_opt.profiles import profiles
+    from bonnbot_opt.axis_profiles import profiles
 
     for name, val in (("--tolerance", args.tolerance), ("--dt", args.dt), ("--budget", args.budget)):
         if not (math.isfinite(val) and val > 0):

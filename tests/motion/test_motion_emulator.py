@@ -15,7 +15,7 @@ from bonnbot_opt.commands.motion import run_field
 from bonnbot_opt.controller import ControllerFaultError, ControllerState
 from bonnbot_opt.generate import random_instance
 from bonnbot_opt.hardware.dryve import Axis, run_in_thread
-from bonnbot_opt.profiles import profiles
+from bonnbot_opt.axis_profiles import profiles
 
 # the emulated drive follows in real time on a shared CPU: positions are compared generously
 POS_TOL = 0.01  # m (the footprint radius is 0.025 m)
@@ -47,9 +47,15 @@ def test_a_profile_is_followed_and_every_target_is_met_at_its_time(mode):
 
 
 def _tripped(rig, reason_part: str) -> None:
+    """The controller faulted, names the axis and the reason, and left valves closed and nothing committed.
+
+    The reason reaches the controller either from its own status poll ("axis 1: drive fault (statusword …)")
+    or from the axis' follow thread ("axis 1: DriveFaultError: axis1: drive fault; …"), whichever sees it first.
+    """
     ctl = rig.ctl
     assert ctl.state is ControllerState.FAULTED, ctl.fault
-    assert reason_part in ctl.fault
+    axis, _, reason = reason_part.partition(": ")
+    assert ctl.fault.startswith(f"{axis}: ") and reason in ctl.fault, ctl.fault
     assert not any(rig.valves.is_open(i) for i in range(len(rig.axes)))
     assert not rig.valves.pending()
     assert ctl.counts()["committed"] == 0

@@ -24,7 +24,7 @@ from bonnbot_opt.generate import random_instance
 from bonnbot_opt.kinematics import move_time
 from bonnbot_opt.model import AxisLimits
 from bonnbot_opt.profile_check import check_profiles, check_samples, ruckig_duration, ruckig_violations
-from bonnbot_opt.profiles import profiles, rest_to_rest_profile
+from bonnbot_opt.axis_profiles import profiles, rest_to_rest_profile
 from bonnbot_opt.solvers.profile import AxisProfile, ProfileSolver, analytic_profile
 
 TOL = 0.002
