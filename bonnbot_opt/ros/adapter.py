@@ -170,29 +170,35 @@ class ControllerAdapter:
                 pieces = self._pieces[i]
                 if prof is not None and (not pieces or pieces[-1] is not prof):
                     pieces.append(prof)
-                while len(pieces) > 1 and float(pieces[1].t[0]) <= now - 1.0:
+                while len(pieces) > 1 and float(pieces[1].t[0]) <= now - 0.1:  # superseded before now
                     pieces.pop(0)
         else:
             self._after_reset()
         return rep
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Commanded ``(p, v, a)`` (heads × len(t); m, m/s, m/s²) at controller-clock times ``t``."""
+        """Commanded ``(p, v, a)`` (heads × len(t); m, m/s, m/s²) at controller-clock times ``t`` (increasing)."""
         t = np.asarray(t, dtype=float)
         P = np.empty((self.n, t.size))
         V = np.zeros((self.n, t.size))
         A = np.zeros((self.n, t.size))
         for i in range(self.n):
             P[i] = self._rest[i]
-            for prof in self._pieces[i]:
-                sel = t >= float(prof.t[0])
-                if not sel.any():
-                    continue
-                p, v = prof.at(t[sel])
-                k = np.clip(np.searchsorted(prof.t, t[sel], side="right") - 1, 0, prof.t.size - 1)
-                a = np.where(k < prof.t.size - 1, prof.a[k], 0.0)
-                v = np.where(t[sel] >= float(prof.t[-1]), 0.0, v)
-                P[i, sel], V[i, sel], A[i, sel] = p, v, a
+            pieces = self._pieces[i]
+            if not pieces:
+                continue
+            starts = np.array([float(pr.t[0]) for pr in pieces])
+            which = np.searchsorted(starts, t, side="right") - 1  # the last profile starting at or before t
+            for k in np.unique(which[which >= 0]).tolist():
+                prof = pieces[k]
+                sel = which == k
+                tt = t[sel]
+                p, v = prof.at(tt)
+                j = np.clip(np.searchsorted(prof.t, tt, side="right") - 1, 0, prof.t.size - 1)
+                after = tt >= float(prof.t[-1])
+                P[i, sel] = p
+                V[i, sel] = np.where(after, 0.0, v)
+                A[i, sel] = np.where(after | (j >= prof.t.size - 1), 0.0, prof.a[j])
         lo, hi = float(self.axis.stroke_lo), float(self.axis.stroke_hi)
         return np.clip(P, lo, hi), V, A
 

@@ -13,8 +13,8 @@ Topics (relative names; remap with ``--ros-args -r``):
                        out                                     coordinates), velocity, acceleration every
                                                                ``controller.trajectory_dt`` s from ``header.stamp``
                                                                (committed motion, then the current plan's profile);
-                                                               sent when it changes (at once after a new weed), at
-                                                               least every ``controller.trajectory_keepalive_s``
+                                                               sent when it changes, always in the cycle a new weed
+                                                               triggers, at least every ``trajectory_keepalive_s``
 ``tool/valves``        ``trajectory_msgs/JointTrajectory``     joints ``valve_0 …``: 1.0 open / 0.0 closed; the first
                        out                                     point (t = 0) is the state now, then one point per
                                                                event; every cycle; only committed targets are sprayed
@@ -56,7 +56,6 @@ from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty
@@ -119,11 +118,13 @@ class ControllerNode(Node):
         self.overruns = 0
         self.fallbacks = 0
         self.cycle_times: collections.deque[float] = collections.deque(maxlen=200)
+        #: from a ``weeds`` message with a new weed entering the node to its trajectory being published (s)
+        self.response_times: collections.deque[float] = collections.deque(maxlen=200)
         self.last_plan_s = 0.0
         self.dropped: dict[str, int] = {}
         self.last_drop = ""
         self.counts = {"weeds_msgs": 0, "weeds_new": 0, "weeds_repeated": 0, "odometry": 0, "stale_on_arrival": 0,
-                       "trajectories": 0, "valve_msgs": 0, "cycles_on_weeds": 0, "resets": 0}
+                       "trajectories": 0, "valve_msgs": 0, "cycles_on_weeds": 0, "resets": 0, "rechecks": 0}
         self._dets: list[np.ndarray] = []
         self._last_traj: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, t_rel, P)
         self._last_markers = -math.inf
@@ -135,13 +136,14 @@ class ControllerNode(Node):
         self.pub_valves = self.create_publisher(JointTrajectory, "tool/valves", QOS)
         self.pub_diag = self.create_publisher(M.DiagnosticArray, "diagnostics", QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", QOS)
-        # the cycle (timer, weeds, reset) never overlaps itself; odometry is taken in a group of its own, so that
-        # with the node's two executor threads a long cycle does not delay its receipt (and fake staleness)
-        cycle_group, odom_group = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
-        self.create_subscription(M.PoseArray, "weeds", self._on_weeds, QOS, callback_group=cycle_group)
-        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, QOS, callback_group=odom_group)
-        self.create_subscription(Empty, "~/reset", self._on_reset, QOS, callback_group=cycle_group)
-        self.timer = self.create_timer(self.period, lambda: self._cycle("timer"), callback_group=cycle_group)
+        self.create_subscription(M.PoseArray, "weeds", self._on_weeds, QOS)
+        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, QOS)
+        self.create_subscription(Empty, "~/reset", self._on_reset, QOS)
+        self.timer = self.create_timer(self.period, lambda: self._cycle("timer"))
+        # A cycle that finds the odometry stale looks again once the executor has taken what arrived meanwhile:
+        # the executor serves timers before subscriptions, so after a long callback the timer would otherwise
+        # see odometry that is waiting in the queue as stale. Guard conditions come after subscriptions.
+        self._recheck = self.create_guard_condition(lambda: self._cycle("recheck"))
         self.get_logger().info(
             f"controller: {self.n} heads, {cfg.sim.run.assign}/{p.model}, profiles {s.profile_method}, "
             f"{self.rate:g} Hz, odometry timeout {self.timeout:g} s, world frame {self.frames.world!r}"
@@ -173,6 +175,7 @@ class ControllerNode(Node):
         return d2.min(axis=1) <= self.merge_r2
 
     def _on_weeds(self, msg: M.PoseArray) -> None:
+        t_in = time.monotonic()
         try:
             xy = M.weeds_from_msg(msg, self.frames.world, int(self.settings.max_weeds_per_message))
         except M.MalformedMessage as exc:
@@ -195,6 +198,8 @@ class ControllerNode(Node):
         if new.any() and self.mode == "running":
             self.counts["cycles_on_weeds"] += 1
             self._cycle("weeds")
+            self.response_times.append(time.monotonic() - t_in)
+            self.timer.reset()  # the next timed cycle a full period from now, not right after this one
 
     def _on_odom(self, msg: Odometry) -> None:
         try:
@@ -214,7 +219,6 @@ class ControllerNode(Node):
         else:
             dt = max(0.0, stamp - self.odom[0])
             speed = self.speed + (1.0 - math.exp(-dt / tau)) * (v - self.speed)
-        # one assignment each (this runs beside the cycle's thread): the cycle reads a consistent pose
         self.speed = speed
         self.odom = (stamp, x, y, yaw, v, now)
         self.last_fresh_receipt = now
@@ -261,7 +265,7 @@ class ControllerNode(Node):
         now, mono = self._clocks()
         self.cycles += 1
         try:
-            self._run_cycle(now, mono)
+            self._run_cycle(now, mono, trigger)
         finally:
             elapsed = time.monotonic() - mono
             self.cycle_times.append(elapsed)
@@ -271,7 +275,7 @@ class ControllerNode(Node):
             if s.diagnostics_rate > 0 and now - self._last_diag >= 1.0 / s.diagnostics_rate:
                 self._publish_diagnostics(now)
 
-    def _run_cycle(self, now: float, mono: float) -> None:
+    def _run_cycle(self, now: float, mono: float, trigger: str) -> None:
         if self.hold_kind == "drive":
             if self.safety.drive_auto_reset and now - self._last_retry >= self.safety.drive_retry_s:
                 self._last_retry = now
@@ -280,6 +284,10 @@ class ControllerNode(Node):
                 self._publish_valves(now, mono, [])
                 return
         reason = self._data_reason(now)
+        if reason is not None and reason.startswith("stale") and trigger != "recheck" and self.mode == "running":
+            self._recheck.trigger()  # decided within this executor round, after the queued odometry
+            self.counts["rechecks"] += 1
+            return
         if reason is not None:
             self._hold(now, mono, reason, "data")
             return
@@ -303,7 +311,7 @@ class ControllerNode(Node):
             self._hold(now, mono, f"drive: {self.ad.fault}", "drive")
             return
         self._publish_valves(now, mono, self.ad.sprays(mono))
-        self._maybe_publish_traj(now, mono)
+        self._maybe_publish_traj(now, mono, force=trigger == "weeds")
 
     def _hold(self, now: float, mono: float, reason: str, kind: str) -> None:
         first = self.mode != "hold" or (kind == "drive" and self.hold_kind != "drive")
@@ -327,7 +335,7 @@ class ControllerNode(Node):
         self.pub_valves.publish(M.valves_trajectory(now, self.frames.base, self.n, ros_iv))
         self.counts["valve_msgs"] += 1
 
-    def _maybe_publish_traj(self, now: float, mono: float) -> None:
+    def _maybe_publish_traj(self, now: float, mono: float, force: bool = False) -> None:
         dt = float(self.settings.trajectory_dt)
         horizon = min(max(self.ad.horizon_end(mono) - mono, 0.0), 30.0)
         m = int(math.floor(horizon / dt + 1e-9)) + 2
@@ -335,7 +343,7 @@ class ControllerNode(Node):
         P, V, A = self.ad.sample(mono + t_rel)
         last = self._last_traj
         changed = True
-        if last is not None and now - last[0] < self.settings.trajectory_keepalive_s:
+        if not force and last is not None and now - last[0] < self.settings.trajectory_keepalive_s:
             s0, t0, P0 = last
             u = now + t_rel - s0
             if abs((s0 + t0[-1]) - (now + t_rel[-1])) <= dt + 1e-9 and u[0] >= t0[0]:
@@ -369,12 +377,15 @@ class ControllerNode(Node):
     def diagnostics(self, now: float) -> list[Any]:
         """The node's diagnostic statuses (planner, safety, input, drives)."""
         ct = np.asarray(self.cycle_times, dtype=float)
+        rt = np.asarray(self.response_times, dtype=float)
         counts = self.ad.counts()
         planner = {"cycles": self.cycles, "cycle_rate_hz": self.rate, "deadline_s": self.settings.deadline_s,
                    "deadline_overruns": self.overruns, "profile_fallbacks": self.fallbacks,
                    "cycle_time_last_ms": float(ct[-1] * 1e3) if ct.size else 0.0,
                    "cycle_time_p95_ms": float(np.percentile(ct, 95) * 1e3) if ct.size else 0.0,
                    "plan_time_last_ms": self.last_plan_s * 1e3, "controller_state": str(self.ad.ctl.state),
+                   "weeds_response_p50_ms": float(np.percentile(rt, 50) * 1e3) if rt.size else 0.0,
+                   "weeds_response_p95_ms": float(np.percentile(rt, 95) * 1e3) if rt.size else 0.0,
                    **{f"targets_{k}": v for k, v in counts.items()}, **self.counts}
         msg = f"{counts['pending']} pending, {counts['committed']} committed, {counts['sprayed']} sprayed"
         st = [M.status("bonnbot_controller: planner", "warn" if self.overruns else "ok", msg, planner,
@@ -435,4 +446,4 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, drives: Any = Non
         if rclpy.ok():
             rclpy.try_shutdown()
         raise
-    return _node.spin(node, node.shutdown, threads=2)
+    return _node.spin(node, node.shutdown)

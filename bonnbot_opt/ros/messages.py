@@ -225,18 +225,23 @@ def joint_trajectory(stamp: float, frame_id: str, names: Sequence[str], t_rel: n
     msg.header.frame_id = frame_id
     msg.header.stamp = time_msg(stamp)
     msg.joint_names = list(names)
-    P = np.asarray(p, dtype=float)
-    V = None if v is None else np.asarray(v, dtype=float)
-    A = None if a is None else np.asarray(a, dtype=float)
-    for k, t in enumerate(np.asarray(t_rel, dtype=float).tolist()):
-        pt = JointTrajectoryPoint()
-        pt.positions = P[:, k].tolist()
-        if V is not None:
-            pt.velocities = V[:, k].tolist()
-        if A is not None:
-            pt.accelerations = A[:, k].tolist()
-        pt.time_from_start = duration_msg(t)
-        msg.points.append(pt)
+    t = np.asarray(t_rel, dtype=float)
+    sec = np.floor(t)
+    nsec = np.rint((t - sec) * 1e9).astype(np.int64)
+    carry = nsec >= 1_000_000_000
+    sec, nsec = (sec + carry).astype(np.int64).tolist(), np.where(carry, nsec - 1_000_000_000, nsec).tolist()
+    rows_p = np.asarray(p, dtype=float).T.tolist()
+    rows_v = None if v is None else np.asarray(v, dtype=float).T.tolist()
+    rows_a = None if a is None else np.asarray(a, dtype=float).T.tolist()
+    points = []
+    for k in range(len(rows_p)):
+        pt = JointTrajectoryPoint(positions=rows_p[k], time_from_start=Duration(sec=sec[k], nanosec=nsec[k]))
+        if rows_v is not None:
+            pt.velocities = rows_v[k]
+        if rows_a is not None:
+            pt.accelerations = rows_a[k]
+        points.append(pt)
+    msg.points = points
     return msg
 
 

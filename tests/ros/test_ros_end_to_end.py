@@ -7,14 +7,11 @@ GNSS, the controller plans and sprays, and the player scores the executed valve 
 
 Tolerance: the hit count may differ from the simulator's by at most ``max(3, 8 %)`` of the field's weeds. What
 can differ: the detections are put into the world with the EKF's pose (RTK-grade GNSS here, 1 cm) and sprayed
-with it, and the controller's cycles run on the wall clock beside the message traffic rather than at the
-simulator's frame instants. Offline, with true poses and exact frame timing, the controller hits the simulator's
-count to ±1 weed (``test_ros_units``). Two settings keep what is measured the message timing, not the shared
-machine's load: analytic profiles (the QP profiles overran the controller's 50 ms deadline in up to a third of
-the cycles with three ROS processes and other tests on two cores; a dropped cycle can lose a weed — 52 to 61
-hits of 61 were seen that way), and a 0.5 s odometry timeout (0.2 s gaps in ``odometry/filtered`` occurred under
-that load, and each one trips the controller, as it must; the 0.2 s default is tested in
-``test_ros_controller``).
+with it; the controller's cycles run on the wall clock beside the message traffic rather than at the simulator's
+frame instants, and a cycle that overruns the controller's 50 ms deadline (QP profiles, on two shared cores) is
+dropped, which can cost a weed. Offline, with true poses and exact frame timing, the controller hits the
+simulator's count to ±1 weed (``test_ros_units``); in repeated runs here the nodes hit 60–61 of the simulator's 61.
+Defaults otherwise (QP profiles, the 0.2 s odometry timeout): a stale-odometry trip mid-run would show as misses.
 """
 
 from __future__ import annotations
@@ -34,10 +31,7 @@ density = 20.0
 seed = 0
 
 [safety]
-odometry_timeout_s = 0.5
-
-[controller]
-profile_method = "analytic"
+odometry_timeout_s = 0.2
 
 [gnss_model]
 sigma_horizontal = 0.01
