@@ -86,15 +86,14 @@ class _Stop:
 
 
 def spin(node: Node, shutdown: Callable[[], None], *, until: Callable[[], bool] | None = None,
-         step_s: float = 0.02, threads: int = 1) -> int:
-    """Spin ``node`` until SIGINT/SIGTERM (or ``until()`` is true), then ``shutdown()``, destroy the node and
-    shut rclpy down. ``threads > 1``: a multi-threaded executor (callback groups keep what must not overlap
-    apart). Returns 0 (130 after SIGINT, like a shell)."""
+         step_s: float = 0.02) -> int:
+    """Spin ``node`` (single-threaded executor) until SIGINT/SIGTERM (or ``until()`` is true), then ``shutdown()``,
+    destroy the node and shut rclpy down. Returns 0 (130 after SIGINT, like a shell)."""
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
-    ex = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+    ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
         while not stop.event.is_set() and rclpy.ok():

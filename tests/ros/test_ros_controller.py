@@ -19,6 +19,7 @@ from geometry_msgs.msg import Pose, PoseArray
 from nav_msgs.msg import Odometry
 from ros_probe import StraightOdometry, latest_diag
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from bonnbot_opt.ros import messages as M
 from bonnbot_opt.ros.scenario import Timeline
@@ -63,6 +64,7 @@ def passing_time(odom: StraightOdometry, wx: float, head: int) -> float:
 def test_weeds_and_odometry_in_trajectories_and_valve_events_out(ros) -> None:  # noqa: ANN001
     node, weeds_pub, odom, traj, valves, _diag = start_controller(ros)
     pr = ros.probe
+    markers = pr.record(MarkerArray, "markers")
     rng = np.random.default_rng(4)
     wx = np.sort(1.0 + rng.uniform(0.0, 0.8, 8))
     wy = rng.uniform(0.1, 1.2, 8)
@@ -102,6 +104,12 @@ def test_weeds_and_odometry_in_trajectories_and_valve_events_out(ros) -> None:  
         assert abs(y - wy[j]) < 2e-3, f"head {head} at {y:.4f} m over a weed at {wy[j]:.4f} m"
         matched.add(j)
     assert matched == set(range(len(weeds)))
+    # RViz markers: targets (sprayed by now), a route and a nozzle per head, in the world frame
+    last = markers.last()
+    ns = {m.ns for m in last.markers}
+    assert ns == {"bonnbot/targets", "bonnbot/routes", "bonnbot/heads"}
+    assert all(m.header.frame_id == "map" for m in last.markers)
+    assert sum(len(m.points) for m in last.markers if m.ns == "bonnbot/targets") == len(weeds)
 
 
 def test_stale_odometry_stops_spraying_within_one_cycle_and_recovers(ros) -> None:  # noqa: ANN001

@@ -68,6 +68,17 @@ def test_drive_fault_closes_valves_holds_and_resumes_after_reset(ros) -> None:  
         x = odom.x_at(pr.now())
         weeds.publish(M.pose_array(np.array([[x + 0.9, 0.6]]), "map", pr.now()))
         assert pr.spin_until(lambda: _opens(valves.msgs[n:]), 20.0), ros.logs()
+        # a lost drive (connection dropped, new ones refused for a while): the same hold, the same way out
+        emu.drop_connections(1, refuse_s=1.5)
+        assert pr.spin_until(lambda: _state(diag) == "hold", 20.0), ros.logs()
+        d = latest_diag(diag, "safety")
+        assert d["hold"] == "drive" and "axis 1" in d["reason"], d
+        n = len(valves)
+        pr.spin_for(0.3)
+        assert all(len(m.points) == 1 and not any(m.points[0].positions) for m in valves.msgs[n:])
+        pr.spin_for(1.5)  # the drive answers again
+        reset.publish(Empty())
+        assert pr.spin_until(lambda: _state(diag) == "running", 20.0), ros.logs()
         node.signal(signal.SIGINT)
         assert node.wait(30.0) == 130, ros.logs()
         assert "shutdown: valves closed" in node.stderr()
