@@ -2,9 +2,10 @@
 
 Nodes (``bonnbot-opt ros controller|localization|play-sim``; ROS arguments after ``--ros-args``):
 
-* :mod:`.controller_node` — subscribes ``weeds`` (``geometry_msgs/PoseArray``, world frame) and
-  ``odometry/filtered`` (``nav_msgs/Odometry``); publishes ``tool/trajectory`` and ``tool/valves``
-  (``trajectory_msgs/JointTrajectory``), ``diagnostics`` and ``markers``.
+* :mod:`.controller_node` — the plug-in :class:`~bonnbot_opt.controller.InterventionController` (through
+  :mod:`.adapter`): subscribes ``weeds`` (``geometry_msgs/PoseArray``, world frame) and ``odometry/filtered``
+  (``nav_msgs/Odometry``); publishes ``tool/trajectory`` and ``tool/valves`` (``trajectory_msgs/JointTrajectory``),
+  ``diagnostics`` and ``markers``; ``--drives`` adds dryve D1 axes.
 * :mod:`.localization_node` — the project's EKF as a drop-in for robot_localization's ``ekf_node`` +
   ``navsat_transform_node`` pair: ``gnss/fix`` (``sensor_msgs/NavSatFix``), ``gnss/heading``
   (``sensor_msgs/Imu`` orientation by default, or ``std_msgs/Float64`` yaw with ``gnss.heading_type:=float64``)
@@ -16,8 +17,10 @@ Only this package imports ``rclpy`` and the message packages, and only in the no
 :mod:`.messages`: importing ``bonnbot_opt.ros`` (or the ROS-free helpers :mod:`.config`, :mod:`.geometry`,
 :mod:`.adapter`, :mod:`.scenario`) works without ROS installed, so the CLI does too.
 
+Configuration: :mod:`.config` (one TOML file for every node, mirrored as ROS parameters ``section.key``).
+
 DDS discovery multicasts on every interface (DESIGN §5): run these nodes on a robot network you mean to use;
-tests run them in a loopback-only network namespace.
+tests and benchmarks run them in a loopback-only network namespace (:mod:`.netns`).
 """
 
 from __future__ import annotations

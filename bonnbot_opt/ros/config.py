@@ -7,7 +7,7 @@ One TOML file can configure every node. Its sections are the simulator's (``[pla
 ``[tool]``         :class:`ToolMount` — where the tool sits on ``base_link``
 ``[frames]``       :class:`Frames` — frame ids
 ``[safety]``       :class:`Safety` — stale-odometry timeout, drive checks
-``[controller]``   :class:`ControllerSettings` — cycle rate, deadline, trajectory sampling, merging
+``[controller]``   :class:`ControllerSettings` — the plug-in controller's options, cycle rate, sampling
 ``[ekf]``          :class:`EkfSettings` — the EKF's noise model (:class:`~bonnbot_opt.localization.ekf.EkfConfig`)
 ``[gnss]``         :class:`GnssSettings` — datum of the local tangent plane, heading message type
 ``[player]``       :class:`PlayerSettings` — rates and options of the simulation player
