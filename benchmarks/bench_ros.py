@@ -10,7 +10,8 @@ privilege to make the namespace (root or CAP_SYS_ADMIN) the rows say so and carr
   (the node runs a cycle at once on a new weed and publishes a trajectory only when it changes, so that is the one
   the weed caused; trajectories arriving between samples are counted in ``extra``). Controller defaults: QP
   profiles, kinematic model, 4 heads. Baseline: the round trip of a ``std_msgs/String`` through an echo node
-  (one hop each way). Ratio = baseline / value (as for every time row).
+  (one hop each way). Ratio = baseline / value (as for every time row). The same with analytic profiles shows
+  what the QP costs; ``extra`` gives the node's own figure (``weeds`` callback to trajectory published).
 * **rate**: the probe floods ``wheel/odometry`` for a few seconds (with GNSS fixes and headings at 10 Hz) and
   counts ``odometry/filtered`` messages per second. Baseline: the echo node's pass-through rate under the same
   flood of ``std_msgs/String``. Here ratio = value / baseline (the node's rate as a fraction of a bare echo).
@@ -148,7 +149,25 @@ def _echo_rate(node: Any, ex: Any, seconds: float) -> float:
     return (count[0] - n0) / (time.monotonic() - t0)
 
 
-def _latency(node: Any, ex: Any, procs: _Procs, n: int) -> tuple[list[float], int, dict[str, str]]:
+def _latency(ctx: Any, ex: Any, procs: _Procs, n: int, method: str) -> tuple[list[float], int, dict[str, str]]:
+    """A controller node with ``controller.profile_method:=method``, a probe node of its own; both go at the end."""
+    from rclpy.node import Node
+
+    node = Node(f"bench_latency_{method}", context=ctx)
+    ex.add_node(node)
+    ctl = _Procs(procs.env, procs.folder)
+    try:
+        args = ["ros", "controller", "--ros-args", "-p", "platform.model:=kinematic",
+                "-p", f"controller.profile_method:={method}"]
+        ctl.start(f"controller_{method}", [sys.executable, "-m", "bonnbot_opt.cli", *args])
+        return _measure_latency(node, ex, n)
+    finally:
+        ctl.stop()
+        ex.remove_node(node)
+        node.destroy_node()
+
+
+def _measure_latency(node: Any, ex: Any, n: int) -> tuple[list[float], int, dict[str, str]]:
     import numpy as np
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
@@ -158,8 +177,6 @@ def _latency(node: Any, ex: Any, procs: _Procs, n: int) -> tuple[list[float], in
 
     from bonnbot_opt.ros import messages as M
 
-    procs.start("controller", [sys.executable, "-m", "bonnbot_opt.cli", "ros", "controller", "--ros-args",
-                               "-p", "platform.model:=kinematic"])
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     pw = node.create_publisher(PoseArray, "weeds", qos)
     po = node.create_publisher(Odometry, "odometry/filtered", qos)
@@ -187,7 +204,7 @@ def _latency(node: Any, ex: Any, procs: _Procs, n: int) -> tuple[list[float], in
         t = now()
         po.publish(M.odometry_msg(t, "map", "base_link", (x_at(t), 0.65, 0.0), 0.5, 0.0))
 
-    node.create_timer(0.02, tick)
+    timer = node.create_timer(0.02, tick)
     if not _spin_until(ex, lambda: pw.get_subscription_count() > 0 and po.get_subscription_count() > 0, 60.0):
         raise RuntimeError("controller node did not come up")
     _spin_for(ex, 2.0)  # running, warm
@@ -208,6 +225,7 @@ def _latency(node: Any, ex: Any, procs: _Procs, n: int) -> tuple[list[float], in
         _spin_for(ex, rng.uniform(0.2, 0.3))
         between += len(traj_times) - k1
     _spin_for(ex, 1.2)  # one more diagnostics message
+    timer.cancel()
     return samples, between, inside
 
 
@@ -273,7 +291,7 @@ def run(quick: bool) -> list[Row]:
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
-    n_lat = 20 if quick else 60
+    n_lat = 20 if quick else 50
     flood_s = 2.0 if quick else 4.0
     domain = random.SystemRandom().randint(1, 100)
     rows: list[Row] = []
@@ -299,7 +317,8 @@ def run(quick: bool) -> list[Row]:
                                                .replace("'pong'", "'flood_echo'")])
                     rtt = _echo_rtt(node, ex, n_lat)
                     echo_rate = _echo_rate(node, ex, flood_s)
-                    lat, between, inside = _latency(node, ex, procs, n_lat)
+                    lat, between, inside = _latency(ctx, ex, procs, n_lat, "qp")
+                    lat_a, between_a, inside_a = _latency(ctx, ex, procs, n_lat, "analytic")
                     rate, got, sent = _rate(node, ex, procs, flood_s)
                 finally:
                     procs.stop()
@@ -313,14 +332,17 @@ def run(quick: bool) -> list[Row]:
                 else:
                     os.environ[k] = v
     b50, b95 = percentile(rtt, 50) * 1e3, percentile(rtt, 95) * 1e3
-    p50, p95 = percentile(lat, 50) * 1e3, percentile(lat, 95) * 1e3
-    node_p50, node_p95 = inside.get("weeds_response_p50_ms", "?"), inside.get("weeds_response_p95_ms", "?")
-    extra = (f"({len(lat)} samples; QP profiles, 4 heads; inside the node p50 {node_p50} / p95 {node_p95} ms, "
-             f"cycle p95 {inside.get('cycle_time_p95_ms', '?')} ms; {between} other trajectories between samples)")
-    rows.append(Row(TOPIC, "weeds -> tool/trajectory latency p50", p50, "ms", b50, "echo RTT p50", b50 / p50,
-                    extra=extra))
-    rows.append(Row(TOPIC, "weeds -> tool/trajectory latency p95", p95, "ms", b95, "echo RTT p95", b95 / p95,
-                    f"< {LATENCY_TARGET_S * 1e3:g} ms", p95 < LATENCY_TARGET_S * 1e3, extra))
+    for method, lt, btw, ins in (("qp", lat, between, inside), ("analytic", lat_a, between_a, inside_a)):
+        p50, p95 = percentile(lt, 50) * 1e3, percentile(lt, 95) * 1e3
+        node_p50, node_p95 = ins.get("weeds_response_p50_ms", "?"), ins.get("weeds_response_p95_ms", "?")
+        extra = (f"({len(lt)} samples; inside the node p50 {node_p50} / p95 {node_p95} ms, "
+                 f"cycle p95 {ins.get('cycle_time_p95_ms', '?')} ms; {btw} other trajectories between samples)")
+        label = "QP profiles (default)" if method == "qp" else "analytic profiles"
+        rows.append(Row(TOPIC, f"weeds -> tool/trajectory p50, {label}", p50, "ms", b50, "echo RTT p50",
+                        b50 / p50, extra=extra))
+        target = (f"< {LATENCY_TARGET_S * 1e3:g} ms", p95 < LATENCY_TARGET_S * 1e3) if method == "qp" else ("", None)
+        rows.append(Row(TOPIC, f"weeds -> tool/trajectory p95, {label}", p95, "ms", b95, "echo RTT p95",
+                        b95 / p95, target[0], target[1], extra))
     rows.append(Row(TOPIC, "localization sustained update rate", rate, "Hz", echo_rate, "echo rate",
                     rate / echo_rate if echo_rate > 0 else None, f">= {RATE_TARGET_HZ:g} Hz", rate >= RATE_TARGET_HZ,
                     f"({got} of {sent} flooded odometry messages filtered; ratio = value / baseline)"))
