@@ -23,7 +23,8 @@ Topics (relative names; remap with ``--ros-args -r``):
 ``markers``            ``visualization_msgs/MarkerArray`` out  targets by state, planned routes, nozzles (RViz)
 =====================  =====================================  ===============================================
 
-Both trajectories follow the ``JointTrajectory`` convention: a new message replaces the previous one from its
+Inputs are subscribed best effort (which matches reliable and best-effort publishers alike), outputs published
+reliable. Both trajectories follow the ``JointTrajectory`` convention: a new message replaces the previous one from its
 ``header.stamp`` on. Valve times are the times the *spray* starts and stops (at the weed's passing time, for
 ``controller.spray_duration``); valve opening latency is the valve driver's to compensate
 (:class:`~bonnbot_opt.hardware.valves.ValveBank` does it with ``--drives``).
@@ -71,6 +72,8 @@ from bonnbot_opt.ros.geometry import tool_to_world
 log = logging.getLogger(__name__)
 
 QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+#: Inputs are subscribed best effort: such a subscription matches reliable and best-effort publishers alike.
+INPUT_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: A trajectory differs from the last one sent when a head's position differs by more than this (m).
 CHANGE_TOL_M = 1e-4
 
@@ -136,8 +139,8 @@ class ControllerNode(Node):
         self.pub_valves = self.create_publisher(JointTrajectory, "tool/valves", QOS)
         self.pub_diag = self.create_publisher(M.DiagnosticArray, "diagnostics", QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", QOS)
-        self.create_subscription(M.PoseArray, "weeds", self._on_weeds, QOS)
-        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, QOS)
+        self.create_subscription(M.PoseArray, "weeds", self._on_weeds, INPUT_QOS)
+        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, INPUT_QOS)
         self.create_subscription(Empty, "~/reset", self._on_reset, QOS)
         self.timer = self.create_timer(self.period, lambda: self._cycle("timer"))
         # A cycle that finds the odometry stale looks again once the executor has taken what arrived meanwhile:

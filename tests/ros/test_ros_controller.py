@@ -30,8 +30,11 @@ V_MAX, A_MAX, STROKE = 5.0, 10.0, (0.0, 1.3)
 KINEMATIC = ("-p", "platform.model:=kinematic")
 
 
-def start_controller(ros, *params: str):  # noqa: ANN001, ANN201
-    node = ros.start("controller", "ros", "controller", "--ros-args", *KINEMATIC, *params)
+def start_controller(ros, *params: str, odometry_timeout_s: float = 1.0):  # noqa: ANN001, ANN201
+    """The node, with 1 s of odometry timeout unless the test is about staleness: the probe that publishes the
+    odometry is a Python process on shared cores, and a real 0.2 s gap in it trips the controller (as it must)."""
+    timeout = ("-p", f"safety.odometry_timeout_s:={odometry_timeout_s}")
+    node = ros.start("controller", "ros", "controller", "--ros-args", *KINEMATIC, *timeout, *params)
     pr = ros.probe
     weeds = pr.publisher(PoseArray, "weeds")
     odom = StraightOdometry(pr, speed=SPEED)
@@ -114,7 +117,7 @@ def test_weeds_and_odometry_in_trajectories_and_valve_events_out(ros) -> None:  
 
 def test_stale_odometry_stops_spraying_within_one_cycle_and_recovers(ros) -> None:  # noqa: ANN001
     timeout = 0.2
-    node, weeds_pub, odom, _traj, valves, diag = start_controller(ros, "-p", f"safety.odometry_timeout_s:={timeout}")
+    node, weeds_pub, odom, _traj, valves, diag = start_controller(ros, odometry_timeout_s=timeout)
     pr = ros.probe
     ys = np.linspace(0.2, 1.1, 6)
     weeds_pub.publish(M.pose_array(np.column_stack([1.0 + 0.05 * np.arange(6), ys]), "map", pr.now()))

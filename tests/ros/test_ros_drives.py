@@ -18,7 +18,10 @@ from trajectory_msgs.msg import JointTrajectory
 from bonnbot_opt.hardware.dryve import run_in_thread
 from bonnbot_opt.ros import messages as M
 
-KINEMATIC = ("-p", "platform.model:=kinematic", "-p", "controller.profile_method:=analytic")
+#: 1 s of odometry timeout: the probe publishing the odometry is a Python process on shared cores (see
+#: ``test_ros_controller``; staleness itself is tested there).
+KINEMATIC = ("-p", "platform.model:=kinematic", "-p", "controller.profile_method:=analytic",
+             "-p", "safety.odometry_timeout_s:=1.0")
 
 
 def _opens(msgs: list[JointTrajectory]) -> bool:

@@ -11,7 +11,9 @@ with it; the controller's cycles run on the wall clock beside the message traffi
 frame instants, and a cycle that overruns the controller's 50 ms deadline (QP profiles, on two shared cores) is
 dropped, which can cost a weed. Offline, with true poses and exact frame timing, the controller hits the
 simulator's count to ±1 weed (``test_ros_units``); in repeated runs here the nodes hit 60–61 of the simulator's 61.
-Defaults otherwise (QP profiles, the 0.2 s odometry timeout): a stale-odometry trip mid-run would show as misses.
+Defaults otherwise (QP profiles), except a 0.5 s odometry timeout: the player, which publishes the wheel odometry,
+is a Python process at real rate on shared cores, and a 0.2 s gap in it (seen when the whole suite runs) trips
+the controller, as it must, costing weeds; staleness itself is tested in ``test_ros_controller``.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ density = 20.0
 seed = 0
 
 [safety]
-odometry_timeout_s = 0.2
+odometry_timeout_s = 0.5
 
 [gnss_model]
 sigma_horizontal = 0.01
