@@ -12,8 +12,9 @@ valve bank, and turns what the controller decided into what the node publishes:
   ``platform.stroke[0] = 0``.
 * the commanded head motion (:meth:`ControllerAdapter.sample`): each cycle's axis profile (QP, or the analytic
   fallback) starts where the head's committed motion ends, so the motion at time ``t`` is that of the last
-  profile that starts at or before ``t`` (earlier ones for the committed past). This reads each head's
-  ``profile`` — the controller keeps it "for inspection and plots" on its per-head state.
+  profile that starts at or before ``t`` — the latest one entirely (committed, then planned), an earlier one only
+  up to the end of what was committed from it (its planned rest was replaced; the head rests there). This reads
+  each head's ``profile`` — the controller keeps it "for inspection and plots" on its per-head state.
 * valve intervals (:meth:`ControllerAdapter.sprays`): the committed targets of the map
   (``TargetRecord.t_spray``, one pulse of ``max(spray_time, min_pulse_s)``) — what the controller scheduled on
   the valve bank.
@@ -81,6 +82,7 @@ class ControllerAdapter:
         self.ctl = InterventionController(axes, self.valves, self.config, clock=clock)
         self.axes = axes
         self._pieces: list[list[Any]] = [[] for _ in range(self.n)]
+        self._cuts: list[list[float]] = [[] for _ in range(self.n)]  # end of each piece's committed motion
         self._rest = np.array([float(a.position()) if drives is None else math.nan for a in axes])
 
     def _open_drives(self, drives: str | Sequence[tuple[str, int]], axis: Any) -> list[Any]:
@@ -105,6 +107,7 @@ class ControllerAdapter:
 
     def _after_reset(self) -> None:
         self._pieces = [[] for _ in range(self.n)]
+        self._cuts = [[] for _ in range(self.n)]
         self._rest = np.array([self._position(i) for i in range(self.n)])
 
     def _position(self, i: int) -> float:
@@ -165,16 +168,29 @@ class ControllerAdapter:
         dets = [(float(x), float(y)) for x, y in np.asarray(detections, dtype=float).reshape(-1, 2).tolist()]
         rep = self.ctl.step(dets, pose, now=now, speed=speed)
         if self.running:
+            committed_end = self._committed_end()
             for i, h in enumerate(self.ctl.heads):
                 prof = h.profile
-                pieces = self._pieces[i]
+                pieces, cuts = self._pieces[i], self._cuts[i]
                 if prof is not None and (not pieces or pieces[-1] is not prof):
                     pieces.append(prof)
+                    cuts.append(max(float(prof.t[0]), committed_end[i]))
                 while len(pieces) > 1 and float(pieces[1].t[0]) <= now - 0.1:  # superseded before now
                     pieces.pop(0)
+                    cuts.pop(0)
         else:
             self._after_reset()
         return rep
+
+    def _committed_end(self) -> list[float]:
+        """Per head, when the spray of its last committed target ends (controller clock; -inf without one)."""
+        idx = {hid: i for i, hid in enumerate(self.config.ids)}
+        out = [-math.inf] * self.n
+        for rec in self.ctl.targets.values():
+            if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
+                i = idx[rec.head]
+                out[i] = max(out[i], float(rec.t_spray) + self.config.spray_time)
+        return out
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Commanded ``(p, v, a)`` (heads × len(t); m, m/s, m/s²) at controller-clock times ``t`` (increasing)."""
@@ -189,16 +205,20 @@ class ControllerAdapter:
                 continue
             starts = np.array([float(pr.t[0]) for pr in pieces])
             which = np.searchsorted(starts, t, side="right") - 1  # the last profile starting at or before t
+            last = len(pieces) - 1
             for k in np.unique(which[which >= 0]).tolist():
                 prof = pieces[k]
                 sel = which == k
                 tt = t[sel]
-                p, v = prof.at(tt)
-                j = np.clip(np.searchsorted(prof.t, tt, side="right") - 1, 0, prof.t.size - 1)
-                after = tt >= float(prof.t[-1])
+                # an older profile counts only for the motion committed from it; its planned rest was replaced
+                cut = math.inf if k == last else self._cuts[i][k]
+                te = np.minimum(tt, cut)
+                p, v = prof.at(te)
+                j = np.clip(np.searchsorted(prof.t, te, side="right") - 1, 0, prof.t.size - 1)
+                still = (te >= float(prof.t[-1])) | (tt > cut)
                 P[i, sel] = p
-                V[i, sel] = np.where(after, 0.0, v)
-                A[i, sel] = np.where(after | (j >= prof.t.size - 1), 0.0, prof.a[j])
+                V[i, sel] = np.where(still, 0.0, v)
+                A[i, sel] = np.where(still | (j >= prof.t.size - 1), 0.0, prof.a[j])
         lo, hi = float(self.axis.stroke_lo), float(self.axis.stroke_hi)
         return np.clip(P, lo, hi), V, A
 

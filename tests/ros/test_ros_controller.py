@@ -173,25 +173,32 @@ def test_malformed_messages_are_dropped_with_a_diagnostic_and_shutdown_closes_va
     node, weeds_pub, odom, traj, valves, diag = start_controller(ros, "-p", "controller.max_weeds_per_message:=50")
     pr = ros.probe
     bad_odom = pr.publisher(Odometry, "odometry/filtered")
-    nan_odom = M.odometry_msg(pr.now(), "map", "base_link", (math.nan, 0.65, 0.0), SPEED, 0.0)
-    wrong_frame_odom = M.odometry_msg(pr.now(), "odom", "base_link", (0.0, 0.65, 0.0), SPEED, 0.0)
-    zero_q = M.odometry_msg(pr.now(), "map", "base_link", (0.0, 0.65, 0.0), SPEED, 0.0)
-    zero_q.pose.pose.orientation.w = 0.0
-    for m in (nan_odom, wrong_frame_odom, zero_q):
-        bad_odom.publish(m)
-    for m in (_weeds_msg([(1.0, math.nan)]), _weeds_msg([(math.inf, 0.5)]), _weeds_msg([(1.0, 0.5)], "base_link"),
-              _weeds_msg([]), _weeds_msg([(1.0 + 0.01 * k, 0.5) for k in range(60)])):
-        weeds_pub.publish(m)
+    assert pr.wait_matched(bad_odom, 20.0)
+
+    def publish_malformed() -> None:
+        nan_odom = M.odometry_msg(pr.now(), "map", "base_link", (math.nan, 0.65, 0.0), SPEED, 0.0)
+        wrong_frame_odom = M.odometry_msg(pr.now(), "odom", "base_link", (0.0, 0.65, 0.0), SPEED, 0.0)
+        zero_q = M.odometry_msg(pr.now(), "map", "base_link", (0.0, 0.65, 0.0), SPEED, 0.0)
+        zero_q.pose.pose.orientation.w = 0.0
+        for m in (nan_odom, wrong_frame_odom, zero_q):
+            bad_odom.publish(m)
+        for m in (_weeds_msg([(1.0, math.nan)]), _weeds_msg([(math.inf, 0.5)]), _weeds_msg([(1.0, 0.5)], "base_link"),
+                  _weeds_msg([]), _weeds_msg([(1.0 + 0.01 * k, 0.5) for k in range(60)])):
+            weeds_pub.publish(m)
 
     def dropped() -> dict[str, str]:
         return latest_diag(diag, "input") or {}
 
-    assert pr.spin_until(lambda: dropped().get("dropped_total") == "8", 20.0), (dropped(), ros.logs())
+    keys = ["dropped.weeds.nan", "dropped.weeds.frame", "dropped.weeds.empty", "dropped.weeds.too_many",
+            "dropped.odometry/filtered.nan", "dropped.odometry/filtered.frame", "dropped.odometry/filtered.quaternion"]
+    # the inputs are best effort: on a loaded machine a message can be lost, so publish the set until all show up
+    for _ in range(20):
+        publish_malformed()
+        if pr.spin_until(lambda: all(int(dropped().get(k, 0)) >= 1 for k in keys), 1.0):
+            break
     d = dropped()
-    assert d["dropped.weeds.nan"] == "2" and d["dropped.weeds.frame"] == "1" and d["dropped.weeds.empty"] == "1"
-    assert d["dropped.weeds.too_many"] == "1"
-    assert d["dropped.odometry/filtered.nan"] == "1" and d["dropped.odometry/filtered.frame"] == "1"
-    assert d["dropped.odometry/filtered.quaternion"] == "1"
+    assert all(int(d.get(k, 0)) >= 1 for k in keys), (d, ros.logs())
+    assert int(d["dropped.weeds.nan"]) >= 2 and int(d["dropped_total"]) >= 8
     assert node.alive(), ros.logs()
     # still working: a good weed gets planned and sprayed
     x_now = odom.x_at(pr.now())

@@ -7,13 +7,16 @@ GNSS, the controller plans and sprays, and the player scores the executed valve 
 
 Tolerance: the hit count may differ from the simulator's by at most ``max(3, 8 %)`` of the field's weeds. What
 can differ: the detections are put into the world with the EKF's pose (RTK-grade GNSS here, 1 cm) and sprayed
-with it; the controller's cycles run on the wall clock beside the message traffic rather than at the simulator's
-frame instants, and a cycle that overruns the controller's 50 ms deadline (QP profiles, on two shared cores) is
-dropped, which can cost a weed. Offline, with true poses and exact frame timing, the controller hits the
-simulator's count to ±1 weed (``test_ros_units``); in repeated runs here the nodes hit 60–61 of the simulator's 61.
-Defaults otherwise (QP profiles), except a 0.5 s odometry timeout: the player, which publishes the wheel odometry,
-is a Python process at real rate on shared cores, and a 0.2 s gap in it (seen when the whole suite runs) trips
-the controller, as it must, costing weeds; staleness itself is tested in ``test_ros_controller``.
+with it, and the controller's cycles run on the wall clock beside the message traffic rather than at the
+simulator's frame instants. Offline, with true poses and exact frame timing, the controller hits the simulator's
+count to ±1 weed (``test_ros_units``).
+
+Two settings keep what is measured the message timing rather than the shared machine's load (both are the
+controller doing what it must when it is starved): analytic profiles — with the default QP profiles a cycle
+overruns the controller's 50 ms deadline more often on two shared cores, and a dropped cycle can lose a weed:
+60–61 of 61 on a quiet machine, but 49 of 61 once while the whole suite ran (analytic: 58–62); and a 0.5 s
+odometry timeout — the player, which publishes the wheel odometry, is a Python process at real rate, and a 0.2 s
+gap in it trips the controller. QP profiles and the 0.2 s timeout are tested in ``test_ros_controller``.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ seed = 0
 
 [safety]
 odometry_timeout_s = 0.5
+
+[controller]
+profile_method = "analytic"
 
 [gnss_model]
 sigma_horizontal = 0.01

@@ -197,10 +197,16 @@ def test_scenario_is_the_simulators_field_and_camera() -> None:
 
 
 @needs_msgs
-def test_adapter_on_a_simulated_clock_hits_like_the_simulator() -> None:
+@pytest.mark.parametrize("overruns", [False, True])
+def test_adapter_on_a_simulated_clock_hits_like_the_simulator(overruns: bool) -> None:
     """The plug-in controller behind the adapter, fed the player's detections at the simulator's frame times with
     true poses: the executed sprays (scored as the player scores) hit what the plain simulator hits, and every
-    commanded sample is inside the stroke and the limits."""
+    commanded sample is inside the stroke and the limits and continuous (no jump a head could not make). With
+    ``overruns`` (QP profiles, whose moves start late), every third cycle overruns its deadline (plan dropped, as on
+    a starved machine): the commanded motion stays continuous — a dropped cycle's stale plan is not shown as
+    motion (it was, before the adapter cut older profiles at the end of what was committed from them)."""
+    import dataclasses
+
     from bonnbot_opt.ros import messages as M
     from bonnbot_opt.ros.adapter import ControllerAdapter
     from bonnbot_opt.sim.metrics import run_metrics
@@ -208,7 +214,7 @@ def test_adapter_on_a_simulated_clock_hits_like_the_simulator() -> None:
 
     c, scn = _scenario()
     cc = rcfg.with_overrides("controller", rcfg.load("controller"),
-                             ["model=kinematic", "controller.profile_method=analytic"])
+                             ["model=kinematic", f"controller.profile_method={'qp' if overruns else 'analytic'}"])
 
     class Clock:
         t = 0.0
@@ -220,9 +226,13 @@ def test_adapter_on_a_simulated_clock_hits_like_the_simulator() -> None:
     ad = ControllerAdapter(cc, None, clock=clk, period_s=1 / 15)
     ad.start()
     valves, heads = S.Timeline(), S.Timeline()
+    normal = ad.ctl.config
+    starved = dataclasses.replace(normal, deadline_s=1e-9)
     try:
         for k, tf in enumerate(scn.frame_times.tolist()):
             clk.t = tf
+            if overruns:
+                ad.ctl.config = starved if k % 3 == 2 else normal
             dets = S.perceived(scn, scn.batches[k], scn.capture_times[k], None) if len(scn.batches[k]) \
                 else np.zeros((0, 2))
             ad.step(dets, tuple(scn.truth_pose(tf)[0].tolist()), 0.5, tf)
@@ -233,11 +243,19 @@ def test_adapter_on_a_simulated_clock_hits_like_the_simulator() -> None:
             heads.add(tf, grid, P)
             assert P.min() >= 0.0 and P.max() <= 1.3
             assert np.abs(V).max() <= 5.0 * (1 + 1e-6) and np.abs(A).max() <= 10.0 * (1 + 1e-6)
+            assert np.abs(np.diff(P, axis=1)).max() <= 5.0 * 0.005 + 1e-9  # no jumps
+            prev = heads.messages[-2] if len(heads.messages) > 1 else None
+            if prev is not None:  # the new message starts where the previous one said the heads are now
+                before = np.array([np.interp(tf - prev[0], prev[1], prev[2][i]) for i in range(ad.n)])
+                assert np.abs(before - P[:, 0]).max() < 1e-4  # (linear interpolation of 5 ms samples)
     finally:
         ad.shutdown()
     got = S.score(scn, valves, heads, 0.0)
     want = run_metrics(simulate(c.sim, scn.field))
-    assert abs(got["hit"] - want["hit"]) <= 1, (got, want["hit"])
+    if overruns:
+        assert got["hit"] >= want["hit"] - 0.2 * want["weeds"], (got, want["hit"])
+    else:
+        assert abs(got["hit"] - want["hit"]) <= 1, (got, want["hit"])
 
 
 # -------------------------------------------------------------------------------------------------------- CLI
