@@ -34,26 +34,9 @@ from typing import Any
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.localization.nmea import CKA_ALT, CKA_LAT, CKA_LON
 from bonnbot_opt.localization.sensors import GnssConfig, OdometryConfig
+from bonnbot_opt.validation import choice, number
 
 SIM_SECTIONS = ("platform", "camera", "field", "run")
-
-
-def _num(value: Any, name: str, *, lo: float | None = None, hi: float | None = None, strict: bool = False,
-         unit: str = "") -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidInputError(name, f"must be a finite number, got {value!r}")
-    u = f" {unit}" if unit else ""
-    if lo is not None and (value <= lo if strict else value < lo):
-        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {value!r}")
-    if hi is not None and value > hi:
-        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {value!r}")
-    return float(value)
-
-
-def _choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise InvalidInputError(name, f"must be one of {', '.join(allowed)}, got {value!r}")
-    return str(value)
 
 
 def _frame_id(value: Any, name: str) -> str:
@@ -70,8 +53,8 @@ class ToolMount:
     y: float = -0.65
 
     def validate(self) -> ToolMount:
-        _num(self.x, "tool.x", unit="m")
-        _num(self.y, "tool.y", unit="m")
+        number(self.x, "tool.x", unit="m")
+        number(self.y, "tool.y", unit="m")
         return self
 
 
@@ -100,10 +83,10 @@ class Safety:
     drive_retry_s: float = 1.0
 
     def validate(self) -> Safety:
-        _num(self.odometry_timeout_s, "safety.odometry_timeout_s", lo=0.0, strict=True, unit="s")
+        number(self.odometry_timeout_s, "safety.odometry_timeout_s", lo=0.0, strict=True, unit="s")
         if not isinstance(self.drive_auto_reset, bool):
             raise InvalidInputError("safety.drive_auto_reset", f"must be true or false, got {self.drive_auto_reset!r}")
-        _num(self.drive_retry_s, "safety.drive_retry_s", lo=0.0, strict=True, unit="s")
+        number(self.drive_retry_s, "safety.drive_retry_s", lo=0.0, strict=True, unit="s")
         return self
 
 
@@ -146,30 +129,30 @@ class ControllerSettings:
     diagnostics_rate: float = 1.0
 
     def validate(self) -> ControllerSettings:
-        _choice(self.profile_method, "controller.profile_method", ("qp", "analytic"))
-        _choice(self.profile_backend, "controller.profile_backend", ("qpoases", "osqp"))
-        _num(self.tolerance, "controller.tolerance", lo=0.0, strict=True, unit="m")
-        _num(self.commit_horizon_s, "controller.commit_horizon_s", lo=0.0, strict=True, unit="s")
-        _num(self.deadline_s, "controller.deadline_s", lo=0.0, strict=True, unit="s")
+        choice(self.profile_method, "controller.profile_method", ("qp", "analytic"))
+        choice(self.profile_backend, "controller.profile_backend", ("qpoases", "osqp"))
+        number(self.tolerance, "controller.tolerance", lo=0.0, strict=True, unit="m")
+        number(self.commit_horizon_s, "controller.commit_horizon_s", lo=0.0, strict=True, unit="s")
+        number(self.deadline_s, "controller.deadline_s", lo=0.0, strict=True, unit="s")
         if self.deadline_s >= self.commit_horizon_s:
             raise InvalidInputError("controller.deadline_s", f"must be shorter than commit_horizon_s "
                                                              f"({self.commit_horizon_s}), got {self.deadline_s}")
-        _num(self.horizon_m, "controller.horizon_m", lo=0.0, strict=True, unit="m")
-        _num(self.merge_radius, "controller.merge_radius", lo=0.0, unit="m")
-        _choice(self.axis_mode, "controller.axis_mode", ("pp", "csp"))
-        _num(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
-        _num(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
-        _num(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
-        _num(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
-        _num(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
-        _num(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
-        _num(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
+        number(self.horizon_m, "controller.horizon_m", lo=0.0, strict=True, unit="m")
+        number(self.merge_radius, "controller.merge_radius", lo=0.0, unit="m")
+        choice(self.axis_mode, "controller.axis_mode", ("pp", "csp"))
+        number(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
+        number(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
+        number(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
+        number(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
+        number(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
+        number(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
+        number(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
         if isinstance(self.max_weeds_per_message, bool) or not isinstance(self.max_weeds_per_message, int) \
                 or self.max_weeds_per_message < 1:
             raise InvalidInputError("controller.max_weeds_per_message",
                                     f"must be an integer >= 1, got {self.max_weeds_per_message!r}")
-        _num(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
-        _num(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
+        number(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
+        number(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
         return self
 
 
@@ -198,9 +181,9 @@ class EkfSettings:
                 if not isinstance(v, bool):
                     raise InvalidInputError(f"ekf.{f.name}", f"must be true or false, got {v!r}")
             elif isinstance(f.default, float):
-                _num(v, f"ekf.{f.name}", lo=0.0, strict=f.name != "sigma_ds_min")
-        _num(self.gate_prob, "ekf.gate_prob", lo=0.0, hi=1.0 - 1e-12, strict=True)
-        _choice(self.backend, "ekf.backend", ("fast", "filterpy"))
+                number(v, f"ekf.{f.name}", lo=0.0, strict=f.name != "sigma_ds_min")
+        number(self.gate_prob, "ekf.gate_prob", lo=0.0, hi=1.0 - 1e-12, strict=True)
+        choice(self.backend, "ekf.backend", ("fast", "filterpy"))
         return self
 
     def ekf_config(self) -> Any:
@@ -225,10 +208,10 @@ class GnssSettings:
     min_status: int = 0
 
     def validate(self) -> GnssSettings:
-        _num(self.datum_latitude, "gnss.datum_latitude", lo=-90.0, hi=90.0, unit="deg")
-        _num(self.datum_longitude, "gnss.datum_longitude", lo=-180.0, hi=180.0, unit="deg")
-        _num(self.datum_altitude, "gnss.datum_altitude", unit="m")
-        _choice(self.heading_type, "gnss.heading_type", ("imu", "float64"))
+        number(self.datum_latitude, "gnss.datum_latitude", lo=-90.0, hi=90.0, unit="deg")
+        number(self.datum_longitude, "gnss.datum_longitude", lo=-180.0, hi=180.0, unit="deg")
+        number(self.datum_altitude, "gnss.datum_altitude", unit="m")
+        choice(self.heading_type, "gnss.heading_type", ("imu", "float64"))
         if not isinstance(self.use_fix_covariance, bool):
             raise InvalidInputError("gnss.use_fix_covariance",
                                     f"must be true or false, got {self.use_fix_covariance!r}")
@@ -255,13 +238,13 @@ class PlayerSettings:
     wait_localization: bool = True
 
     def validate(self) -> PlayerSettings:
-        _num(self.odometry_rate, "player.odometry_rate", lo=1.0, hi=1000.0, unit="Hz")
-        _num(self.lead_in_s, "player.lead_in_s", lo=0.0, unit="s")
-        _num(self.tail_s, "player.tail_s", lo=0.0, unit="s")
-        _num(self.wait_s, "player.wait_s", lo=0.0, unit="s")
-        _choice(self.project, "player.project", ("estimate", "truth"))
-        _num(self.speed_var, "player.speed_var", lo=0.0, hi=0.5)
-        _num(self.weave_m, "player.weave_m", lo=0.0, hi=0.5, unit="m")
+        number(self.odometry_rate, "player.odometry_rate", lo=1.0, hi=1000.0, unit="Hz")
+        number(self.lead_in_s, "player.lead_in_s", lo=0.0, unit="s")
+        number(self.tail_s, "player.tail_s", lo=0.0, unit="s")
+        number(self.wait_s, "player.wait_s", lo=0.0, unit="s")
+        choice(self.project, "player.project", ("estimate", "truth"))
+        number(self.speed_var, "player.speed_var", lo=0.0, hi=0.5)
+        number(self.weave_m, "player.weave_m", lo=0.0, hi=0.5, unit="m")
         if not isinstance(self.wait_localization, bool):
             raise InvalidInputError("player.wait_localization",
                                     f"must be true or false, got {self.wait_localization!r}")
@@ -274,13 +257,13 @@ def _validate_plain(obj: Any, section: str) -> Any:
         v = getattr(obj, f.name)
         if isinstance(v, tuple):
             for k, item in enumerate(v):
-                _num(item, f"{section}.{f.name}[{k}]", lo=0.0)
+                number(item, f"{section}.{f.name}[{k}]", lo=0.0)
         else:
-            _num(v, f"{section}.{f.name}", lo=0.0)
+            number(v, f"{section}.{f.name}", lo=0.0)
     if section == "gnss_model":
-        _num(obj.rate_hz, "gnss_model.rate_hz", lo=0.0, strict=True, hi=100.0, unit="Hz")
-        _num(obj.outlier_prob, "gnss_model.outlier_prob", hi=1.0)
-        _num(obj.heading_outlier_prob, "gnss_model.heading_outlier_prob", hi=1.0)
+        number(obj.rate_hz, "gnss_model.rate_hz", lo=0.0, strict=True, hi=100.0, unit="Hz")
+        number(obj.outlier_prob, "gnss_model.outlier_prob", hi=1.0)
+        number(obj.heading_outlier_prob, "gnss_model.heading_outlier_prob", hi=1.0)
     return obj
 
 
