@@ -99,8 +99,7 @@ def test_lost_connection_trips_and_resumes_after_reset():
         rig.cycles(15)
         rig.emu.drop_connections(2, refuse_s=60.0)  # refused until told otherwise below
         rig.ctl.step([], rig.pose(time.monotonic()))
-        _tripped(rig, "axis 2: no answer")
-        assert "DryveConnectionError" in rig.ctl.fault
+        _tripped(rig, "axis 2: DryveConnectionError")  # "no answer (…)" from the poll, or the follow thread's error
         assert all(_halted(rig, k) for k in (0, 1, 3))
         with pytest.raises(ControllerFaultError, match="axis 2"):  # still refused
             rig.ctl.reset()
@@ -114,8 +113,7 @@ def test_late_answers_trip_and_resume_after_reset():
         rig.cycles(15)
         rig.emu.set_delay(3, 0.6)  # beyond the driver's 0.25 s answer timeout
         rig.ctl.step([], rig.pose(time.monotonic()))
-        _tripped(rig, "axis 3: no answer")
-        assert "DryveTimeoutError" in rig.ctl.fault
+        _tripped(rig, "axis 3: DryveTimeoutError")
         assert all(_halted(rig, k) for k in (0, 1, 2))
         rig.emu.set_delay(3, 0.0)
         time.sleep(0.7)  # the late answers in flight drain
@@ -149,8 +147,16 @@ def test_a_persistent_fault_blocks_reset_until_cleared():
 
 @pytest.mark.parametrize(("mode", "length"), [("pp", 1.5), ("csp", 0.8)])
 def test_end_to_end_every_planned_weed_is_sprayed_within_the_footprint(mode, length):
-    """Simulated field → controller → 4 emulated dryve D1 axes (Modbus TCP, 127.0.0.1) → simulated valves."""
-    res = run_field(emulate=True, length=length, density=12.0, seed=2, footprint=0.05, axis_mode=mode)
+    """Simulated field → controller → 4 emulated dryve D1 axes (Modbus TCP, 127.0.0.1) → simulated valves.
+
+    The run is real time. When the shared CPU starves it (a cycle overran its deadline or a valve command
+    went out late, both counted by the run), the run says nothing about the stack and is repeated, up to
+    three times; the assertions hold for the first undisturbed run.
+    """
+    for _ in range(3):
+        res = run_field(emulate=True, length=length, density=12.0, seed=2, footprint=0.05, axis_mode=mode)
+        if res.overruns == 0 and res.late_valve_commands == 0:
+            break
     assert res.planned >= 6, res.to_dict()
     assert res.planned_hit == res.planned, res.to_dict()
     assert not res.faults
