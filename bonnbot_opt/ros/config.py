@@ -25,16 +25,16 @@ ignored so that one params file (``/**:``) can serve every node.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.localization.ekf import EkfConfig
 from bonnbot_opt.localization.nmea import CKA_ALT, CKA_LAT, CKA_LON
 from bonnbot_opt.localization.sensors import GnssConfig, OdometryConfig
-from bonnbot_opt.validation import choice, number
+from bonnbot_opt.validation import choice, coerce_field, number
 
 SIM_SECTIONS = ("platform", "camera", "field", "run")
 
@@ -160,18 +160,19 @@ class ControllerSettings:
 class EkfSettings:
     """The EKF's noise model (see :class:`~bonnbot_opt.localization.ekf.EkfConfig`, SI units) and back-end."""
 
-    sigma_ds_frac: float = 0.02
-    sigma_ds_min: float = 2e-4
-    sigma_dtheta: float = 0.003
-    scale_rw: float = 0.025
-    sigma_pos: float = 0.04 / math.sqrt(2.0)
-    sigma_heading: float = math.radians(0.3)
-    gate_prob: float = 0.999
-    gating: bool = True
-    init_sigma_pos: float = 0.02
-    init_sigma_yaw: float = math.radians(0.5)
-    init_sigma_scale: float = 0.1
-    use_heading: bool = True
+    # defaults are EkfConfig's own, so the two cannot drift apart
+    sigma_ds_frac: float = EkfConfig.sigma_ds_frac
+    sigma_ds_min: float = EkfConfig.sigma_ds_min
+    sigma_dtheta: float = EkfConfig.sigma_dtheta
+    scale_rw: float = EkfConfig.scale_rw
+    sigma_pos: float = EkfConfig.sigma_pos
+    sigma_heading: float = EkfConfig.sigma_heading
+    gate_prob: float = EkfConfig.gate_prob
+    gating: bool = EkfConfig.gating
+    init_sigma_pos: float = EkfConfig.init_sigma_pos
+    init_sigma_yaw: float = EkfConfig.init_sigma_yaw
+    init_sigma_scale: float = EkfConfig.init_sigma_scale
+    use_heading: bool = EkfConfig.use_heading
     backend: str = "fast"
 
     def validate(self) -> EkfSettings:
@@ -187,8 +188,6 @@ class EkfSettings:
         return self
 
     def ekf_config(self) -> Any:
-        from bonnbot_opt.localization.ekf import EkfConfig
-
         kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(EkfConfig)}
         return EkfConfig(**kw)
 
@@ -328,30 +327,14 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
 
 
 def _coerce(cls: type, section: str, key: str, value: Any) -> Any:
-    f = {f.name: f for f in dataclasses.fields(cls)}[key]
-    default = f.default
-    where = f"{section}.{key}"
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise InvalidInputError(where, f"must be true or false, got {value!r}")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InvalidInputError(where, f"must be an integer, got {value!r}")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InvalidInputError(where, f"must be a number, got {value!r}")
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise InvalidInputError(where, f"must be a string, got {value!r}")
-        return value
+    """:func:`~bonnbot_opt.validation.coerce_field`, but a tuple must keep its default's length and hold numbers."""
+    default = {f.name: f for f in dataclasses.fields(cls)}[key].default
     if isinstance(default, tuple):
+        where = f"{section}.{key}"
         if not isinstance(value, list | tuple) or len(value) != len(default):
             raise InvalidInputError(where, f"must be a list of {len(default)} numbers, got {value!r}")
         return tuple(_coerce_item(x, where) for x in value)
-    return value
+    return coerce_field(cls, section, key, value)
 
 
 def _coerce_item(x: Any, where: str) -> float:
