@@ -12,8 +12,10 @@ lies in the robot frame, e.g. ``-0.65`` for a 1.3 m stroke centred on the robot)
 
 Each cycle (``now`` = the clock at the call, plan time 0):
 
-1. the target map takes the detections (one with a known id, or within ``merge_radius_m`` of a pending
-   target, updates it; otherwise it is a new target);
+1. the target map takes the detections: one with a known id, or within ``merge_radius_m`` of a target, is
+   that target seen again (a pending target takes the new position; a committed, sprayed or aborted one
+   keeps its own, so a camera may report a weed in every frame without it being sprayed twice); otherwise
+   it is a new target;
 2. health: every axis's statusword and its follow thread; a fault, a lost connection or the loss of enable
    (DI7) trips the controller (below) and nothing else happens;
 3. committed targets whose spray has ended become ``sprayed``; pending targets behind the last head ``missed``;
@@ -23,11 +25,20 @@ Each cycle (``now`` = the clock at the call, plan time 0):
 5. the robot-frame :class:`~bonnbot_opt.model.Instance` of the pending targets within ``horizon_m`` is
    planned (assignment + routes, :func:`bonnbot_opt.plan`), and each head's route gets an axis profile (QP
    with the analytic fallback) within what is left of ``deadline_s``; a cycle that overruns its deadline
-   is dropped (reported) and changes nothing;
+   is dropped (reported) and changes nothing. A *quick* cycle (``step(..., quick=True)``, e.g. the one a new
+   detection triggers) answers sooner: a move that starts more than ``commit_horizon_s + quick_lead_s``
+   ahead and whose QP is not cached gets its analytic motion as a placeholder, and the next full cycle
+   solves its QP — long before the move can be committed;
 6. targets whose move starts within ``commit_horizon_s`` are committed: their sprays are scheduled on the
    :class:`~bonnbot_opt.hardware.valves.ValveBank` (which compensates the valve latency) and each head's
    committed profile-position segments (or cyclic-synchronous samples) are sent to its axis when they
    changed. Only committed motion reaches a drive: if the loop stalls, the heads wait at their last target.
+
+The commanded motion (:meth:`InterventionController.commanded`): each cycle's profile of a head starts where
+its committed motion ends, so the motion at time ``t`` is that of the last profile starting at or before
+``t`` — the latest entirely (committed, then planned), an earlier one up to the end of what was committed
+from it (its planned rest was replaced). :attr:`InterventionController.revision` counts the changes of that
+motion: a cycle whose profile of a head equals the one before (the same motion from its start on) keeps it.
 
 Trip (any fault): all valves closed and pending sprays cancelled, every axis stopped at once (its follow
 cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop deceleration; ``halt`` where an
@@ -108,6 +119,8 @@ class ControllerConfig:
     ``merge_radius_m``. ``axis_mode``: ``"pp"`` (profile-position segments) or ``"csp"`` (cyclic
     synchronous samples); ``csp_start_tolerance_m``: how far the axis may be from the samples when they are
     re-sent mid-move (m). ``min_pulse_s``: shortest valve pulse (used when ``spray_time`` is 0).
+    ``quick_lead_s``: in a quick cycle, moves starting later than ``commit_horizon_s + quick_lead_s`` (s) from
+    now may get an analytic placeholder (module docstring, step 5).
     """
 
     head_offsets: tuple[float, ...] = (0.0, 0.12, 0.24, 0.36)
@@ -129,6 +142,7 @@ class ControllerConfig:
     axis_mode: str = "pp"
     min_pulse_s: float = 0.005
     csp_start_tolerance_m: float = 0.05
+    quick_lead_s: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head_offsets", tuple(float(d) for d in self.head_offsets))
@@ -143,6 +157,8 @@ class ControllerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidInputError(name, f"must be > 0, got {v!r}")
+        if not (math.isfinite(self.quick_lead_s) and self.quick_lead_s >= 0):
+            raise InvalidInputError("quick_lead_s", f"must be >= 0 s, got {self.quick_lead_s!r}")
         if self.deadline_s >= self.commit_horizon_s:
             raise InvalidInputError("deadline_s", f"must be shorter than commit_horizon_s ({self.commit_horizon_s} s)"
                                     f", got {self.deadline_s}")
@@ -199,6 +215,7 @@ class CycleReport:
     sent: int = 0
     overrun: bool = False
     fallbacks: int = 0
+    deferred: int = 0
     fault: str | None = None
 
 
@@ -224,7 +241,11 @@ class _HeadState:
     planned: list[ProfileSegment] = field(default_factory=list)  # the last plan's uncommitted part (not sent)
     handle: Any = None
     sent_key: tuple = ()
-    profile: AxisProfile | None = None  # the last profile (clock times), for inspection and plots
+    profile: AxisProfile | None = None  # the latest profile (clock times) = pieces[-1]
+    pieces: list[AxisProfile] = field(default_factory=list)  # the commanded motion (module docstring)
+    cuts: list[float] = field(default_factory=list)  # per piece: the end of the motion committed from it
+    origin_y: float = 0.0  # the commanded position before the first piece (m)
+    commit_end: float = -math.inf  # the end of the last committed spray (clock s)
 
 
 @dataclass
@@ -268,7 +289,11 @@ class InterventionController:
         self.last_plan: Any = None
         self.last_report: CycleReport | None = None
         self.cycles = 0
+        #: Counts the changes of the commanded motion (:meth:`commanded`); unchanged, so is the motion.
+        self.revision = 0
         self._next_id = 0
+        self._cell = max(self.config.merge_radius_m, 1e-3)  # the target map's grid index: cell → target ids
+        self._index: dict[tuple[int, int], list[Any]] = {}
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start(self, *, home: bool = True, home_speed_mps: float = 0.5, warm_up: bool = True) -> None:
@@ -298,7 +323,7 @@ class InterventionController:
                 if home and not getattr(axis, "homed", True):
                     a = self.config.axis.a_max
                     axis.home(speed_mps=home_speed_mps, acceleration_mps2=5.0 if a is None else min(5.0, float(a)))
-                self.heads[i].rest_y = self._clamp_y(float(axis.position()))
+                self.heads[i].rest_y = self.heads[i].origin_y = self._clamp_y(float(axis.position()))
             except Exception as exc:
                 raise ControllerFaultError(f"axis {i}: bring-up failed: {type(exc).__name__}: {exc}") from exc
 
@@ -325,6 +350,8 @@ class InterventionController:
             h.planned = []
             h.handle = None
             h.sent_key = ()
+            h.pieces, h.cuts, h.profile, h.commit_end = [], [], None, -math.inf
+        self.revision += 1
         for rec in self.targets.values():
             if rec.status == "aborted":
                 rec.status, rec.head, rec.t_spray, rec.y_tool = "pending", None, None, None
@@ -364,31 +391,53 @@ class InterventionController:
 
     # -- the target map -----------------------------------------------------------------------------
     def add_detections(self, detections: Iterable[Any]) -> None:
-        """Merge detections (``Detection``, ``(x, y)`` or ``(id, x, y)``; world frame, m) into the map."""
-        r2 = self.config.merge_radius_m ** 2
-        pending = [rec for rec in self.targets.values() if rec.status == "pending"]
+        """Merge detections (``Detection``, ``(x, y)`` or ``(id, x, y)``; world frame, m) into the map: one with
+        a known id, or within ``merge_radius_m`` of a target (the nearest), is that target seen again — a
+        pending target takes its position, any other keeps its own; the rest become new pending targets."""
         for det in detections:
             d = _as_detection(det)
-            if d.id is not None and d.id in self.targets:
-                rec = self.targets[d.id]
+            rec = self.targets.get(d.id) if d.id is not None else None
+            if rec is None and d.id is None:
+                rec = self.match(d.x, d.y)
+            if rec is not None:
                 if rec.status == "pending":
-                    rec.x, rec.y = d.x, d.y
+                    self._unindex(rec)
+                    rec.x, rec.y = float(d.x), float(d.y)
+                    self._reindex(rec)
                 rec.seen += 1
                 continue
-            if d.id is None and pending:
-                dist = [(r.x - d.x) ** 2 + (r.y - d.y) ** 2 for r in pending]
-                k = int(np.argmin(dist))
-                if dist[k] <= r2:
-                    pending[k].x, pending[k].y = d.x, d.y
-                    pending[k].seen += 1
-                    continue
             tid = d.id
             if tid is None:
                 tid = f"t{self._next_id}"
                 self._next_id += 1
             rec = TargetRecord(tid, float(d.x), float(d.y))
             self.targets[tid] = rec
-            pending.append(rec)
+            self._reindex(rec)
+
+    def match(self, x: float, y: float) -> TargetRecord | None:
+        """The target of the map nearest to world ``(x, y)`` (m) within ``merge_radius_m``, or ``None``."""
+        r2 = self.config.merge_radius_m ** 2
+        cx, cy = int(math.floor(x / self._cell)), int(math.floor(y / self._cell))
+        best, best_d2 = None, math.inf
+        for i in (cx - 1, cx, cx + 1):
+            for j in (cy - 1, cy, cy + 1):
+                for tid in self._index.get((i, j), ()):
+                    rec = self.targets[tid]
+                    d2 = (rec.x - x) ** 2 + (rec.y - y) ** 2
+                    if d2 <= r2 and d2 < best_d2:
+                        best, best_d2 = rec, d2
+        return best
+
+    def _key(self, rec: TargetRecord) -> tuple[int, int]:
+        return int(math.floor(rec.x / self._cell)), int(math.floor(rec.y / self._cell))
+
+    def _reindex(self, rec: TargetRecord) -> None:
+        self._index.setdefault(self._key(rec), []).append(rec.id)
+
+    def _unindex(self, rec: TargetRecord) -> None:
+        cell = self._index.get(self._key(rec))
+        if cell is not None:
+            cell.remove(rec.id)
 
     def to_tool(self, x: Any, y: Any, pose: tuple[float, float, float] | None = None) -> tuple[Any, Any]:
         """World ``(x, y)`` → tool frame ``(x_tool, y_tool)`` (m) at ``pose`` (default: the last one)."""
@@ -406,9 +455,10 @@ class InterventionController:
 
     # -- the cycle ----------------------------------------------------------------------------------
     def step(self, detections: Iterable[Any], pose: tuple[float, float, float], *, now: float | None = None,
-             speed: float | None = None) -> CycleReport:
+             speed: float | None = None, quick: bool = False) -> CycleReport:
         """One control cycle (see the module docstring). ``pose``: world ``(x, y, yaw)`` (m, m, rad) at
-        ``now`` (default: the clock); ``speed``: the measured forward speed (m/s; default the configured)."""
+        ``now`` (default: the clock); ``speed``: the measured forward speed (m/s; default the configured);
+        ``quick``: answer sooner, leaving far moves' QPs to the next full cycle (module docstring, step 5)."""
         now = self.clock() if now is None else float(now)
         t_clock = time.perf_counter()
         self.cycles += 1
@@ -438,6 +488,7 @@ class InterventionController:
             plan = None
         rep.plan_s = time.perf_counter() - t_clock
         new: dict[int, AxisProfile] = {}
+        defer = self.config.commit_horizon_s + self.config.quick_lead_s if quick else None
         if plan is not None:
             self.last_plan = plan
             rep.planned = plan.sprayed
@@ -455,8 +506,10 @@ class InterventionController:
                     prof = analytic_profile(problem, "analytic profiles configured")
                 else:
                     left = self.config.deadline_s - (time.perf_counter() - t_clock)
-                    prof = self.solver.solve(problem, budget_s=max(0.0, left) / max(1, left_heads))
+                    prof = self.solver.solve(problem, budget_s=max(0.0, left) / max(1, left_heads),
+                                             defer_after=defer)
                     rep.fallbacks += int(prof.method == "fallback")
+                    rep.deferred += int(prof.stats.get("deferred_moves", 0))
                 left_heads -= 1
                 new[h.index] = prof
         rep.elapsed_s = time.perf_counter() - t_clock
@@ -471,7 +524,9 @@ class InterventionController:
         for h in self.heads:
             prof = new.get(h.index)
             if prof is not None:
-                rep.committed += self._commit(h, prof.shifted(now), now, ids)
+                prof = prof.shifted(now)
+                rep.committed += self._commit(h, prof, now, ids)
+                self._record_motion(h, prof, now)
         try:
             rep.sent = self._send(now)
         except Exception as exc:
@@ -539,6 +594,7 @@ class InterventionController:
             rec = self.targets[tid]
             rec.status, rec.head, rec.t_spray, rec.y_tool = "committed", h.id, tg.t, tg.y
             h.committed.append(_Commit(tid, tg.y, mv.t_start, tg.t, tg.t + self.config.spray_time))
+            h.commit_end = max(h.commit_end, tg.t + self.config.spray_time)
             self.valves.schedule(h.index, tg.t, tg.t + pulse)
             done.append(tid)
             k_cut = k + 1
@@ -554,8 +610,75 @@ class InterventionController:
             keep = h.committed_t < prof.t[0] - 1e-9
             h.committed_t = np.concatenate([h.committed_t[keep], prof.t[cut]])
             h.committed_p = np.concatenate([h.committed_p[keep], prof.p[cut]])
-        h.profile = prof
         return done
+
+    def _record_motion(self, h: _HeadState, prof: AxisProfile, now: float) -> None:
+        """Make ``prof`` (clock times) the head's latest piece of commanded motion, unless the latest piece
+        already moves the same from ``prof``'s start on (then only its committed end advances)."""
+        if h.pieces and _same_motion(h.pieces[-1], prof):
+            h.cuts[-1] = max(h.cuts[-1], min(h.commit_end, float(h.pieces[-1].t[-1])))
+        else:
+            h.pieces.append(prof)
+            h.cuts.append(max(float(prof.t[0]), h.commit_end))
+            self.revision += 1
+        while len(h.pieces) > 1 and float(h.pieces[1].t[0]) <= now - 0.1:  # superseded before now
+            h.pieces.pop(0)
+            h.cuts.pop(0)
+        h.profile = h.pieces[-1]
+
+    # -- what is commanded --------------------------------------------------------------------------
+    def commanded(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Commanded ``(p, v, a)`` of every head (heads × len(t); m in stroke coordinates, m/s, m/s²) at clock
+        times ``t`` (s, increasing): what the axes are told to do, committed and planned (module docstring)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        n = len(self.heads)
+        P = np.empty((n, t.size))
+        V = np.zeros((n, t.size))
+        A = np.zeros((n, t.size))
+        for i, h in enumerate(self.heads):
+            P[i] = h.origin_y
+            if not h.pieces:
+                continue
+            starts = np.array([float(pr.t[0]) for pr in h.pieces])
+            which = np.searchsorted(starts, t, side="right") - 1  # the last profile starting at or before t
+            last = len(h.pieces) - 1
+            for k in np.unique(which[which >= 0]).tolist():
+                prof = h.pieces[k]
+                sel = which == k
+                tt = t[sel]
+                cut = math.inf if k == last else h.cuts[k]
+                te = np.minimum(tt, cut)
+                p, v = prof.at(te)
+                j = np.clip(np.searchsorted(prof.t, te, side="right") - 1, 0, prof.t.size - 1)
+                still = (te >= float(prof.t[-1])) | (tt > cut)
+                P[i, sel] = p
+                V[i, sel] = np.where(still, 0.0, v)
+                A[i, sel] = np.where(still | (j >= prof.t.size - 1), 0.0, prof.a[j])
+        ax = self.config.axis
+        return np.clip(P, ax.stroke_lo, ax.stroke_hi), V, A
+
+    def motion_end(self, now: float) -> float:
+        """The last time (clock s) any head's commanded motion or committed spray is defined (``now`` at least)."""
+        end = now
+        for h in self.heads:
+            if h.pieces:
+                end = max(end, float(h.pieces[-1].t[-1]))
+        for _, _, t1 in self.sprays(now):
+            end = max(end, t1)
+        return end
+
+    def sprays(self, now: float) -> list[tuple[int, float, float]]:
+        """``(head index, t_open, t_close)`` (clock s) of the committed sprays not over by ``now``, by opening time:
+        what was scheduled on the valve bank (one pulse of ``max(spray_time, min_pulse_s)``)."""
+        idx = {h.id: h.index for h in self.heads}
+        pulse = max(self.config.spray_time, self.config.min_pulse_s)
+        out = []
+        for rec in self.targets.values():
+            if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
+                t0 = float(rec.t_spray)
+                if t0 + pulse > now:
+                    out.append((idx[rec.head], t0, t0 + pulse))
+        return sorted(out, key=lambda s: s[1])
 
     def _send(self, now: float) -> int:
         """Send each head's committed segments (or samples) when they changed since the last send."""
@@ -617,6 +740,7 @@ class InterventionController:
         """Close every valve and cancel pending sprays, stop every axis (quick stop), abort the committed
         targets; FAULTED (with ``reason``) until :meth:`reset`."""
         now = self.clock() if now is None else now
+        held, _, _ = self.commanded([now])  # before the stop: where the heads were told to be
         notes = self._stop_everything()
         full = reason + (f" [{'; '.join(notes)}]" if notes else "")
         for rec in self.targets.values():
@@ -626,6 +750,9 @@ class InterventionController:
             h.committed.clear()
             h.committed_segments.clear()
             h.planned = []
+            h.pieces, h.cuts, h.profile, h.commit_end = [], [], None, -math.inf
+            h.origin_y = float(held[h.index, 0])
+        self.revision += 1
         self.state = ControllerState.FAULTED
         self.fault = full
         self.faults.append((now, full))
@@ -652,6 +779,19 @@ class InterventionController:
             except Exception as exc:
                 notes.append(f"axis {i} not stopped: {type(exc).__name__}: {exc}")
         return notes
+
+
+def _same_motion(old: AxisProfile, new: AxisProfile, tol_m: float = 1e-7, tol_s: float = 1e-7) -> bool:
+    """Whether ``old`` moves exactly as ``new`` from ``new``'s start on (clock times; each rests at its last
+    position after its last sample): positions and velocities within ``tol_m`` (m, m/s)."""
+    if old.t[0] > new.t[0] + tol_s:
+        return False
+    p, v = old.at(new.t)
+    if not (np.max(np.abs(p - new.p)) <= tol_m and np.max(np.abs(v - new.v)) <= tol_m):
+        return False
+    beyond = old.t > new.t[-1] + tol_s  # old goes on after new has come to rest: it must rest there too
+    return bool(not beyond.any() or (np.max(np.abs(old.p[beyond] - new.p[-1])) <= tol_m
+                                     and np.max(np.abs(old.v[beyond])) <= tol_m))
 
 
 def _as_detection(d: Any) -> Detection:

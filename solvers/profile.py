@@ -293,6 +293,20 @@ def analytic_profile(problem: ProfileProblem, reason: str = "", *, method: str =
     return prof
 
 
+def _analytic_move(problem: ProfileProblem, mv: Move) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Samples ``(t, p, v, a)`` from ``mv.t_start`` to ``mv.t_end`` of the time-optimal rest-to-rest move of ``mv``
+    (then at rest at ``y_to``): what :func:`analytic_profile` does for this move, as one part of a QP profile."""
+    ax = problem.axis
+    phases = rest_to_rest_phases(mv.y_from, mv.y_to, mv.t_start, ax.v_max, ax.a_max)
+    events = [mv.t_start, mv.t_arrive, mv.t_end] + [e for ph in phases for e in (ph.t0, ph.t1)]
+    t = _sample_times(mv.t_start, mv.t_end, problem.dt, events)
+    p, v, a = evaluate_phases(phases, mv.y_from, t)
+    if ax.a_max is None:
+        a = np.zeros_like(p)
+    p[-1], v[-1], a[-1] = mv.y_to, 0.0, 0.0
+    return t, p, v, a
+
+
 def _exact_end(grid: Grid, c: np.ndarray) -> np.ndarray:
     """The controls with the least-norm correction that puts the end state exactly where the grid fixes it
     (an iterative solver stops within its tolerance, ~1e-10 m; the next move starts from the exact rest)."""
@@ -456,10 +470,16 @@ class ProfileSolver:
         return c, p, v, a
 
     # -- the public entry ---------------------------------------------------------------------------
-    def solve(self, problem: ProfileProblem, *, budget_s: float | None = -1.0) -> AxisProfile:
+    def solve(self, problem: ProfileProblem, *, budget_s: float | None = -1.0,
+              defer_after: float | None = None) -> AxisProfile:
         """An :class:`AxisProfile` for ``problem``: the QP's when it solves within the budget, else the
         analytic fallback (``method="fallback"``, ``reason`` says why). ``budget_s=-1``: the solver's
-        default; ``None``: unlimited."""
+        default; ``None``: unlimited.
+
+        ``defer_after`` (s, plan time; ``stop_at_targets`` only): a move that starts at or after it and whose QP
+        is not in the cache gets its analytic rest-to-rest motion instead (a *placeholder*, counted in
+        ``stats["deferred_moves"]``), so that a control loop can answer at once and solve that QP in a later
+        cycle, before the move is due. Moves before it are always the QP's."""
         budget = self.budget_s if budget_s == -1.0 else budget_s
         t_clock = time.perf_counter()
         with self._lock:
@@ -467,7 +487,7 @@ class ProfileSolver:
             if not problem.targets:
                 return _rest_profile(problem, "qp", self.backend, time.perf_counter() - t_clock)
             try:
-                prof = self._solve_qp(problem, t_clock, budget)
+                prof = self._solve_qp(problem, t_clock, budget, defer_after)
             except Exception as exc:  # a solver bug must not stop the machine: fall back, say why
                 log.warning("profile QP failed with an exception, falling back: %s", exc)
                 prof = None
@@ -484,12 +504,13 @@ class ProfileSolver:
             prof.solve_time_s = time.perf_counter() - t_clock
             return prof
 
-    def _solve_qp(self, problem: ProfileProblem, t_clock: float, budget: float | None) -> AxisProfile | str:
+    def _solve_qp(self, problem: ProfileProblem, t_clock: float, budget: float | None,
+                  defer_after: float | None = None) -> AxisProfile | str:
         ax = problem.axis
         if problem.stop_at_targets:
             parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
             mv_list = moves(problem)
-            hits = solves = full = rescued = 0
+            hits = solves = full = rescued = deferred = 0
             for mv in mv_list:
                 if budget is not None and time.perf_counter() - t_clock > budget:
                     return f"time budget {budget * 1e3:.3g} ms exceeded after {len(parts)} of {len(mv_list)} moves"
@@ -505,6 +526,10 @@ class ProfileSolver:
                     self._solutions.move_to_end(key)
                     hits += 1
                     p, v, a = integrate(grid, c)
+                elif defer_after is not None and mv.t_start >= defer_after and mv.v_from == 0.0:
+                    deferred += 1
+                    parts.append(_analytic_move(problem, mv))
+                    continue
                 else:
                     # the relaxation first (only the window's bounds and the rest at the end); its optimum is
                     # the full QP's when it keeps every other bound, else the full QP is solved
@@ -529,7 +554,7 @@ class ProfileSolver:
             self.counters["cache_hits"] += hits
             t, p, v, a = self._assemble(problem, mv_list, parts)
             stats = {"moves": len(mv_list), "qp_solves": solves, "full_qp_solves": full, "rescued": rescued,
-                     "cache_hits": hits}
+                     "cache_hits": hits, "deferred_moves": deferred}
         else:
             mv_list = moves(replace(problem, max_move_s=None))
             grid = horizon_grid(problem)

@@ -10,14 +10,11 @@ valve bank, and turns what the controller decided into what the node publishes:
   bank is a :class:`~bonnbot_opt.hardware.valves.SimulatedValveBank` (it records what a real bank would do;
   latency compensation included). dryve axes count from 0 at the stroke's low end, so drives need
   ``platform.stroke[0] = 0``.
-* the commanded head motion (:meth:`ControllerAdapter.sample`): each cycle's axis profile (QP, or the analytic
-  fallback) starts where the head's committed motion ends, so the motion at time ``t`` is that of the last
-  profile that starts at or before ``t`` — the latest one entirely (committed, then planned), an earlier one only
-  up to the end of what was committed from it (its planned rest was replaced; the head rests there). This reads
-  each head's ``profile`` — the controller keeps it "for inspection and plots" on its per-head state.
-* valve intervals (:meth:`ControllerAdapter.sprays`): the committed targets of the map
-  (``TargetRecord.t_spray``, one pulse of ``max(spray_time, min_pulse_s)``) — what the controller scheduled on
-  the valve bank.
+* the commanded head motion (:meth:`ControllerAdapter.sample`): the controller's
+  :meth:`~bonnbot_opt.controller.InterventionController.commanded` (committed motion, then the current plan);
+  its ``revision`` tells the node when that motion changed;
+* valve intervals (:meth:`ControllerAdapter.sprays`): the controller's
+  :meth:`~bonnbot_opt.controller.InterventionController.sprays` — what it scheduled on the valve bank.
 
 Clock: the controller's (``time.monotonic`` unless given), which the dryve driver's follow threads and the
 valve bank use; the node converts to ROS time.
@@ -64,7 +61,8 @@ class ControllerAdapter:
             robot_speed=float(p.robot_speed), tool_x=self.mount_x, tool_y0=self.mount_y, assign=cfg.sim.run.assign,
             profile_method=c.profile_method, profile_backend=c.profile_backend, tolerance=c.tolerance,
             commit_horizon_s=c.commit_horizon_s, deadline_s=c.deadline_s, horizon_m=c.horizon_m,
-            merge_radius_m=c.merge_radius, axis_mode=c.axis_mode, min_pulse_s=c.min_pulse_s)
+            merge_radius_m=c.merge_radius, axis_mode=c.axis_mode, min_pulse_s=c.min_pulse_s,
+            quick_lead_s=c.quick_lead_s)
         self.pulse = max(self.config.spray_time, self.config.min_pulse_s)
         self.home_speed = float(c.home_speed_mps)
         self.emulator: Any = None
@@ -81,9 +79,6 @@ class ControllerAdapter:
         self.valves = SimulatedValveBank(self.n, clock=clock)
         self.ctl = InterventionController(axes, self.valves, self.config, clock=clock)
         self.axes = axes
-        self._pieces: list[list[Any]] = [[] for _ in range(self.n)]
-        self._cuts: list[list[float]] = [[] for _ in range(self.n)]  # end of each piece's committed motion
-        self._rest = np.array([float(a.position()) if drives is None else math.nan for a in axes])
 
     def _open_drives(self, drives: str | Sequence[tuple[str, int]], axis: Any) -> list[Any]:
         from bonnbot_opt.hardware.dryve import Axis, AxisConfig, EmulatorThread
@@ -103,19 +98,6 @@ class ControllerAdapter:
     def start(self) -> None:
         """Bring the axes up (enable, home if needed), warm the solvers up; the controller runs."""
         self.ctl.start(home=True, home_speed_mps=self.home_speed)
-        self._after_reset()
-
-    def _after_reset(self) -> None:
-        self._pieces = [[] for _ in range(self.n)]
-        self._cuts = [[] for _ in range(self.n)]
-        self._rest = np.array([self._position(i) for i in range(self.n)])
-
-    def _position(self, i: int) -> float:
-        try:
-            y = float(self.axes[i].position())
-        except Exception:  # noqa: BLE001 - a lost drive: keep the last known rest position
-            y = float(self._rest[i]) if i < len(self._rest) and math.isfinite(self._rest[i]) else 0.0
-        return min(max(y, float(self.axis.stroke_lo)), float(self.axis.stroke_hi))
 
     @property
     def running(self) -> bool:
@@ -129,7 +111,6 @@ class ControllerAdapter:
         """Close every valve, halt every axis, abort committed targets (the controller's trip)."""
         if self.running:
             self.ctl.trip(reason, now=now)
-        self._after_reset()
 
     def reset(self) -> tuple[bool, str]:
         """The controller's reset (fault reset, enable, home if needed); ``(ok, message)``."""
@@ -140,7 +121,6 @@ class ControllerAdapter:
             self.ctl.reset(home_speed_mps=self.home_speed)
         except ControllerFaultError as exc:
             return False, f"reset failed: {exc}"
-        self._after_reset()
         return True, f"reset (was: {was})"
 
     def shutdown(self) -> None:
@@ -162,86 +142,30 @@ class ControllerAdapter:
                     self.emulator.stop()
 
     # ------------------------------------------------------------------ the cycle
-    def step(self, detections: np.ndarray, pose: tuple[float, float, float], speed: float, now: float) -> Any:
+    def step(self, detections: np.ndarray, pose: tuple[float, float, float], speed: float, now: float, *,
+             quick: bool = False) -> Any:
         """One controller cycle with world detections ``(n, 2)`` (m), the pose at ``now`` (controller clock, s)
-        and the forward ``speed`` (m/s); returns the controller's :class:`~bonnbot_opt.controller.CycleReport`."""
+        and the forward ``speed`` (m/s), quick or full; returns the controller's
+        :class:`~bonnbot_opt.controller.CycleReport`."""
         dets = [(float(x), float(y)) for x, y in np.asarray(detections, dtype=float).reshape(-1, 2).tolist()]
-        rep = self.ctl.step(dets, pose, now=now, speed=speed)
-        if self.running:
-            committed_end = self._committed_end()
-            for i, h in enumerate(self.ctl.heads):
-                prof = h.profile
-                pieces, cuts = self._pieces[i], self._cuts[i]
-                if prof is not None and (not pieces or pieces[-1] is not prof):
-                    pieces.append(prof)
-                    cuts.append(max(float(prof.t[0]), committed_end[i]))
-                while len(pieces) > 1 and float(pieces[1].t[0]) <= now - 0.1:  # superseded before now
-                    pieces.pop(0)
-                    cuts.pop(0)
-        else:
-            self._after_reset()
-        return rep
+        return self.ctl.step(dets, pose, now=now, speed=speed, quick=quick)
 
-    def _committed_end(self) -> list[float]:
-        """Per head, when the spray of its last committed target ends (controller clock; -inf without one)."""
-        idx = {hid: i for i, hid in enumerate(self.config.ids)}
-        out = [-math.inf] * self.n
-        for rec in self.ctl.targets.values():
-            if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
-                i = idx[rec.head]
-                out[i] = max(out[i], float(rec.t_spray) + self.config.spray_time)
-        return out
+    @property
+    def revision(self) -> int:
+        """Changes with the commanded motion (:attr:`~bonnbot_opt.controller.InterventionController.revision`)."""
+        return self.ctl.revision
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Commanded ``(p, v, a)`` (heads × len(t); m, m/s, m/s²) at controller-clock times ``t`` (increasing)."""
-        t = np.asarray(t, dtype=float)
-        P = np.empty((self.n, t.size))
-        V = np.zeros((self.n, t.size))
-        A = np.zeros((self.n, t.size))
-        for i in range(self.n):
-            P[i] = self._rest[i]
-            pieces = self._pieces[i]
-            if not pieces:
-                continue
-            starts = np.array([float(pr.t[0]) for pr in pieces])
-            which = np.searchsorted(starts, t, side="right") - 1  # the last profile starting at or before t
-            last = len(pieces) - 1
-            for k in np.unique(which[which >= 0]).tolist():
-                prof = pieces[k]
-                sel = which == k
-                tt = t[sel]
-                # an older profile counts only for the motion committed from it; its planned rest was replaced
-                cut = math.inf if k == last else self._cuts[i][k]
-                te = np.minimum(tt, cut)
-                p, v = prof.at(te)
-                j = np.clip(np.searchsorted(prof.t, te, side="right") - 1, 0, prof.t.size - 1)
-                still = (te >= float(prof.t[-1])) | (tt > cut)
-                P[i, sel] = p
-                V[i, sel] = np.where(still, 0.0, v)
-                A[i, sel] = np.where(still | (j >= prof.t.size - 1), 0.0, prof.a[j])
-        lo, hi = float(self.axis.stroke_lo), float(self.axis.stroke_hi)
-        return np.clip(P, lo, hi), V, A
+        return self.ctl.commanded(t)
 
     def horizon_end(self, now: float) -> float:
         """The last time any head's commanded motion or spray is defined (controller clock, s)."""
-        end = now
-        for pieces in self._pieces:
-            if pieces:
-                end = max(end, float(pieces[-1].t[-1]))
-        for _, _, t1 in self.sprays(now):
-            end = max(end, t1)
-        return end
+        return self.ctl.motion_end(now)
 
     def sprays(self, now: float) -> list[tuple[int, float, float]]:
         """``(head index, t_open, t_close)`` (controller clock) of the committed sprays not over by ``now``."""
-        idx = {hid: i for i, hid in enumerate(self.config.ids)}
-        out = []
-        for rec in self.ctl.targets.values():
-            if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
-                t0 = float(rec.t_spray)
-                if t0 + self.pulse > now:
-                    out.append((idx[rec.head], t0, t0 + self.pulse))
-        return sorted(out, key=lambda s: s[1])
+        return self.ctl.sprays(now)
 
     def counts(self) -> dict[str, int]:
         return self.ctl.counts()
@@ -268,7 +192,7 @@ class ControllerAdapter:
                 committed[idx[rec.head]].append((float(rec.t_spray), rec.x, rec.y))
         for i in range(self.n):
             pts = [(x, y) for _, x, y in sorted(committed[i])]
-            prof = self._pieces[i][-1] if self._pieces[i] else None
+            prof = self.ctl.heads[i].profile
             t_last = max((t for t, _, _ in committed[i]), default=-math.inf)
             if prof is not None and speed > 0:
                 for tg in prof.targets:

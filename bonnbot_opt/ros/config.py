@@ -99,8 +99,10 @@ class ControllerSettings:
     ``tolerance`` (m, nozzle window of the profiles), ``commit_horizon_s`` (s; moves starting within it are
     committed; must exceed one cycle), ``deadline_s`` (s, planning + profiles per cycle; an overrun cycle is
     dropped), ``horizon_m`` (m, farthest target planned ahead of the first axis), ``merge_radius`` (m, a detection
-    this close to a pending target is that target), ``axis_mode`` (``pp`` | ``csp``, what drives get),
-    ``min_pulse_s`` (s, shortest valve pulse), ``home_speed_mps`` (homing speed of drives).
+    this close to a known target is that target), ``axis_mode`` (``pp`` | ``csp``, what drives get),
+    ``min_pulse_s`` (s, shortest valve pulse), ``home_speed_mps`` (homing speed of drives), ``quick_lead_s`` (s;
+    the cycle a new weed triggers leaves the QPs of moves starting later than ``commit_horizon_s + quick_lead_s``
+    to the next timed cycle).
 
     Node: ``cycle_rate`` (Hz; 0: ``camera.frame_rate``; a ``weeds`` message with a new weed also runs a cycle at
     once); ``min_speed`` (m/s; slower counts as stopped: the node holds, since committed sprays assume motion);
@@ -119,6 +121,7 @@ class ControllerSettings:
     axis_mode: str = "pp"
     min_pulse_s: float = 0.005
     home_speed_mps: float = 0.5
+    quick_lead_s: float = 0.5
     cycle_rate: float = 0.0
     min_speed: float = 0.05
     speed_filter_s: float = 0.3
@@ -142,6 +145,7 @@ class ControllerSettings:
         choice(self.axis_mode, "controller.axis_mode", ("pp", "csp"))
         number(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
         number(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
+        number(self.quick_lead_s, "controller.quick_lead_s", lo=0.0, unit="s")
         number(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
         number(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
         number(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")

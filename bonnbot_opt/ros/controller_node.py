@@ -32,9 +32,11 @@ reliable. Both trajectories follow the ``JointTrajectory`` convention: a new mes
 Each cycle (``controller.cycle_rate``, default the camera rate, and at once after a ``weeds`` message with a
 new weed) is one :meth:`~bonnbot_opt.controller.InterventionController.step` of the plug-in controller (through
 :class:`~bonnbot_opt.ros.adapter.ControllerAdapter`) with the new detections and the latest pose extrapolated to
-now at the low-pass filtered speed. The controller merges a detection into a *pending* target within
-``controller.merge_radius``; the node drops detections that close to a committed or sprayed target, so a camera
-may report a weed in every frame without it being sprayed twice.
+now at the low-pass filtered speed. The controller merges a detection within ``controller.merge_radius`` of a
+known target into it (a pending one takes the newer position), so a camera may report a weed in every frame
+without it being sprayed twice. The cycle a new weed triggers is *quick*: it publishes the trajectory first, with
+analytic placeholders for far moves whose QP is not solved yet, which the next timed cycle replaces with the QP's
+(every committed move is the QP's; ``controller.quick_lead_s``).
 
 Safety. The node holds — the controller's trip: every valve closed and pending sprays cancelled, every axis
 halted, committed targets aborted; a single all-zero point on ``tool/valves`` every cycle and a standstill on
@@ -130,6 +132,7 @@ class ControllerNode(Node):
                        "trajectories": 0, "valve_msgs": 0, "cycles_on_weeds": 0, "resets": 0, "rechecks": 0}
         self._dets: list[np.ndarray] = []
         self._last_traj: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, t_rel, P)
+        self._last_revision = -1  # the controller's motion revision last sampled for tool/trajectory
         self._last_markers = -math.inf
         self._last_diag = -math.inf
         self._last_retry = -math.inf
@@ -166,16 +169,16 @@ class ControllerNode(Node):
         self.get_logger().warning(f"dropped {topic} message: {exc}", throttle_duration_sec=1.0)
         self._publish_diagnostics(_node.now_s(self))
 
-    def _known(self, xy: np.ndarray) -> np.ndarray:
-        """Which detections lie within the merge radius of a target that is no longer pending (or of a
-        detection still waiting for the next cycle)."""
-        pts = [np.array([(r.x, r.y)]) for r in self.ad.ctl.targets.values() if r.status != "pending"]
-        pts += self._dets
-        if not pts:
-            return np.zeros(len(xy), dtype=bool)
-        known = np.vstack(pts)
-        d2 = ((xy[:, None, :] - known[None, :, :]) ** 2).sum(axis=2)
-        return d2.min(axis=1) <= self.merge_r2
+    def _is_new(self, xy: np.ndarray) -> np.ndarray:
+        """Which detections match no target of the controller's map and no detection still waiting for the next
+        cycle (within the merge radius): new weeds, which trigger a cycle at once."""
+        match = self.ad.ctl.match
+        new = np.array([match(float(x), float(y)) is None for x, y in xy.tolist()], dtype=bool)
+        if new.any() and self._dets:
+            waiting = np.vstack(self._dets)
+            d2 = ((xy[new, None, :] - waiting[None, :, :]) ** 2).sum(axis=2)
+            new[np.flatnonzero(new)[d2.min(axis=1) <= self.merge_r2]] = False
+        return new
 
     def _on_weeds(self, msg: M.PoseArray) -> None:
         t_in = time.monotonic()
@@ -185,19 +188,11 @@ class ControllerNode(Node):
             self._drop("weeds", exc)
             return
         self.counts["weeds_msgs"] += 1
-        known = self._known(xy)
-        pending = [r for r in self.ad.ctl.targets.values() if r.status == "pending"]
-        if pending:
-            pxy = np.array([(r.x, r.y) for r in pending])
-            near_pending = ((xy[:, None, :] - pxy[None, :, :]) ** 2).sum(axis=2).min(axis=1) <= self.merge_r2
-        else:
-            near_pending = np.zeros(len(xy), dtype=bool)
-        new = ~known & ~near_pending
+        new = self._is_new(xy)
         self.counts["weeds_repeated"] += int((~new).sum())
         self.counts["weeds_new"] += int(new.sum())
-        keep = ~known  # pending ones go to the controller, which refines their position
-        if keep.any():
-            self._dets.append(xy[keep])
+        if len(xy):  # the controller merges repeated ones (a pending target takes the newer position)
+            self._dets.append(xy)
         if new.any() and self.mode == "running":
             self.counts["cycles_on_weeds"] += 1
             self._cycle("weeds")
@@ -306,15 +301,16 @@ class ControllerNode(Node):
             self._publish_diagnostics(now)
         dets = np.vstack(self._dets) if self._dets else np.zeros((0, 2))
         self._dets = []
-        rep = self.ad.step(dets, self._pose_now(now), self.speed, mono)
+        # a cycle a new weed triggers is quick: its far moves' QPs wait for the next timed cycle
+        rep = self.ad.step(dets, self._pose_now(now), self.speed, mono, quick=trigger == "weeds")
         self.last_plan_s = rep.plan_s
         self.overruns += int(rep.overrun)
         self.fallbacks += int(rep.fallbacks)
         if not self.ad.running:  # the controller tripped itself: a drive fault or a lost drive
             self._hold(now, mono, f"drive: {self.ad.fault}", "drive")
             return
-        self._publish_valves(now, mono, self.ad.sprays(mono))
         self._maybe_publish_traj(now, mono, force=trigger == "weeds")
+        self._publish_valves(now, mono, self.ad.sprays(mono))
 
     def _hold(self, now: float, mono: float, reason: str, kind: str) -> None:
         first = self.mode != "hold" or (kind == "drive" and self.hold_kind != "drive")
@@ -339,12 +335,16 @@ class ControllerNode(Node):
         self.counts["valve_msgs"] += 1
 
     def _maybe_publish_traj(self, now: float, mono: float, force: bool = False) -> None:
+        last = self._last_traj
+        keepalive_due = last is None or now - last[0] >= self.settings.trajectory_keepalive_s
+        if not force and not keepalive_due and self.ad.revision == self._last_revision:
+            return  # the commanded motion is the one last published
         dt = float(self.settings.trajectory_dt)
         horizon = min(max(self.ad.horizon_end(mono) - mono, 0.0), 30.0)
         m = int(math.floor(horizon / dt + 1e-9)) + 2
         t_rel = np.arange(m) * dt
         P, V, A = self.ad.sample(mono + t_rel)
-        last = self._last_traj
+        self._last_revision = self.ad.revision
         changed = True
         if not force and last is not None and now - last[0] < self.settings.trajectory_keepalive_s:
             s0, t0, P0 = last

@@ -37,15 +37,17 @@ def _rig(n: int = 4, **cfg):
     return clock, axes, valves, ctl
 
 
-def _drive(ctl, clock, valves, weeds, seconds, *, period=0.05, x0=-1.0, speed=0.5, t_start=100.0):
-    """Run the loop for ``seconds`` on the simulated clock; returns the cycle reports."""
+def _drive(ctl, clock, valves, weeds, seconds, *, period=0.05, x0=-1.0, speed=0.5, t_start=100.0, ids=True):
+    """Run the loop for ``seconds`` on the simulated clock, each weed detected in every frame while it is 0.2 to
+    1.2 m ahead (with its id, or without: ``ids=False``); returns the cycle reports."""
     reps = []
     t_end = clock.t + seconds
     next_cycle = clock.t
     while clock.t < t_end:
         if clock.t >= next_cycle - 1e-12:
             pose = (x0 + speed * (clock.t - t_start), 0.0, 0.0)
-            dets = [Detection(float(x), float(y), k) for k, (x, y) in enumerate(weeds) if 0.2 <= x - pose[0] <= 1.2]
+            dets = [Detection(float(x), float(y), k if ids else None) for k, (x, y) in enumerate(weeds)
+                    if 0.2 <= x - pose[0] <= 1.2]
             reps.append(ctl.step(dets, pose))
             next_cycle += period
         valves.run_pending(clock.t)
@@ -156,3 +158,71 @@ def test_analytic_profiles_and_csp_mode_configurations():
         ControllerConfig(deadline_s=0.2, commit_horizon_s=0.1)
     with pytest.raises(ValueError, match="axis_mode"):
         ControllerConfig(axis_mode="velocity")
+
+
+def test_a_weed_reported_in_every_frame_is_one_target_sprayed_once():
+    """Detections without ids, repeated every frame (1.5 mm of noise, against a 1 cm merge radius) while the weed is
+    0.2 to 1.2 m ahead: each matches its target — pending, committed or sprayed — so every weed is sprayed once."""
+    clock, _, valves, ctl = _rig(2)
+    rng = np.random.default_rng(4)
+    weeds = [(0.4 + 0.15 * k, float(rng.uniform(0.05, 1.2))) for k in range(10)]
+
+    reps = []
+    t_end = clock.t + 7.0
+    next_cycle = clock.t
+    while clock.t < t_end:
+        if clock.t >= next_cycle - 1e-12:
+            pose = (-1.0 + 0.5 * (clock.t - 100.0), 0.0, 0.0)
+            dets = [(x + rng.normal(0, 0.0015), y + rng.normal(0, 0.0015)) for x, y in weeds
+                    if 0.2 <= x - pose[0] <= 1.2]
+            reps.append(ctl.step(dets, pose))
+            next_cycle += 0.05
+        valves.run_pending(clock.t)
+        clock.t = round(clock.t + 0.001, 9)
+    assert len(ctl.targets) == len(weeds)
+    counts = ctl.counts()
+    assert counts["sprayed"] + counts["missed"] == len(weeds) and counts["sprayed"] >= 8, counts
+    assert sum(len(valves.spray_intervals(i)) for i in range(2)) == counts["sprayed"]
+    assert min(rec.seen for rec in ctl.targets.values()) > 10
+    assert ctl.match(weeds[0][0] + 0.002, weeds[0][1]) is not None and ctl.match(9.0, 9.0) is None
+
+
+def test_a_quick_cycle_defers_far_moves_and_the_next_full_cycle_solves_them():
+    clock, _, _, ctl = _rig(1)
+    ctl.step([], (0.0, 0.0, 0.0))
+    weeds = [(0.6, 0.2), (0.9, 0.9), (1.2, 0.4), (1.5, 1.1)]  # 1.2 to 3 s ahead
+    quick = ctl.step(weeds, (0.0, 0.0, 0.0), quick=True)
+    prof = ctl.heads[0].profile
+    late = sum(1 for m in prof.moves if m.t_start >= clock.t + ctl.config.commit_horizon_s + ctl.config.quick_lead_s)
+    assert quick.planned == 4 and quick.deferred == late >= 3 and not quick.committed
+    assert prof.method == "qp" and prof.stats["deferred_moves"] == late
+    clock.t += 0.05
+    full = ctl.step([], (0.025, 0.0, 0.0))
+    assert full.deferred == 0 and ctl.heads[0].profile.stats["deferred_moves"] == 0
+    # a move due within commit_horizon_s + quick_lead_s is the QP's even in a quick cycle
+    clock.t += 1.0
+    ctl.step([(1.2, 0.05)], (0.525, 0.0, 0.0), quick=True)
+    near = [m for m in ctl.heads[0].profile.moves if m.t_start < clock.t + 0.15 + ctl.config.quick_lead_s]
+    assert near and ctl.last_report.deferred <= len(ctl.heads[0].profile.moves) - len(near)
+
+
+def test_commanded_motion_reaches_every_committed_target_and_idle_cycles_keep_it():
+    clock, _, valves, ctl = _rig(2)
+    weeds = [(0.3 + 0.2 * k, 0.1 + 0.1 * k) for k in range(8)]
+    _drive(ctl, clock, valves, weeds, 3.2)
+    sprays = ctl.sprays(clock.t - 10.0)
+    assert sprays
+    recs = {rec.t_spray: rec for rec in ctl.targets.values() if rec.t_spray is not None}
+    for i, t0, t1 in sprays:
+        P, V, _ = ctl.commanded(np.linspace(t0, t0 + ctl.config.spray_time, 5))
+        assert np.all(np.abs(P[i] - recs[t0].y_tool) <= ctl.config.tolerance + 1e-9)
+        assert t1 - t0 == pytest.approx(max(ctl.config.spray_time, ctl.config.min_pulse_s))
+    # nothing new and the robot where it was predicted: the same motion, the same revision
+    pose = (-1.0 + 0.5 * (clock.t - 100.0), 0.0, 0.0)
+    ctl.step([], pose)
+    rev = ctl.revision
+    clock.t += 0.002
+    ctl.step([], (pose[0] + 0.001, 0.0, 0.0))
+    assert ctl.revision == rev
+    P, V, A = ctl.commanded([clock.t - 1.0, clock.t, clock.t + 30.0])
+    assert P.shape == (2, 3) and np.all(V[:, -1] == 0.0) and np.all(A[:, -1] == 0.0)

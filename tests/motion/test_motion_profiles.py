@@ -17,8 +17,10 @@ from bonnbot_opt.formulations.axis_profile import (
     Grid,
     ProfileProblem,
     Target,
+    evaluate_phases,
     move_grid,
     moves,
+    rest_to_rest_phases,
     step_bucket,
 )
 from bonnbot_opt.generate import random_instance
@@ -312,3 +314,48 @@ def test_paper_model_profiles():
         assert check_profiles(inst, plan, profs, tolerance=TOL, ruckig=True).ok
     bang = profiles(inst, plan, method="analytic")
     assert any(math.isinf(p.smoothness()["int_a2"]) for p in bang.values() if p.targets)
+
+
+def test_deferred_moves_are_analytic_placeholders_and_the_rest_is_the_qp():
+    """``defer_after``: moves from that time on (not cached) get the bang-bang move, every other move is exactly
+    the QP's; the whole still passes the independent check, for both models."""
+    rng = np.random.default_rng(11)
+    seen_deferred = 0
+    for k in range(40):
+        inst, plan = random_route_plan(rng, model="paper" if k % 5 == 0 else "kinematic", n=6, tight=0.0)
+        for route in plan.routes:
+            if len(route.weeds) < 2:
+                continue
+            problem = ProfileProblem.for_route(inst, route, tolerance=TOL)
+            mv = moves(problem)
+            cut = mv[len(mv) // 2].t_start
+            full = ProfileSolver(budget_s=None, cache_size=0).solve(problem)
+            if full.method != "qp":  # a QP given up on (rare): nothing to compare with
+                continue
+            part = ProfileSolver(budget_s=None, cache_size=0).solve(problem, defer_after=cut)
+            assert part.method == "qp", part.reason
+            n_after = sum(1 for m in mv if m.t_start >= cut)
+            assert part.stats["deferred_moves"] == n_after and full.stats["deferred_moves"] == 0
+            seen_deferred += n_after
+            before = part.t <= cut
+            np.testing.assert_allclose(part.p[before], np.interp(part.t[before], full.t, full.p), atol=1e-9)
+            for m in mv:  # each deferred move: the time-optimal rest-to-rest move from its start, then rest
+                if m.t_start < cut:
+                    continue
+                sel = (part.t >= m.t_start) & (part.t <= m.t_end)
+                ph = rest_to_rest_phases(m.y_from, m.y_to, m.t_start, inst.axis.v_max, inst.axis.a_max)
+                np.testing.assert_allclose(part.p[sel], evaluate_phases(ph, m.y_from, part.t[sel])[0], atol=1e-9)
+            rep = check_profiles(inst, plan, {route.head: part}, tolerance=TOL, ruckig=k % 4 == 0)
+            mine = [e for e in rep.errors if e.startswith(f"head {route.head!r}:") and "no profile" not in e]
+            assert not mine, mine[:3]
+    assert seen_deferred > 20
+
+
+def test_cached_moves_are_never_deferred():
+    inst, plan = random_route_plan(np.random.default_rng(5), n=5)
+    route = max(plan.routes, key=lambda r: len(r.weeds))
+    problem = ProfileProblem.for_route(inst, route, tolerance=TOL)
+    solver = ProfileSolver("qpoases", budget_s=None)
+    solver.solve(problem)
+    again = solver.solve(problem, defer_after=problem.t0)
+    assert again.stats["deferred_moves"] == 0 and again.stats["cache_hits"] == again.stats["moves"] > 0
