@@ -9,9 +9,11 @@ privilege to make the namespace (root or CAP_SYS_ADMIN) the rows say so and carr
   new weed ahead every ~0.25 s; a sample is the time from publishing it to receiving the next ``tool/trajectory``
   (the node runs a cycle at once on a new weed and publishes a trajectory only when it changes, so that is the one
   the weed caused; trajectories arriving between samples are counted in ``extra``). Controller defaults: QP
-  profiles, kinematic model, 4 heads. Baseline: the round trip of a ``std_msgs/String`` through an echo node
-  (one hop each way). Ratio = baseline / value (as for every time row). The same with analytic profiles shows
-  what the QP costs; ``extra`` gives the node's own figure (``weeds`` callback to trajectory published).
+  profiles, kinematic model, 4 heads; the cycle a new weed triggers is quick (far moves get an analytic
+  placeholder, the next timed cycle publishes their QP: those are most of the trajectories between samples).
+  Baseline: the round trip of a ``std_msgs/String`` through an echo node (one hop each way). Ratio = baseline /
+  value (as for every time row). The same with analytic profiles shows what the QP costs; ``extra`` gives the
+  node's own figure (``weeds`` callback to trajectory published).
 * **rate**: the probe floods ``wheel/odometry`` for a few seconds (with GNSS fixes and headings at 10 Hz) and
   counts ``odometry/filtered`` messages per second. Baseline: the echo node's pass-through rate under the same
   flood of ``std_msgs/String``. Here ratio = value / baseline (the node's rate as a fraction of a bare echo).
@@ -336,7 +338,8 @@ def run(quick: bool) -> list[Row]:
         p50, p95 = percentile(lt, 50) * 1e3, percentile(lt, 95) * 1e3
         node_p50, node_p95 = ins.get("weeds_response_p50_ms", "?"), ins.get("weeds_response_p95_ms", "?")
         extra = (f"({len(lt)} samples; inside the node p50 {node_p50} / p95 {node_p95} ms, "
-                 f"cycle p95 {ins.get('cycle_time_p95_ms', '?')} ms; {btw} other trajectories between samples)")
+                 f"cycle p95 {ins.get('cycle_time_p95_ms', '?')} ms, {ins.get('profile_deferred_moves', '?')} moves "
+                 f"deferred; {btw} other trajectories between samples)")
         label = "QP profiles (default)" if method == "qp" else "analytic profiles"
         rows.append(Row(TOPIC, f"weeds -> tool/trajectory p50, {label}", p50, "ms", b50, "echo RTT p50",
                         b50 / p50, extra=extra))

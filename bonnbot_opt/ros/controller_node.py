@@ -122,6 +122,7 @@ class ControllerNode(Node):
         self.last_fresh_receipt = math.nan
         self.overruns = 0
         self.fallbacks = 0
+        self.deferred = 0
         self.cycle_times: collections.deque[float] = collections.deque(maxlen=200)
         #: from a ``weeds`` message with a new weed entering the node to its trajectory being published (s)
         self.response_times: collections.deque[float] = collections.deque(maxlen=200)
@@ -306,6 +307,7 @@ class ControllerNode(Node):
         self.last_plan_s = rep.plan_s
         self.overruns += int(rep.overrun)
         self.fallbacks += int(rep.fallbacks)
+        self.deferred += int(rep.deferred)
         if not self.ad.running:  # the controller tripped itself: a drive fault or a lost drive
             self._hold(now, mono, f"drive: {self.ad.fault}", "drive")
             return
@@ -384,6 +386,7 @@ class ControllerNode(Node):
         counts = self.ad.counts()
         planner = {"cycles": self.cycles, "cycle_rate_hz": self.rate, "deadline_s": self.settings.deadline_s,
                    "deadline_overruns": self.overruns, "profile_fallbacks": self.fallbacks,
+                   "profile_deferred_moves": self.deferred,
                    "cycle_time_last_ms": float(ct[-1] * 1e3) if ct.size else 0.0,
                    "cycle_time_p95_ms": float(np.percentile(ct, 95) * 1e3) if ct.size else 0.0,
                    "plan_time_last_ms": self.last_plan_s * 1e3, "controller_state": str(self.ad.ctl.state),

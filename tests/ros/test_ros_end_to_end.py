@@ -9,14 +9,13 @@ Tolerance: the hit count may differ from the simulator's by at most ``max(3, 8 %
 can differ: the detections are put into the world with the EKF's pose (RTK-grade GNSS here, 1 cm) and sprayed
 with it, and the controller's cycles run on the wall clock beside the message traffic rather than at the
 simulator's frame instants. Offline, with true poses and exact frame timing, the controller hits the simulator's
-count to ±1 weed (``test_ros_units``).
+count to ±1 weed (``test_ros_units``). On a quiet machine the nodes hit 60–62 of the simulator's 61.
 
-Two settings keep what is measured the message timing rather than the shared machine's load (both are the
-controller doing what it must when it is starved): analytic profiles — with the default QP profiles a cycle
-overruns the controller's 50 ms deadline more often on two shared cores, and a dropped cycle can lose a weed:
-60–61 of 61 on a quiet machine, but 49 of 61 once while the whole suite ran (analytic: 58–62); and a 0.5 s
-odometry timeout — the player, which publishes the wheel odometry, is a Python process at real rate, and a 0.2 s
-gap in it trips the controller. QP profiles and the 0.2 s timeout are tested in ``test_ros_controller``.
+The controller runs its defaults (QP profiles, quick cycles on new weeds). One setting keeps what is measured the
+message timing rather than the shared machine's load: a 0.5 s odometry timeout — the player, which publishes the
+wheel odometry, is a Python process at real rate, and a 0.2 s gap in it holds the controller (the 0.2 s default is
+tested in ``test_ros_controller``). A run that the shared CPU starved (the controller reports deadline overruns:
+a dropped cycle can lose a weed; 52 of 61 beside a busy loop on the second core) is repeated once.
 """
 
 from __future__ import annotations
@@ -38,9 +37,6 @@ seed = 0
 [safety]
 odometry_timeout_s = 0.5
 
-[controller]
-profile_method = "analytic"
-
 [gnss_model]
 sigma_horizontal = 0.01
 
@@ -49,23 +45,37 @@ slip_std = 0.005
 """
 
 
-def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noqa: ANN001
-    cfg = ros.folder / "platform.toml"
-    cfg.write_text(TOML)
-    report = ros.folder / "report.json"
-    ctl = ros.start("controller", "ros", "controller", "--config", str(cfg))
-    loc = ros.start("localization", "ros", "localization", "--config", str(cfg))
-    player = ros.start("player", "ros", "play-sim", "--config", str(cfg), "--compare", "--report", str(report))
+#: More deadline overruns than this in a run: the shared CPU starved the controller (the run is repeated once).
+STARVED_OVERRUNS = 5
+
+
+def _play(ros, cfg, attempt: int) -> dict:  # noqa: ANN001
+    report = ros.folder / f"report{attempt}.json"
+    ctl = ros.start(f"controller{attempt}", "ros", "controller", "--config", str(cfg))
+    loc = ros.start(f"localization{attempt}", "ros", "localization", "--config", str(cfg))
+    player = ros.start(f"player{attempt}", "ros", "play-sim", "--config", str(cfg), "--compare", "--report",
+                       str(report))
     rc = player.wait(150.0)
     assert rc == 0, ros.logs()
     assert ctl.alive() and loc.alive(), ros.logs()
-    rep = json.loads(report.read_text())
-    sim = rep["simulator"]
+    for proc in (ctl, loc):
+        proc.stop()
+    return json.loads(report.read_text())
+
+
+def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noqa: ANN001
+    cfg = ros.folder / "platform.toml"
+    cfg.write_text(TOML)
+    for attempt in range(2):
+        rep = _play(ros, cfg, attempt)
+        sim = rep["simulator"]
+        planner = rep["diagnostics"]["bonnbot_controller: planner"]
+        tol = max(3, round(0.08 * rep["weeds"]))
+        if abs(rep["hit"] - sim["hit"]) <= tol or int(planner["deadline_overruns"]) <= STARVED_OVERRUNS:
+            break
     assert rep["weeds"] == sim["weeds"] > 30
-    tol = max(3, round(0.08 * rep["weeds"]))
     assert abs(rep["hit"] - sim["hit"]) <= tol, json.dumps(rep, indent=1)
     # the localisation tracked the run better than the wheel odometry alone
     assert rep["localization_rmse_m"] < rep["odometry_rmse_m"], rep
     assert rep["messages"]["projected_with_truth"] == 0  # every detection went through the estimated pose
-    planner = rep["diagnostics"]["bonnbot_controller: planner"]
     assert int(planner["targets_sprayed"]) > 0
