@@ -34,6 +34,16 @@ Each cycle (``now`` = the clock at the call, plan time 0):
    committed profile-position segments (or cyclic-synchronous samples) are sent to its axis when they
    changed. Only committed motion reaches a drive: if the loop stalls, the heads wait at their last target.
 
+Spray re-timing (``retime_margin_s = m``, ``retime_late_s = l``; off when both are 0). A committed spray's time
+comes from the pose and speed of the cycle that committed it, up to a second before it; a newer estimate may move
+the weed's passing time by some milliseconds (speed error, the estimate's corrections). Every cycle re-times each
+committed spray whose valve has not opened yet to the passing time the current pose and speed predict, within
+what the committed motion allows: the head is over the weed from the start of the planned window until it leaves
+for its next committed target. With ``m > 0`` each target is planned with a window ``m`` longer on both sides (the
+formal problem's ``spray_time`` is ``spray_time + 2m``, its passing time ``m`` earlier): a spray may then move up
+to ``m`` earlier and ``m`` later at no risk; ``l`` lets it move up to ``l`` later still while the head waits there
+anyway (the head's next move, if not committed yet, is then planned from the later spray's end).
+
 The commanded motion (:meth:`InterventionController.commanded`): each cycle's profile of a head starts where
 its committed motion ends, so the motion at time ``t`` is that of the last profile starting at or before
 ``t`` — the latest entirely (committed, then planned), an earlier one up to the end of what was committed
@@ -120,7 +130,9 @@ class ControllerConfig:
     synchronous samples); ``csp_start_tolerance_m``: how far the axis may be from the samples when they are
     re-sent mid-move (m). ``min_pulse_s``: shortest valve pulse (used when ``spray_time`` is 0).
     ``quick_lead_s``: in a quick cycle, moves starting later than ``commit_horizon_s + quick_lead_s`` (s) from
-    now may get an analytic placeholder (module docstring, step 5).
+    now may get an analytic placeholder (module docstring, step 5). ``retime_margin_s``: how far (s) a committed
+    spray may be re-timed each way, planned into every window; ``retime_late_s``: how much later still (s) while
+    the head waits over the weed anyway (module docstring; both 0: never re-timed).
     """
 
     head_offsets: tuple[float, ...] = (0.0, 0.12, 0.24, 0.36)
@@ -143,6 +155,8 @@ class ControllerConfig:
     min_pulse_s: float = 0.005
     csp_start_tolerance_m: float = 0.05
     quick_lead_s: float = 0.5
+    retime_margin_s: float = 0.0
+    retime_late_s: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head_offsets", tuple(float(d) for d in self.head_offsets))
@@ -157,6 +171,10 @@ class ControllerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidInputError(name, f"must be > 0, got {v!r}")
+        if not (math.isfinite(self.retime_margin_s) and 0 <= self.retime_margin_s <= 0.5):
+            raise InvalidInputError("retime_margin_s", f"must be in [0, 0.5] s, got {self.retime_margin_s!r}")
+        if not (math.isfinite(self.retime_late_s) and 0 <= self.retime_late_s <= 0.5):
+            raise InvalidInputError("retime_late_s", f"must be in [0, 0.5] s, got {self.retime_late_s!r}")
         if not (math.isfinite(self.quick_lead_s) and self.quick_lead_s >= 0):
             raise InvalidInputError("quick_lead_s", f"must be >= 0 s, got {self.quick_lead_s!r}")
         if self.deadline_s >= self.commit_horizon_s:
@@ -172,6 +190,11 @@ class ControllerConfig:
     @property
     def ids(self) -> tuple[HeadId, ...]:
         return self.head_ids if self.head_ids is not None else tuple(range(len(self.head_offsets)))
+
+    @property
+    def plan_spray_time(self) -> float:
+        """The spray window the planner and the profiles are given (s): ``spray_time + 2·retime_margin_s``."""
+        return self.spray_time + 2.0 * self.retime_margin_s
 
 
 @dataclass(frozen=True)
@@ -216,6 +239,7 @@ class CycleReport:
     overrun: bool = False
     fallbacks: int = 0
     deferred: int = 0
+    retimed: int = 0
     fault: str | None = None
 
 
@@ -224,8 +248,11 @@ class _Commit:
     target: Any
     y: float
     t_start: float  # move start (clock s)
-    t_arrive: float  # spray start
-    t_end: float  # spray end; at rest at y from then on
+    t_arrive: float  # the planned window's start (the spray's earliest start)
+    t_end: float  # the planned window's end; at rest at y until then
+    t_nominal: float = math.nan  # the spray's planned start (the window's middle less half the spray)
+    t_spray: float = math.nan  # its scheduled start (re-timed within ±retime_margin_s of t_nominal)
+    ticket: Any = None  # the valve bank's ticket of the scheduled pulse
 
 
 @dataclass
@@ -301,12 +328,13 @@ class InterventionController:
         size a move can have (so that the first cycles meet their deadline); then RUNNING."""
         self._bring_up(home=home, home_speed_mps=home_speed_mps)
         if warm_up and self.config.profile_method == "qp":
-            w = int(math.ceil(self.config.spray_time / DEFAULT_DT - 1e-9)) if self.config.spray_time > 1e-12 else 0
+            st = self.config.plan_spray_time
+            w = int(math.ceil(st / DEFAULT_DT - 1e-9)) if st > 1e-12 else 0
             sizes = sorted({step_bucket(m) + w for m in range(1, DEFAULT_MAX_STEPS + 1)})
             a = self.config.axis.a_max
             self.solver.warm_up(sizes, "acceleration", float(a) if a is not None else 10.0)
         if warm_up:  # the planner's first call pays for lazy imports (OR-Tools): not in a cycle
-            inst = Instance(self.config.robot_speed, self.config.axis, self.config.spray_time,
+            inst = Instance(self.config.robot_speed, self.config.axis, self.config.plan_spray_time,
                             (Head(self.heads[0].id, self.config.axis.stroke_lo, 0.0, 0.0),),
                             (Weed(0, 1.0, self.config.axis.stroke_lo),))
             plan_instance(inst, assign=self.config.assign, solver=self.config.solver)
@@ -479,6 +507,8 @@ class InterventionController:
         if not (math.isfinite(gamma) and gamma > 0):
             raise InvalidInputError("speed", f"must be > 0 m/s, got {speed!r}")
         self._retire(now)
+        if self.config.retime_margin_s > 0 or self.config.retime_late_s > 0:
+            rep.retimed = self._retime(now, gamma)
         inst, ids = self._instance(now, gamma)
         rep.candidates = len(inst.weeds)
         try:
@@ -570,14 +600,49 @@ class InterventionController:
         pend = [rec for rec in self.targets.values() if rec.status == "pending"]
         weeds: list[Weed] = []
         ids: list[Any] = []
+        early = cfg.retime_margin_s * gamma  # the window opens this much (m) before the weed passes
         if pend:
             xs, ys = self.to_tool(np.array([r.x for r in pend]), np.array([r.y for r in pend]))
             x_min = -max(h.offset for h in self.heads)
             for rec, x, y in zip(pend, np.atleast_1d(xs), np.atleast_1d(ys), strict=True):
                 if x_min <= x <= cfg.horizon_m:
-                    weeds.append(Weed(len(ids), float(x), float(y)))
+                    weeds.append(Weed(len(ids), float(x) - early, float(y)))
                     ids.append(rec.id)
-        return Instance(gamma, cfg.axis, cfg.spray_time, tuple(heads), tuple(weeds)), ids
+        return Instance(gamma, cfg.axis, cfg.plan_spray_time, tuple(heads), tuple(weeds)), ids
+
+    def _retime(self, now: float, gamma: float) -> int:
+        """Move each committed spray whose valve has not opened to the passing time the current pose and speed
+        predict, within what the committed motion allows (module docstring); returns how many moved."""
+        cfg = self.config
+        m, late = cfg.retime_margin_s, cfg.retime_late_s
+        pulse = max(cfg.spray_time, cfg.min_pulse_s)
+        guard = getattr(self.valves, "latency_s", 0.0) + 1e-3  # an open command due this soon is left alone
+        moved = 0
+        for h in self.heads:
+            for k, c in enumerate(h.committed):
+                if c.ticket is None or c.t_spray - guard <= now:
+                    continue
+                rec = self.targets.get(c.target)
+                if rec is None or rec.status != "committed":
+                    continue
+                x, _ = self.to_tool(rec.x, rec.y)
+                t_pass = now + (float(x) + h.offset) / gamma
+                leave = h.committed[k + 1].t_start if k + 1 < len(h.committed) else math.inf  # the head's next move
+                hi = min(c.t_nominal + m + late, leave - pulse)
+                t_new = min(max(t_pass, c.t_arrive), max(hi, c.t_arrive))
+                if abs(t_new - c.t_spray) < 2e-4 or t_new - guard <= now:
+                    continue
+                cancel = getattr(self.valves, "cancel", None)
+                if cancel is None or not cancel(c.ticket):
+                    c.ticket = None  # its open command went out meanwhile (or cannot be taken back): it stays
+                    continue
+                c.ticket = self.valves.schedule(h.index, t_new, t_new + pulse)
+                c.t_spray = rec.t_spray = t_new
+                if t_new + pulse > c.t_end:  # later than planned: the head stays (its next move is not committed)
+                    c.t_end = t_new + pulse
+                    h.commit_end = max(h.commit_end, c.t_end)
+                moved += 1
+        return moved
 
     def _commit(self, h: _HeadState, prof: AxisProfile, now: float, ids: list[Any]) -> list[Any]:
         """Commit the targets of ``prof`` (clock times) whose move starts within the horizon and schedule their
@@ -592,10 +657,12 @@ class InterventionController:
             tg = prof.targets[k]
             tid = ids[int(tg.id)]
             rec = self.targets[tid]
-            rec.status, rec.head, rec.t_spray, rec.y_tool = "committed", h.id, tg.t, tg.y
-            h.committed.append(_Commit(tid, tg.y, mv.t_start, tg.t, tg.t + self.config.spray_time))
-            h.commit_end = max(h.commit_end, tg.t + self.config.spray_time)
-            self.valves.schedule(h.index, tg.t, tg.t + pulse)
+            t_spray = tg.t + self.config.retime_margin_s  # the window's middle
+            t_end = tg.t + self.config.plan_spray_time
+            rec.status, rec.head, rec.t_spray, rec.y_tool = "committed", h.id, t_spray, tg.y
+            ticket = self.valves.schedule(h.index, t_spray, t_spray + pulse)
+            h.committed.append(_Commit(tid, tg.y, mv.t_start, tg.t, t_end, t_spray, t_spray, ticket))
+            h.commit_end = max(h.commit_end, t_end)
             done.append(tid)
             k_cut = k + 1
         by_start = {round(s.t_start, 9): s for s in prof.segments}

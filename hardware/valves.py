@@ -6,6 +6,9 @@ times the *spray* must start and stop (``time.monotonic()`` seconds) and issues 
 ``latency_s`` earlier and the close command ``close_latency_s`` earlier. A command whose issue
 time has already passed is issued at once (and counted in :attr:`ValveBank.late_commands`).
 
+:meth:`ValveBank.schedule` returns a ticket; :meth:`ValveBank.cancel` takes a pulse back as long as its open
+command has not been issued (a controller re-times a spray that way when a newer pose estimate moves it).
+
 Scheduled commands run on a background thread (``threaded=True``, the default) or, for
 deterministic tests, when the caller calls :meth:`ValveBank.run_pending` with its own clock.
 
@@ -77,6 +80,8 @@ class ValveBank(ABC):
         self._open = [False] * n
         self._heap: list[tuple[float, int, int, bool]] = []
         self._seq = itertools.count()
+        self._tickets: dict[int, tuple[int, int]] = {}  # ticket → (open seq, close seq) while the open is pending
+        self._dropped: set[int] = set()  # seqs of cancelled commands still in the heap
         self._cond = threading.Condition()
         self._closed = False
         #: Scheduled commands issued after their compensated time (the schedule came too late).
@@ -124,6 +129,8 @@ class ValveBank(ABC):
         """Drop every pending scheduled command (valves keep their state)."""
         with self._cond:
             self._heap.clear()
+            self._tickets.clear()
+            self._dropped.clear()
             self._cond.notify_all()
 
     def stop(self) -> None:
@@ -137,23 +144,37 @@ class ValveBank(ABC):
         self._check(i)
         return self._open[i]
 
-    def schedule(self, i: int, t_open_s: float, t_close_s: float) -> None:
+    def schedule(self, i: int, t_open_s: float, t_close_s: float) -> int:
         """Spray with valve ``i`` from ``t_open_s`` to ``t_close_s`` (clock seconds); the commands
-        are issued ``latency_s`` / ``close_latency_s`` earlier."""
+        are issued ``latency_s`` / ``close_latency_s`` earlier. Returns a ticket for :meth:`cancel`."""
         self._check(i)
         if not (math.isfinite(t_open_s) and math.isfinite(t_close_s)):
             raise InvalidInputError("t_open_s", "times must be finite")
         if t_close_s <= t_open_s:
             raise InvalidInputError("t_close_s", f"must be after t_open_s ({t_close_s} <= {t_open_s})")
         with self._cond:
-            heapq.heappush(self._heap, (t_open_s - self.latency_s, next(self._seq), i, True))
-            heapq.heappush(self._heap, (t_close_s - self.close_latency_s, next(self._seq), i, False))
+            s_open, s_close = next(self._seq), next(self._seq)
+            heapq.heappush(self._heap, (t_open_s - self.latency_s, s_open, i, True))
+            heapq.heappush(self._heap, (t_close_s - self.close_latency_s, s_close, i, False))
+            self._tickets[s_open] = (s_open, s_close)
             self._cond.notify_all()
+            return s_open
+
+    def cancel(self, ticket: int) -> bool:
+        """Take back the pulse of ``ticket`` if its open command has not been issued yet (both commands go);
+        ``False`` when it has (the pulse runs as scheduled) or the ticket is unknown."""
+        with self._cond:
+            seqs = self._tickets.pop(ticket, None)
+            if seqs is None:
+                return False
+            self._dropped.update(seqs)
+            self._cond.notify_all()
+            return True
 
     def pending(self) -> list[tuple[float, int, bool]]:
         """Pending commands ``(issue time, valve, open?)`` in issue order."""
         with self._cond:
-            return [(t, i, on) for t, _s, i, on in sorted(self._heap)]
+            return [(t, i, on) for t, s, i, on in sorted(self._heap) if s not in self._dropped]
 
     def run_pending(self, now: float | None = None) -> int:
         """Issue every scheduled command due at ``now`` (default: the clock); returns how many."""
@@ -161,7 +182,11 @@ class ValveBank(ABC):
         with self._cond:
             now = self.clock() if now is None else now
             while self._heap and self._heap[0][0] <= now:
-                t_cmd, _s, i, on = heapq.heappop(self._heap)
+                t_cmd, seq, i, on = heapq.heappop(self._heap)
+                if seq in self._dropped:
+                    self._dropped.discard(seq)
+                    continue
+                self._tickets.pop(seq, None)  # an open issued: its pulse can no longer be cancelled
                 if now - t_cmd > 0.002:
                     self.late_commands += 1
                 self._open[i] = on

@@ -102,7 +102,9 @@ class ControllerSettings:
     this close to a known target is that target), ``axis_mode`` (``pp`` | ``csp``, what drives get),
     ``min_pulse_s`` (s, shortest valve pulse), ``home_speed_mps`` (homing speed of drives), ``quick_lead_s`` (s;
     the cycle a new weed triggers leaves the QPs of moves starting later than ``commit_horizon_s + quick_lead_s``
-    to the next timed cycle).
+    to the next timed cycle), ``retime_margin_s`` (s; each committed spray is re-timed to the latest pose and speed
+    within this much either way, and planned with a window that much longer on both sides), ``retime_late_s`` (s;
+    up to this much later still while the head waits over the weed anyway; both 0: never re-timed).
 
     Node: ``cycle_rate`` (Hz; 0: ``camera.frame_rate``; a ``weeds`` message with a new weed also runs a cycle at
     once); ``min_speed`` (m/s; slower counts as stopped: the node holds, since committed sprays assume motion);
@@ -122,6 +124,8 @@ class ControllerSettings:
     min_pulse_s: float = 0.005
     home_speed_mps: float = 0.5
     quick_lead_s: float = 0.5
+    retime_margin_s: float = 0.0
+    retime_late_s: float = 0.0
     cycle_rate: float = 0.0
     min_speed: float = 0.05
     speed_filter_s: float = 0.3
@@ -146,6 +150,8 @@ class ControllerSettings:
         number(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
         number(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
         number(self.quick_lead_s, "controller.quick_lead_s", lo=0.0, unit="s")
+        number(self.retime_margin_s, "controller.retime_margin_s", lo=0.0, hi=0.5, unit="s")
+        number(self.retime_late_s, "controller.retime_late_s", lo=0.0, hi=0.5, unit="s")
         number(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
         number(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
         number(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")

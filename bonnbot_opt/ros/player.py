@@ -16,8 +16,10 @@ with each message stamped at its measurement time:
 It listens to ``odometry/filtered`` (to put detections into the world frame with the estimate, and to score the
 localisation), ``tool/trajectory`` and ``tool/valves`` (to score the sprays: :func:`~bonnbot_opt.ros.scenario.score`).
 At the end it prints one JSON object (and writes it to ``--report``): ``loss_pct``, ``hit``, ``weeds``,
-``sprays``, ``crop_hits``, the plain simulator's figures on the same field when asked (``--compare``), the
-localisation RMSE against the wheel odometry's, and message counts.
+``sprays``, ``crop_hits``, the plain simulator's figures on the same field when asked (``--compare``: ``simulator``
+with the true pose, ``simulator_localized`` on the ``odometry/filtered`` estimate the nodes had —
+:func:`~bonnbot_opt.ros.scenario.localized_detections`), the localisation RMSE against the wheel odometry's, and
+message counts.
 
 It waits (``player.wait_s``) until something subscribes to ``weeds`` (and to ``wheel/odometry`` unless
 ``player.wait_localization`` is false), then drives ``player.lead_in_s`` towards the lane before the first weed
@@ -234,8 +236,13 @@ class PlayerNode(Node):
             from bonnbot_opt.sim.metrics import run_metrics
             from bonnbot_opt.sim.simulator import simulate
 
+            keys = ("weeds", "hit", "loss_pct", "sprays", "crop_hits")
             m = run_metrics(simulate(scn.sim, scn.field))
-            rep["simulator"] = {k: m[k] for k in ("weeds", "hit", "loss_pct", "sprays", "crop_hits")}
+            rep["simulator"] = {k: m[k] for k in keys}
+            if self.est_t:  # the simulator on the estimate the nodes had: what the localisation costs
+                det = S.localized_detections(scn, self.est_t, self.est_pose)
+                m = run_metrics(simulate(scn.sim, scn.field, det=det))  # type: ignore[arg-type]
+                rep["simulator_localized"] = {k: m[k] for k in keys}
         self.report = rep
         return rep
 

@@ -18,6 +18,11 @@ and between its points the state is that of the last point passed (valves) or li
 Every rising edge of a valve is a spray; its centre is the nozzle's true world position at that instant (the
 true robot pose composed with the head's offset and commanded lateral position), tested against every weed and
 crop with the footprint's radius — the simulator's hit test (spray at the passing time, disc of the footprint).
+
+The plain simulator knows the robot's pose exactly. :func:`localized_detections` gives it the nodes' view instead:
+each weed where the camera pipeline reports it (put into the world with the pose estimate at its capture), and
+each spray landing where the estimate's error at the spray puts it — so that the simulator, run on the same
+estimate the nodes had, tells what the localisation costs and what is left to message timing.
 """
 
 from __future__ import annotations
@@ -131,6 +136,58 @@ def perceived(scn: Scenario, weeds: np.ndarray, t_capture: float, est_pose: tupl
         w = compose(est_pose, rel)
         out[k] = (w[0], w[1])
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class LocalizedDetections:
+    """The detector stand-in's output seen through a pose estimate (a
+    :class:`~bonnbot_opt.sim.simulator.Detections` source for :func:`~bonnbot_opt.sim.simulator.simulate`).
+
+    ``xy``: each weed where the pipeline reports it (:func:`perceived` with the estimate at its capture); a spray
+    aimed at it at simulation time ``t`` lands at the point the estimated pose at ``t`` takes for it, seen from
+    the true pose (:meth:`aim`). ``est_t``/``est_pose``: the estimate's history (simulation s; ``(n, 3)`` m, rad)."""
+
+    xy: np.ndarray
+    detected: np.ndarray
+    available: np.ndarray
+    segment: np.ndarray
+    scenario: Scenario
+    est_t: np.ndarray
+    est_pose: np.ndarray
+    weed_index: np.ndarray | None = None
+
+    def aim(self, target: int, t: float) -> np.ndarray:
+        """Where a spray aimed at ``target`` at simulation time ``t`` lands (world = lane frame, m)."""
+        from bonnbot_opt.ros.geometry import compose, inverse
+
+        est = interpolate_pose(t, self.est_t.tolist(), [tuple(p) for p in self.est_pose.tolist()])
+        if est is None:  # no estimate then: the nodes would hold; score it as a miss far away
+            return np.array([math.inf, math.inf])
+        true = tuple(self.scenario.truth_pose(t)[0].tolist())
+        x, y = self.xy[target]
+        rel = compose(inverse(est), (float(x), float(y), 0.0))
+        w = compose(true, rel)  # type: ignore[arg-type]
+        return np.array([w[0], w[1]])
+
+
+def localized_detections(scn: Scenario, est_t: Sequence[float], est_pose: Sequence[tuple[float, float, float]]
+                         ) -> LocalizedDetections:
+    """The scenario's detections through the pose estimate ``est_t``/``est_pose`` (see :class:`LocalizedDetections`);
+    a weed captured where no estimate exists keeps its detected position."""
+    det = scn.detections
+    cam = scn.sim.camera
+    ts = [float(t) for t in est_t]
+    poses = [tuple(map(float, p)) for p in est_pose]
+    xy = det.xy.copy()
+    lo, hi = scn.sim.platform.stroke
+    for j in np.nonzero(det.detected)[0].tolist():
+        tc = float(det.available[j]) - float(cam.latency)
+        est = interpolate_pose(tc, ts, poses)  # type: ignore[arg-type]
+        if est is not None:
+            xy[j] = perceived(scn, np.array([j]), tc, est)[0]
+    xy[:, 1] = np.clip(xy[:, 1], lo, hi)
+    return LocalizedDetections(xy, det.detected, det.available, det.segment, scn, np.asarray(ts, dtype=float),
+                               np.asarray(poses, dtype=float).reshape(-1, 3), det.weed_index)
 
 
 # ----------------------------------------------------------------------------------------------- scoring

@@ -92,6 +92,30 @@ def test_cancel_close_stop() -> None:
     assert [e.action for e in bank.events] == ["open", "open", "close", "close", "open", "close"]
 
 
+def test_a_pulse_can_be_taken_back_until_its_valve_opens() -> None:
+    """``cancel(ticket)`` removes both commands while the open is pending (a re-timed spray); once the open went out
+    the pulse runs to its close and ``cancel`` says so."""
+    clock = FakeClock()
+    bank = SimulatedValveBank(2, latency_s=0.011, clock=clock, threaded=False)
+    clock.t = 100.4
+    a = bank.schedule(0, 100.5, 100.55)
+    b = bank.schedule(1, 100.6, 100.65)
+    assert a != b
+    assert bank.cancel(a) is True and bank.cancel(a) is False  # twice: the second finds nothing
+    assert [(i, on) for _, i, on in bank.pending()] == [(1, True), (1, False)]
+    c = bank.schedule(0, 100.52, 100.57)  # the same spray, re-timed
+    issued = 0
+    for k in range(1, 301):  # 1 ms steps to 100.7
+        clock.t = round(100.4 + k * 0.001, 9)
+        issued += bank.run_pending()
+        if clock.t >= 100.6:
+            assert bank.cancel(b) is False and bank.cancel(c) is False  # b opened at 100.589, c long ago
+    assert issued == 4 and bank.late_commands == 0 and not bank.is_open(1)
+    assert bank.spray_intervals(0) == [(pytest.approx(100.52), pytest.approx(100.57))]
+    assert bank.spray_intervals(1) == [(pytest.approx(100.6), pytest.approx(100.65))]
+    assert bank.cancel(12345) is False
+
+
 def test_invalid_arguments() -> None:
     bank = SimulatedValveBank(2, threaded=False)
     with pytest.raises(InvalidInputError):

@@ -226,3 +226,42 @@ def test_commanded_motion_reaches_every_committed_target_and_idle_cycles_keep_it
     assert ctl.revision == rev
     P, V, A = ctl.commanded([clock.t - 1.0, clock.t, clock.t + 30.0])
     assert P.shape == (2, 3) and np.all(V[:, -1] == 0.0) and np.all(A[:, -1] == 0.0)
+
+
+def _timing_errors(retime: dict) -> tuple[list[float], int]:
+    """Drive at 0.5 m/s telling the controller 0.52 m/s (it expects each weed early); each spray's start against
+    its weed's true passing time under the head (s), and how many sprays were re-timed."""
+    clock, _, valves, ctl = _rig(2, **retime)
+    weeds = [(0.3 + 0.25 * k, 0.2 + 0.1 * (k % 8)) for k in range(10)]
+    true_v, t_start, x0 = 0.5, 100.0, -1.0
+    retimed = 0
+    next_cycle = clock.t
+    while clock.t < t_start + 7.0:
+        if clock.t >= next_cycle - 1e-12:
+            pose = (x0 + true_v * (clock.t - t_start), 0.0, 0.0)
+            dets = [Detection(x, y, k) for k, (x, y) in enumerate(weeds) if 0.2 <= x - pose[0] <= 1.2]
+            retimed += ctl.step(dets, pose, speed=0.52).retimed
+            next_cycle += 0.05
+        valves.run_pending(clock.t)
+        clock.t = round(clock.t + 0.001, 9)
+    errs = []
+    for rec in ctl.targets.values():
+        if rec.status == "sprayed":
+            i = ctl.config.ids.index(rec.head)
+            d = ctl.config.head_offsets[i]
+            t_true = t_start + (rec.x + d - x0) / true_v
+            (start, _), = [iv for iv in valves.spray_intervals(i) if abs(iv[0] - rec.t_spray) < 2e-3]
+            errs.append(start - t_true)
+    return errs, retimed
+
+
+def test_retiming_moves_committed_sprays_to_the_latest_passing_time():
+    """With a 4 % speed error the sprays committed ahead come tens of milliseconds early; re-timed every cycle
+    (within the planned margin and the head's wait over the weed), they land within a few milliseconds."""
+    plain, n0 = _timing_errors({})
+    fixed, n1 = _timing_errors({"retime_margin_s": 0.01, "retime_late_s": 0.04})
+    assert n0 == 0 and n1 > 0 and len(plain) >= 8 and len(fixed) >= 8
+    assert max(abs(e) for e in plain) > 0.02
+    assert max(abs(e) for e in fixed) < 0.006, fixed
+    with pytest.raises(ValueError, match="retime_late_s"):
+        ControllerConfig(retime_late_s=-0.1)
