@@ -24,6 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(c)
     c.add_argument("--drives", default=None, metavar="emulate|HOST:PORT,...",
                    help="also drive dryve D1 axes: 'emulate' (emulated axes on 127.0.0.1) or one HOST:PORT per head")
+    c.add_argument("--valves", default=None, metavar="gpio:PIN,...[,active-low]",
+                   help="also switch the spray valves on Raspberry Pi GPIO pins (BCM numbers, one per head; needs "
+                        "gpiozero: pip install 'bonnbot-opt[gpio]'); default: a simulated bank")
     c.set_defaults(func=_controller)
 
     lo = rs.add_parser("localization", help="the EKF localisation node (robot_localization drop-in)",
@@ -83,11 +86,42 @@ def parse_drives(text: str | None, heads: int) -> list[tuple[str, int]] | str | 
     return out
 
 
+def parse_valves(text: str | None, heads: int) -> tuple[list[int], bool] | None:
+    """``None`` or ``(pins, active_high)`` from ``--valves gpio:PIN,...[,active-low]`` (one BCM pin per head)."""
+    if text is None:
+        return None
+    kind, sep, rest = text.strip().partition(":")
+    if kind != "gpio" or not sep:
+        raise InvalidInputError("--valves", f"expected gpio:PIN,...[,active-low], got {text!r}")
+    items = [s.strip() for s in rest.split(",") if s.strip()]
+    active_high = True
+    if items and items[-1] in ("active-low", "active-high"):
+        active_high = items.pop() == "active-high"
+    pins: list[int] = []
+    for k, item in enumerate(items):
+        try:
+            pin = int(item)
+        except ValueError:
+            raise InvalidInputError("--valves", f"item {k + 1} {item!r}: a pin must be an integer") from None
+        if not 0 <= pin <= 27:
+            raise InvalidInputError("--valves", f"item {k + 1} {item!r}: BCM pins are 0..27")
+        pins.append(pin)
+    if len(pins) != heads or len(set(pins)) != len(pins):
+        raise InvalidInputError("--valves", f"needs one distinct GPIO pin per head ({heads}), got {items}")
+    try:
+        import gpiozero  # noqa: F401 - only to say now, in one line, that it is missing
+    except ImportError:
+        raise InvalidInputError("--valves", "GPIO valves need gpiozero, which is not installed "
+                                            "(pip install 'bonnbot-opt[gpio]')") from None
+    return pins, active_high
+
+
 def _controller(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import config as rcfg
 
     base = rcfg.load("controller", args.config)
     drives = parse_drives(args.drives, int(base.sim.platform.heads))
+    valves = parse_valves(args.valves, int(base.sim.platform.heads))
     lo = float(base.sim.platform.stroke[0])
     if drives is not None and lo != 0.0:  # checked again after the ROS parameters (the adapter)
         raise InvalidInputError("platform.stroke", f"drives count from 0: with --drives the stroke must start at 0, "
@@ -95,7 +129,7 @@ def _controller(args: argparse.Namespace) -> int:
     _require_ros()
     from bonnbot_opt.ros import controller_node
 
-    return controller_node.main(base, args.ros_args, drives=drives)
+    return controller_node.main(base, args.ros_args, drives=drives, valves=valves)
 
 
 def _localization(args: argparse.Namespace) -> int:

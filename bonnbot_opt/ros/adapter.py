@@ -8,7 +8,9 @@ valve bank, and turns what the controller decided into what the node publishes:
   :class:`~bonnbot_opt.hardware.dryve.EmulatorThread` on 127.0.0.1 and one dryve
   :class:`~bonnbot_opt.hardware.dryve.Axis` per head; with ``HOST:PORT,...``, real dryve D1 gateways. The valve
   bank is a :class:`~bonnbot_opt.hardware.valves.SimulatedValveBank` (it records what a real bank would do;
-  latency compensation included). dryve axes count from 0 at the stroke's low end, so drives need
+  latency compensation included) or, with ``valves=(pins, active_high)``, a
+  :class:`~bonnbot_opt.hardware.valves.GpioValveBank` on those Raspberry Pi pins. dryve axes count from 0 at the
+  stroke's low end, so drives need
   ``platform.stroke[0] = 0``.
 * the commanded head motion (:meth:`ControllerAdapter.sample`): the controller's
   :meth:`~bonnbot_opt.controller.InterventionController.commanded` (committed motion, then the current plan);
@@ -39,12 +41,14 @@ STATUS_CODES = {"pending": 1, "committed": 2, "sprayed": 3, "missed": 4, "aborte
 
 class ControllerAdapter:
     """See the module docstring. ``cfg``: the controller node's :class:`~bonnbot_opt.ros.config.NodeConfig`;
-    ``drives``: ``None``, ``"emulate"`` or ``[(host, port), …]`` (one per head)."""
+    ``drives``: ``None``, ``"emulate"`` or ``[(host, port), …]`` (one per head); ``valves``: ``None`` (simulated)
+    or ``(pins, active_high)`` (GPIO, BCM numbers, one per head)."""
 
     def __init__(self, cfg: Any, drives: None | str | Sequence[tuple[str, int]] = None, *,
-                 clock: Callable[[], float] = time.monotonic, period_s: float | None = None) -> None:
+                 clock: Callable[[], float] = time.monotonic, period_s: float | None = None,
+                 valves: tuple[Sequence[int], bool] | None = None) -> None:
         from bonnbot_opt.controller import ControllerConfig, InterventionController, KinematicAxis
-        from bonnbot_opt.hardware.valves import SimulatedValveBank
+        from bonnbot_opt.hardware.valves import GpioValveBank, SimulatedValveBank
 
         p, c = cfg.sim.platform, cfg.controller
         axis, spray = p.axis()
@@ -77,7 +81,13 @@ class ControllerAdapter:
                                                            f"start at 0, got [{axis.stroke_lo}, {axis.stroke_hi}]")
             axes = self._open_drives(drives, axis)
             self.drives = axes
-        self.valves = SimulatedValveBank(self.n, clock=clock)
+        if valves is None:
+            self.valves: Any = SimulatedValveBank(self.n, clock=clock)
+        else:
+            pins, active_high = valves
+            if len(pins) != self.n:
+                raise InvalidInputError("--valves", f"needs one GPIO pin per head ({self.n}), got {len(pins)}")
+            self.valves = GpioValveBank(list(pins), active_high=active_high)  # on time.monotonic, as the drives
         self.ctl = InterventionController(axes, self.valves, self.config, clock=clock)
         self.axes = axes
 

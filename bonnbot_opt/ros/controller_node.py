@@ -82,9 +82,11 @@ CHANGE_TOL_M = 1e-4
 
 class ControllerNode(Node):
     """See the module docstring. ``base``: configuration from defaults and ``--config``; ``drives``: what
-    :func:`bonnbot_opt.commands.ros.parse_drives` returned (``None``, ``"emulate"``, ``[(host, port), …]``)."""
+    :func:`bonnbot_opt.commands.ros.parse_drives` returned (``None``, ``"emulate"``, ``[(host, port), …]``);
+    ``valves``: what :func:`~bonnbot_opt.commands.ros.parse_valves` returned (``None``: a simulated bank)."""
 
-    def __init__(self, base: rcfg.NodeConfig, drives: Any = None, name: str = "controller") -> None:
+    def __init__(self, base: rcfg.NodeConfig, drives: Any = None, name: str = "controller", *,
+                 valves: Any = None) -> None:
         super().__init__(name)
         self.cfg = _node.declare_config(self, "controller", base)
         cfg = self.cfg
@@ -100,7 +102,7 @@ class ControllerNode(Node):
         if p.model == "paper":
             self.get_logger().warning("platform.model is 'paper': unlimited acceleration, the head profiles have "
                                       "velocity steps; use platform.model:=kinematic on a robot")
-        self.ad = ControllerAdapter(cfg, drives, period_s=self.period)
+        self.ad = ControllerAdapter(cfg, drives, period_s=self.period, valves=valves)
         self.with_drives = drives is not None
         self.n = self.ad.n
         self.head_names = [f"head_{i}" for i in range(self.n)]
@@ -441,13 +443,13 @@ class ControllerNode(Node):
         self.get_logger().info("shutdown: valves closed, heads stopped")
 
 
-def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, drives: Any = None) -> int:
+def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, drives: Any = None, valves: Any = None) -> int:
     """Run the node until SIGINT/SIGTERM (the ``bonnbot-opt ros controller`` command)."""
     import rclpy
 
     _node.init(ros_args)
     try:
-        node = ControllerNode(base, drives)
+        node = ControllerNode(base, drives, valves=valves)
     except BaseException:
         if rclpy.ok():
             rclpy.try_shutdown()

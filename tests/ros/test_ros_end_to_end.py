@@ -75,6 +75,8 @@ def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noq
             break
     assert rep["weeds"] == sim["weeds"] > 30
     assert abs(rep["hit"] - sim["hit"]) <= tol, json.dumps(rep, indent=1)
+    # the simulator on the nodes' own pose estimate (RTK-grade here: it costs little)
+    assert abs(rep["hit"] - rep["simulator_localized"]["hit"]) <= tol, rep["simulator_localized"]
     # the localisation tracked the run better than the wheel odometry alone
     assert rep["localization_rmse_m"] < rep["odometry_rmse_m"], rep
     assert rep["messages"]["projected_with_truth"] == 0  # every detection went through the estimated pose

@@ -266,6 +266,10 @@ def test_adapter_on_a_simulated_clock_hits_like_the_simulator(overruns: bool) ->
     (["ros", "controller", "--config", "/nonexistent.toml"], "config: file not found"),
     (["ros", "play-sim", "--set", "nokey=1"], "nokey: unknown config key"),
     (["ros", "play-sim", "--set", "platform.heads=0"], "platform.heads: must be an integer >= 1"),
+    (["ros", "controller", "--valves", "17,27,22,23"], "--valves: expected gpio:PIN,...[,active-low]"),
+    (["ros", "controller", "--valves", "gpio:17,27,22"], "--valves: needs one distinct GPIO pin per head (4)"),
+    (["ros", "controller", "--valves", "gpio:17,27,22,x"], "--valves: item 4 'x': a pin must be an integer"),
+    (["ros", "controller", "--valves", "gpio:17,27,22,40"], "--valves: item 4 '40': BCM pins are 0..27"),
 ])
 def test_cli_input_errors_are_one_line(argv: list[str], text: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli_main(argv) == 2
@@ -283,3 +287,48 @@ def test_cli_config_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert cli_main(["ros", "controller", "--config", str(f), "--drives", "emulate"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("bonnbot-opt: error: platform.stroke: drives count from 0"), err
+
+
+def test_gpio_valves_need_gpiozero_and_drive_the_pins(monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """``--valves gpio:…`` without gpiozero: one line, exit 2. With it (a stand-in module here), the adapter's valve
+    bank switches those pins and closes them at shutdown."""
+    import sys
+    import types
+
+    from bonnbot_opt.commands.ros import parse_valves
+    from bonnbot_opt.hardware.valves import GpioValveBank
+    from bonnbot_opt.ros.adapter import ControllerAdapter
+
+    monkeypatch.setitem(sys.modules, "gpiozero", None)  # import gpiozero → ImportError
+    assert cli_main(["ros", "controller", "--valves", "gpio:17,27,22,23"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["bonnbot-opt: error: --valves: GPIO valves need gpiozero, which is not installed "
+                   "(pip install 'bonnbot-opt[gpio]')"]
+    calls: list[tuple[int, str]] = []
+
+    class Device:
+        def __init__(self, pin: int, active_high: bool = True, initial_value: bool = False) -> None:
+            self.pin, self.active_high = pin, active_high
+
+        def on(self) -> None:
+            calls.append((self.pin, "on"))
+
+        def off(self) -> None:
+            calls.append((self.pin, "off"))
+
+        def close(self) -> None:
+            calls.append((self.pin, "close"))
+
+    monkeypatch.setitem(sys.modules, "gpiozero", types.SimpleNamespace(DigitalOutputDevice=Device))
+    assert parse_valves("gpio:17,27,22,23,active-low", 4) == ([17, 27, 22, 23], False)
+    cc = rcfg.with_overrides("controller", rcfg.load("controller"), ["model=kinematic"])
+    ad = ControllerAdapter(cc, None, valves=([17, 27, 22, 23], False))
+    try:
+        assert isinstance(ad.valves, GpioValveBank)
+        assert [d.active_high for d in ad.valves._devices] == [False] * 4
+        ad.valves.open(2)
+    finally:
+        ad.shutdown()
+    assert calls[0] == (22, "on") and (22, "off") in calls
+    assert sorted(p for p, what in calls if what == "close") == [17, 22, 23, 27]
