@@ -511,16 +511,22 @@ class Axis:
         self._cancel_follow()
         self._write_cw(cia402.CMD_QUICK_STOP)
 
-    def halt(self, wait: bool = False, timeout_s: float = 2.0) -> None:
+    def halt(self, wait: bool = False, timeout_s: float = 2.0, *, deceleration_mps2: float | None = None) -> None:
         """Stop the axis with the profile deceleration (controlword bit 8); stops a running follow.
 
-        The drive stays *operation enabled*; the next :meth:`move_to` clears the halt bit.
+        ``deceleration_mps2``: brake with this (m/s², capped at the drive's maximum 60C5h) instead of the last
+        set-point's deceleration — it is written to 6084h before the halt bit. The drive stays *operation
+        enabled*; the next :meth:`move_to` clears the halt bit.
         """
+        if deceleration_mps2 is not None and not (deceleration_mps2 > 0):
+            raise InvalidInputError("deceleration_mps2", f"must be > 0 m/s², got {deceleration_mps2!r}")
         self._cancel_follow()
         with self._lock:
             sw = self.statusword()
             if cia402.decode_state(sw) is not State.OPERATION_ENABLED:
                 return  # no power stage, nothing moves under control: nothing to halt
+            if deceleration_mps2 is not None:
+                self._write_cached(od.PROFILE_DECELERATION, self._kinematics_units(1.0, 1.0, deceleration_mps2)[2])
             keep = self._cw & cia402.CW_CHANGE_IMMEDIATELY
             self._write_cw(cia402.CMD_ENABLE_OPERATION | keep | cia402.CW_HALT)
             if wait:

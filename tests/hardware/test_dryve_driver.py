@@ -107,6 +107,19 @@ def test_move_without_wait_then_halt(axis: Axis, emu: EmulatorThread) -> None:
     assert axis.position() == pytest.approx(0.1, abs=1e-5)
 
 
+def test_halt_with_its_own_deceleration_brakes_harder(axis: Axis, emu: EmulatorThread) -> None:
+    """A set-point with a gentle 1 m/s² deceleration, halted at 20 m/s²: the axis stops within v²/(2·20) (plus the
+    poll interval), not the v²/(2·1) of the set-point's own deceleration."""
+    axis.move_to(1.2, 1.0, 10.0, d_mps2=1.0, wait=False)
+    time.sleep(0.15)  # at about 1 m/s (10 m/s² for 0.1 s), 0.1 m travelled
+    p0 = axis.position()
+    axis.halt(wait=True, deceleration_mps2=20.0)
+    stop = axis.position() - p0
+    assert 0.0 < stop < 1.0**2 / (2 * 20.0) + 0.04, stop  # v²/2d = 2.5 cm (+ one 20 ms poll at 1 m/s)
+    with pytest.raises(ValueError, match="deceleration_mps2"):
+        axis.halt(deceleration_mps2=0.0)
+
+
 def test_follow_segments_hits_every_target_at_its_time(axis: Axis, emu: EmulatorThread) -> None:
     # a feasible route: each segment starts ~70 ms after the previous target is reached
     targets = [(0.0, 0.20), (0.35, 0.45), (0.75, 0.15), (1.20, 0.50), (1.65, 0.30)]
