@@ -156,7 +156,7 @@ class ControllerConfig:
     csp_start_tolerance_m: float = 0.05
     quick_lead_s: float = 0.5
     retime_margin_s: float = 0.0
-    retime_late_s: float = 0.0
+    retime_late_s: float = 0.03
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head_offsets", tuple(float(d) for d in self.head_offsets))

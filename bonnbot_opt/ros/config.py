@@ -125,7 +125,7 @@ class ControllerSettings:
     home_speed_mps: float = 0.5
     quick_lead_s: float = 0.5
     retime_margin_s: float = 0.0
-    retime_late_s: float = 0.0
+    retime_late_s: float = 0.03
     cycle_rate: float = 0.0
     min_speed: float = 0.05
     speed_filter_s: float = 0.3

@@ -258,7 +258,7 @@ def _timing_errors(retime: dict) -> tuple[list[float], int]:
 def test_retiming_moves_committed_sprays_to_the_latest_passing_time():
     """With a 4 % speed error the sprays committed ahead come tens of milliseconds early; re-timed every cycle
     (within the planned margin and the head's wait over the weed), they land within a few milliseconds."""
-    plain, n0 = _timing_errors({})
+    plain, n0 = _timing_errors({"retime_late_s": 0.0})
     fixed, n1 = _timing_errors({"retime_margin_s": 0.01, "retime_late_s": 0.04})
     assert n0 == 0 and n1 > 0 and len(plain) >= 8 and len(fixed) >= 8
     assert max(abs(e) for e in plain) > 0.02
