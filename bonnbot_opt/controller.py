@@ -25,10 +25,11 @@ Each cycle (``now`` = the clock at the call, plan time 0):
 5. the robot-frame :class:`~bonnbot_opt.model.Instance` of the pending targets within ``horizon_m`` is
    planned (assignment + routes, :func:`bonnbot_opt.plan`), and each head's route gets an axis profile (QP
    with the analytic fallback) within what is left of ``deadline_s``; a cycle that overruns its deadline
-   is dropped (reported) and changes nothing. A *quick* cycle (``step(..., quick=True)``, e.g. the one a new
-   detection triggers) answers sooner: a move that starts more than ``commit_horizon_s + quick_lead_s``
-   ahead and whose QP is not cached gets its analytic motion as a placeholder, and the next full cycle
-   solves its QP — long before the move can be committed;
+   is dropped (reported) and changes nothing. A move that starts more than ``commit_horizon_s + quick_lead_s``
+   ahead and whose QP is not cached yet gets its analytic motion as a placeholder once the cycle has spent
+   ``refine_budget_s`` on such moves — at once in a *quick* cycle (``step(..., quick=True)``, e.g. the one a
+   new detection triggers) — and a later cycle solves its QP, long before the move can be committed (a
+   committed move is always the QP's, or its documented fallback);
 6. targets whose move starts within ``commit_horizon_s`` are committed: their sprays are scheduled on the
    :class:`~bonnbot_opt.hardware.valves.ValveBank` (which compensates the valve latency) and each head's
    committed profile-position segments (or cyclic-synchronous samples) are sent to its axis when they
@@ -130,7 +131,8 @@ class ControllerConfig:
     synchronous samples); ``csp_start_tolerance_m``: how far the axis may be from the samples when they are
     re-sent mid-move (m). ``min_pulse_s``: shortest valve pulse (used when ``spray_time`` is 0).
     ``quick_lead_s``: in a quick cycle, moves starting later than ``commit_horizon_s + quick_lead_s`` (s) from
-    now may get an analytic placeholder (module docstring, step 5). ``retime_margin_s``: how far (s) a committed
+    now may get an analytic placeholder (module docstring, step 5); ``refine_budget_s``: how long (s) a full cycle
+    may spend on such moves' QPs before it defers the rest. ``retime_margin_s``: how far (s) a committed
     spray may be re-timed each way, planned into every window; ``retime_late_s``: how much later still (s) while
     the head waits over the weed anyway (module docstring; both 0: never re-timed).
     """
@@ -154,7 +156,8 @@ class ControllerConfig:
     axis_mode: str = "pp"
     min_pulse_s: float = 0.005
     csp_start_tolerance_m: float = 0.05
-    quick_lead_s: float = 0.5
+    quick_lead_s: float = 0.1
+    refine_budget_s: float = 0.005
     retime_margin_s: float = 0.0
     retime_late_s: float = 0.03
 
@@ -175,6 +178,8 @@ class ControllerConfig:
             raise InvalidInputError("retime_margin_s", f"must be in [0, 0.5] s, got {self.retime_margin_s!r}")
         if not (math.isfinite(self.retime_late_s) and 0 <= self.retime_late_s <= 0.5):
             raise InvalidInputError("retime_late_s", f"must be in [0, 0.5] s, got {self.retime_late_s!r}")
+        if not (math.isfinite(self.refine_budget_s) and self.refine_budget_s >= 0):
+            raise InvalidInputError("refine_budget_s", f"must be >= 0 s, got {self.refine_budget_s!r}")
         if not (math.isfinite(self.quick_lead_s) and self.quick_lead_s >= 0):
             raise InvalidInputError("quick_lead_s", f"must be >= 0 s, got {self.quick_lead_s!r}")
         if self.deadline_s >= self.commit_horizon_s:
@@ -518,7 +523,8 @@ class InterventionController:
             plan = None
         rep.plan_s = time.perf_counter() - t_clock
         new: dict[int, AxisProfile] = {}
-        defer = self.config.commit_horizon_s + self.config.quick_lead_s if quick else None
+        defer = self.config.commit_horizon_s + self.config.quick_lead_s
+        t_refine = time.perf_counter() + (0.0 if quick else self.config.refine_budget_s)  # far QPs until then
         if plan is not None:
             self.last_plan = plan
             rep.planned = plan.sprayed
@@ -537,7 +543,7 @@ class InterventionController:
                 else:
                     left = self.config.deadline_s - (time.perf_counter() - t_clock)
                     prof = self.solver.solve(problem, budget_s=max(0.0, left) / max(1, left_heads),
-                                             defer_after=defer)
+                                             defer_after=defer, defer_budget_s=t_refine - time.perf_counter())
                     rep.fallbacks += int(prof.method == "fallback")
                     rep.deferred += int(prof.stats.get("deferred_moves", 0))
                 left_heads -= 1

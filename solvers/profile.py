@@ -471,15 +471,16 @@ class ProfileSolver:
 
     # -- the public entry ---------------------------------------------------------------------------
     def solve(self, problem: ProfileProblem, *, budget_s: float | None = -1.0,
-              defer_after: float | None = None) -> AxisProfile:
+              defer_after: float | None = None, defer_budget_s: float = 0.0) -> AxisProfile:
         """An :class:`AxisProfile` for ``problem``: the QP's when it solves within the budget, else the
         analytic fallback (``method="fallback"``, ``reason`` says why). ``budget_s=-1``: the solver's
         default; ``None``: unlimited.
 
         ``defer_after`` (s, plan time; ``stop_at_targets`` only): a move that starts at or after it and whose QP
         is not in the cache gets its analytic rest-to-rest motion instead (a *placeholder*, counted in
-        ``stats["deferred_moves"]``), so that a control loop can answer at once and solve that QP in a later
-        cycle, before the move is due. Moves before it are always the QP's."""
+        ``stats["deferred_moves"]``, their indices in ``stats["deferred"]``) once this call has spent
+        ``defer_budget_s`` (s; 0: at once), so that a control loop can answer in time and solve that QP in a later
+        cycle, before the move is due. Moves before ``defer_after`` are always the QP's."""
         budget = self.budget_s if budget_s == -1.0 else budget_s
         t_clock = time.perf_counter()
         with self._lock:
@@ -487,7 +488,7 @@ class ProfileSolver:
             if not problem.targets:
                 return _rest_profile(problem, "qp", self.backend, time.perf_counter() - t_clock)
             try:
-                prof = self._solve_qp(problem, t_clock, budget, defer_after)
+                prof = self._solve_qp(problem, t_clock, budget, defer_after, defer_budget_s)
             except Exception as exc:  # a solver bug must not stop the machine: fall back, say why
                 log.warning("profile QP failed with an exception, falling back: %s", exc)
                 prof = None
@@ -505,12 +506,13 @@ class ProfileSolver:
             return prof
 
     def _solve_qp(self, problem: ProfileProblem, t_clock: float, budget: float | None,
-                  defer_after: float | None = None) -> AxisProfile | str:
+                  defer_after: float | None = None, defer_budget_s: float = 0.0) -> AxisProfile | str:
         ax = problem.axis
         if problem.stop_at_targets:
             parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
             mv_list = moves(problem)
-            hits = solves = full = rescued = deferred = 0
+            hits = solves = full = rescued = 0
+            deferred: list[int] = []
             for mv in mv_list:
                 if budget is not None and time.perf_counter() - t_clock > budget:
                     return f"time budget {budget * 1e3:.3g} ms exceeded after {len(parts)} of {len(mv_list)} moves"
@@ -526,8 +528,9 @@ class ProfileSolver:
                     self._solutions.move_to_end(key)
                     hits += 1
                     p, v, a = integrate(grid, c)
-                elif defer_after is not None and mv.t_start >= defer_after and mv.v_from == 0.0:
-                    deferred += 1
+                elif (defer_after is not None and mv.t_start >= defer_after and mv.v_from == 0.0
+                      and time.perf_counter() - t_clock >= defer_budget_s):
+                    deferred.append(mv.index)
                     parts.append(_analytic_move(problem, mv))
                     continue
                 else:
@@ -554,7 +557,7 @@ class ProfileSolver:
             self.counters["cache_hits"] += hits
             t, p, v, a = self._assemble(problem, mv_list, parts)
             stats = {"moves": len(mv_list), "qp_solves": solves, "full_qp_solves": full, "rescued": rescued,
-                     "cache_hits": hits, "deferred_moves": deferred}
+                     "cache_hits": hits, "deferred_moves": len(deferred), "deferred": tuple(deferred)}
         else:
             mv_list = moves(replace(problem, max_move_s=None))
             grid = horizon_grid(problem)

@@ -356,6 +356,10 @@ def _visible(weeds: Any, x_robot: float, camera: tuple[float, float]) -> list[tu
 
 
 def _run(args: argparse.Namespace) -> int:
+    import gc
+
+    gc.collect()
+    gc.freeze()  # a real-time loop: full collections of the start-up heap would stall cycles (ros/_node.spin)
     res = run_field(emulate=args.emulate, length=args.length, density=args.density, heads=args.heads,
                     speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
                     axis_mode=args.mode, footprint=args.footprint)

@@ -66,7 +66,7 @@ class ControllerAdapter:
             profile_method=c.profile_method, profile_backend=c.profile_backend, tolerance=c.tolerance,
             commit_horizon_s=c.commit_horizon_s, deadline_s=c.deadline_s, horizon_m=c.horizon_m,
             merge_radius_m=c.merge_radius, axis_mode=c.axis_mode, min_pulse_s=c.min_pulse_s,
-            quick_lead_s=c.quick_lead_s, retime_margin_s=c.retime_margin_s,
+            quick_lead_s=c.quick_lead_s, refine_budget_s=c.refine_budget_s, retime_margin_s=c.retime_margin_s,
             retime_late_s=c.retime_late_s)
         self.pulse = max(self.config.spray_time, self.config.min_pulse_s)
         self.home_speed = float(c.home_speed_mps)

@@ -102,7 +102,8 @@ class ControllerSettings:
     this close to a known target is that target), ``axis_mode`` (``pp`` | ``csp``, what drives get),
     ``min_pulse_s`` (s, shortest valve pulse), ``home_speed_mps`` (homing speed of drives), ``quick_lead_s`` (s;
     the cycle a new weed triggers leaves the QPs of moves starting later than ``commit_horizon_s + quick_lead_s``
-    to the next timed cycle), ``retime_margin_s`` (s; each committed spray is re-timed to the latest pose and speed
+    to the next timed cycle; a timed cycle spends at most ``refine_budget_s`` on such QPs and leaves the rest to the
+    next), ``retime_margin_s`` (s; each committed spray is re-timed to the latest pose and speed
     within this much either way, and planned with a window that much longer on both sides), ``retime_late_s`` (s;
     up to this much later still while the head waits over the weed anyway; both 0: never re-timed).
 
@@ -123,13 +124,14 @@ class ControllerSettings:
     axis_mode: str = "pp"
     min_pulse_s: float = 0.005
     home_speed_mps: float = 0.5
-    quick_lead_s: float = 0.5
+    quick_lead_s: float = 0.1
+    refine_budget_s: float = 0.005
     retime_margin_s: float = 0.0
     retime_late_s: float = 0.03
     cycle_rate: float = 0.0
     min_speed: float = 0.05
     speed_filter_s: float = 0.3
-    trajectory_dt: float = 0.01
+    trajectory_dt: float = 0.02
     trajectory_keepalive_s: float = 1.0
     max_weeds_per_message: int = 5000
     markers_rate: float = 5.0
@@ -150,6 +152,7 @@ class ControllerSettings:
         number(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
         number(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
         number(self.quick_lead_s, "controller.quick_lead_s", lo=0.0, unit="s")
+        number(self.refine_budget_s, "controller.refine_budget_s", lo=0.0, unit="s")
         number(self.retime_margin_s, "controller.retime_margin_s", lo=0.0, hi=0.5, unit="s")
         number(self.retime_late_s, "controller.retime_late_s", lo=0.0, hi=0.5, unit="s")
         number(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")

@@ -188,7 +188,7 @@ def test_a_weed_reported_in_every_frame_is_one_target_sprayed_once():
 
 
 def test_a_quick_cycle_defers_far_moves_and_the_next_full_cycle_solves_them():
-    clock, _, _, ctl = _rig(1)
+    clock, _, _, ctl = _rig(1, refine_budget_s=1.0)  # a full cycle may spend 1 s on far QPs: all of them here
     ctl.step([], (0.0, 0.0, 0.0))
     weeds = [(0.6, 0.2), (0.9, 0.9), (1.2, 0.4), (1.5, 1.1)]  # 1.2 to 3 s ahead
     quick = ctl.step(weeds, (0.0, 0.0, 0.0), quick=True)
@@ -265,3 +265,24 @@ def test_retiming_moves_committed_sprays_to_the_latest_passing_time():
     assert max(abs(e) for e in fixed) < 0.006, fixed
     with pytest.raises(ValueError, match="retime_late_s"):
         ControllerConfig(retime_late_s=-0.1)
+
+
+def test_a_full_cycle_spends_at_most_its_refine_budget_on_far_moves():
+    """With no refine budget a full cycle defers far moves like a quick one; they are solved in later cycles as
+    they come within ``commit_horizon_s + quick_lead_s``, and no placeholder is ever committed."""
+    clock, _, valves, ctl = _rig(2, refine_budget_s=0.0)
+    commit = ctl._commit
+    committed_placeholders = []
+
+    def checked(h, prof, now, ids):
+        done = commit(h, prof, now, ids)
+        placeholders = set(prof.stats.get("deferred", ()))
+        committed_placeholders.extend(k for k in range(len(done)) if k in placeholders)
+        return done
+
+    ctl._commit = checked
+    weeds = [(0.3 + 0.2 * k, 0.1 + 0.1 * k) for k in range(8)]
+    reps = _drive(ctl, clock, valves, weeds, 7.0)
+    assert sum(r.deferred for r in reps) > 0
+    assert ctl.counts()["sprayed"] >= 6
+    assert committed_placeholders == []
