@@ -127,6 +127,15 @@ def _echo_rtt(node: Any, ex: Any, n: int) -> list[float]:
     return out
 
 
+def _publish(pub: Any, msg: Any) -> int:
+    """Publish as part of a flood: 1, or 0 when the middleware refuses (its send queue full on a starved CPU)."""
+    try:
+        pub.publish(msg)
+    except Exception:  # noqa: BLE001 - rclpy's RCLError "cannot publish data": the flood outran the transport
+        return 0
+    return 1
+
+
 def _echo_rate(node: Any, ex: Any, seconds: float) -> float:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
@@ -145,7 +154,7 @@ def _echo_rate(node: Any, ex: Any, seconds: float) -> float:
     t0 = time.monotonic()
     while time.monotonic() < t_end:
         for _ in range(20):
-            pub.publish(msg)
+            _publish(pub, msg)
         ex.spin_once(timeout_sec=0.0)
     _spin_for(ex, 0.5)
     return (count[0] - n0) / (time.monotonic() - t0)
@@ -269,8 +278,7 @@ def _rate(node: Any, ex: Any, procs: _Procs, seconds: float) -> tuple[float, int
         for _ in range(10):
             t = base + k * dt
             x = 0.5 * k * dt
-            po.publish(M.odometry_msg(t, "odom", "base_link", (x, 0.0, 0.0), 0.5, 0.0))
-            sent += 1
+            sent += _publish(po, M.odometry_msg(t, "odom", "base_link", (x, 0.0, 0.0), 0.5, 0.0))
             if k % 50 == 0:
                 fix(t, x)
             k += 1

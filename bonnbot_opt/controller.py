@@ -19,6 +19,8 @@ Each cycle (``now`` = the clock at the call, plan time 0):
 2. health: every axis's statusword and its follow thread; a fault, a lost connection or the loss of enable
    (DI7) trips the controller (below) and nothing else happens;
 3. committed targets whose spray has ended become ``sprayed``; pending targets behind the last head ``missed``;
+   sprayed and missed targets more than ``forget_behind_m`` behind the last head leave the map (no camera sees
+   them again; :meth:`InterventionController.counts` keeps counting them), so a long run's map stays small;
 4. commitments: a head is busy with its *committed* targets (their move has started or starts within
    ``commit_horizon_s``); it rests at the last one's ``y`` from the end of its spray (``t_free``, at least
    ``deadline_s`` from now: a new profile cannot act sooner);
@@ -131,7 +133,8 @@ class ControllerConfig:
     synchronous samples); ``csp_start_tolerance_m``: how far the axis may be from the samples when they are
     re-sent mid-move (m). ``min_pulse_s``: shortest valve pulse (used when ``spray_time`` is 0).
     ``quick_lead_s``: in a quick cycle, moves starting later than ``commit_horizon_s + quick_lead_s`` (s) from
-    now may get an analytic placeholder (module docstring, step 5); ``refine_budget_s``: how long (s) a full cycle
+    now may get an analytic placeholder (module docstring, step 5); ``forget_behind_m``: how far (m) behind the
+    last head a sprayed or missed target leaves the map; ``refine_budget_s``: how long (s) a full cycle
     may spend on such moves' QPs before it defers the rest. ``retime_margin_s``: how far (s) a committed
     spray may be re-timed each way, planned into every window; ``retime_late_s``: how much later still (s) while
     the head waits over the weed anyway (module docstring; both 0: never re-timed).
@@ -157,6 +160,7 @@ class ControllerConfig:
     min_pulse_s: float = 0.005
     csp_start_tolerance_m: float = 0.05
     quick_lead_s: float = 0.1
+    forget_behind_m: float = 1.0
     refine_budget_s: float = 0.005
     retime_margin_s: float = 0.0
     retime_late_s: float = 0.03
@@ -178,6 +182,8 @@ class ControllerConfig:
             raise InvalidInputError("retime_margin_s", f"must be in [0, 0.5] s, got {self.retime_margin_s!r}")
         if not (math.isfinite(self.retime_late_s) and 0 <= self.retime_late_s <= 0.5):
             raise InvalidInputError("retime_late_s", f"must be in [0, 0.5] s, got {self.retime_late_s!r}")
+        if not (self.forget_behind_m >= 0):  # inf: never forget
+            raise InvalidInputError("forget_behind_m", f"must be >= 0 m, got {self.forget_behind_m!r}")
         if not (math.isfinite(self.refine_budget_s) and self.refine_budget_s >= 0):
             raise InvalidInputError("refine_budget_s", f"must be >= 0 s, got {self.refine_budget_s!r}")
         if not (math.isfinite(self.quick_lead_s) and self.quick_lead_s >= 0):
@@ -326,6 +332,8 @@ class InterventionController:
         self._next_id = 0
         self._cell = max(self.config.merge_radius_m, 1e-3)  # the target map's grid index: cell → target ids
         self._index: dict[tuple[int, int], list[Any]] = {}
+        #: Targets the map forgot (``forget_behind_m``), by their last status.
+        self.forgotten: dict[str, int] = {"sprayed": 0, "missed": 0}
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start(self, *, home: bool = True, home_speed_mps: float = 0.5, warm_up: bool = True) -> None:
@@ -480,8 +488,10 @@ class InterventionController:
         return c * dx + s * dy - self.config.tool_x, -s * dx + c * dy - self.config.tool_y0
 
     def counts(self) -> dict[str, int]:
-        """How many targets of the map are in each status."""
+        """How many targets there were in each status (those the map forgot included)."""
         out = {"pending": 0, "committed": 0, "sprayed": 0, "missed": 0, "aborted": 0}
+        for k, v in self.forgotten.items():
+            out[k] += v
         for rec in self.targets.values():
             out[rec.status] = out.get(rec.status, 0) + 1
         return out
@@ -592,6 +602,14 @@ class InterventionController:
             for rec, x in zip(pend, np.atleast_1d(xs), strict=True):
                 if x < -last - 0.05:
                     rec.status = "missed"
+        done = [rec for rec in self.targets.values() if rec.status in ("sprayed", "missed")]
+        if done and math.isfinite(self.config.forget_behind_m):
+            xs, _ = self.to_tool(np.array([r.x for r in done]), np.array([r.y for r in done]))
+            for rec, x in zip(done, np.atleast_1d(xs), strict=True):
+                if x < -last - self.config.forget_behind_m:
+                    self._unindex(rec)
+                    del self.targets[rec.id]
+                    self.forgotten[rec.status] += 1
 
     def _instance(self, now: float, gamma: float) -> tuple[Instance, list[Any]]:
         """The robot-frame instance of the pending targets at plan time ``now`` (and their map ids)."""

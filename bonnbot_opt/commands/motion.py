@@ -228,7 +228,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     cfg = ControllerConfig(head_offsets=offsets, axis=axis, spray_time=0.011, robot_speed=speed, tool_x=0.0,
                            tool_y0=0.0, profile_method=profile_method, axis_mode=axis_mode,
                            commit_horizon_s=max(0.15, 2.5 * period_s), deadline_s=min(0.05, 0.8 * period_s),
-                           horizon_m=camera[1] + 0.1)
+                           horizon_m=camera[1] + 0.1,
+                           forget_behind_m=math.inf)  # the evaluation reads every target's record at the end
     x_start = -camera[1] - 0.05
     t_total = (length - x_start + max(offsets) + 0.15) / speed
     radius = footprint / 2

@@ -31,6 +31,7 @@ def _rig(n: int = 4, **cfg):
     clock = Clock()
     axes = [KinematicAxis(0.3, clock=clock) for _ in range(n)]
     valves = SimulatedValveBank(n, clock=clock, threaded=False)
+    cfg.setdefault("forget_behind_m", math.inf)  # the tests read the whole map at the end
     config = ControllerConfig(head_offsets=tuple(np.linspace(0, 0.36, n)), tool_y0=0.0, **cfg)
     ctl = InterventionController(axes, valves, config, clock=clock)
     ctl.start()
@@ -286,3 +287,16 @@ def test_a_full_cycle_spends_at_most_its_refine_budget_on_far_moves():
     assert sum(r.deferred for r in reps) > 0
     assert ctl.counts()["sprayed"] >= 6
     assert committed_placeholders == []
+
+
+def test_targets_far_behind_leave_the_map_and_are_still_counted():
+    clock, _, valves, ctl = _rig(2, forget_behind_m=0.3)
+    weeds = [(0.3 + 0.2 * k, 0.1 + 0.1 * k) for k in range(8)]
+    _drive(ctl, clock, valves, weeds, 8.0)  # the robot ends 1.8 m past the last weed
+    counts = ctl.counts()
+    assert counts["sprayed"] + counts["missed"] == len(weeds) and counts["sprayed"] >= 6
+    assert sum(ctl.forgotten.values()) == len(weeds) - len(ctl.targets) > 0
+    assert all(rec.x > -1.0 + 0.5 * 8.0 - 0.36 - 0.3 - 0.05 for rec in ctl.targets.values())
+    assert ctl.match(*weeds[0]) is None  # forgotten: its cell of the index is empty too
+    with pytest.raises(ValueError, match="forget_behind_m"):
+        ControllerConfig(forget_behind_m=-1.0)
