@@ -36,6 +36,8 @@ def test_emulator_command_serves_until_ctrl_c() -> None:
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        # Ctrl-C's default in the child: a shell's background job ignores SIGINT, and children inherit that
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         ports = []

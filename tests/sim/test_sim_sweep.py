@@ -96,7 +96,9 @@ def test_interrupted_sweep_resumes_without_loss_or_duplicates(tmp_path, sig, wor
     out = tmp_path / "o.csv"
     cmd = [sys.executable, "-m", "bonnbot_opt.cli", "sweep", str(cfg), "--output", str(out), "--workers", workers,
            "--no-progress"]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # SIGINT's default disposition in the child: a background job of a shell ignores it, and children inherit that
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:
