@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 import time
-import types
 
 import pytest
 
@@ -136,23 +135,8 @@ def test_gpio_bank_without_gpiozero_is_a_clear_error(monkeypatch: pytest.MonkeyP
     assert "gpiozero" in text and "\n" not in text and isinstance(info.value, ImportError)
 
 
-def test_gpio_bank_drives_pins(monkeypatch: pytest.MonkeyPatch) -> None:
-    calls: list[tuple[int, str]] = []
-
-    class Device:
-        def __init__(self, pin: int, active_high: bool = True, initial_value: bool = False) -> None:
-            self.pin = pin
-
-        def on(self) -> None:
-            calls.append((self.pin, "on"))
-
-        def off(self) -> None:
-            calls.append((self.pin, "off"))
-
-        def close(self) -> None:
-            calls.append((self.pin, "close"))
-
-    monkeypatch.setitem(sys.modules, "gpiozero", types.SimpleNamespace(DigitalOutputDevice=Device))
+def test_gpio_bank_drives_pins(fake_gpiozero: list[tuple[int, str]]) -> None:
+    calls = fake_gpiozero
     clock_bank = GpioValveBank([17, 27], threaded=False)
     clock_bank.open(1)
     clock_bank.close(1)

@@ -290,11 +290,11 @@ def test_cli_config_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
 
 def test_gpio_valves_need_gpiozero_and_drive_the_pins(monkeypatch: pytest.MonkeyPatch,
-                                                      capsys: pytest.CaptureFixture[str]) -> None:
+                                                      capsys: pytest.CaptureFixture[str],
+                                                      request: pytest.FixtureRequest) -> None:
     """``--valves gpio:…`` without gpiozero: one line, exit 2. With it (a stand-in module here), the adapter's valve
     bank switches those pins and closes them at shutdown."""
     import sys
-    import types
 
     from bonnbot_opt.commands.ros import parse_valves
     from bonnbot_opt.hardware.valves import GpioValveBank
@@ -305,22 +305,7 @@ def test_gpio_valves_need_gpiozero_and_drive_the_pins(monkeypatch: pytest.Monkey
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["bonnbot-opt: error: --valves: GPIO valves need gpiozero, which is not installed "
                    "(pip install 'bonnbot-opt[gpio]')"]
-    calls: list[tuple[int, str]] = []
-
-    class Device:
-        def __init__(self, pin: int, active_high: bool = True, initial_value: bool = False) -> None:
-            self.pin, self.active_high = pin, active_high
-
-        def on(self) -> None:
-            calls.append((self.pin, "on"))
-
-        def off(self) -> None:
-            calls.append((self.pin, "off"))
-
-        def close(self) -> None:
-            calls.append((self.pin, "close"))
-
-    monkeypatch.setitem(sys.modules, "gpiozero", types.SimpleNamespace(DigitalOutputDevice=Device))
+    calls = request.getfixturevalue("fake_gpiozero")  # now the stand-in module, after the missing one above
     assert parse_valves("gpio:17,27,22,23,active-low", 4) == ([17, 27, 22, 23], False)
     cc = rcfg.with_overrides("controller", rcfg.load("controller"), ["model=kinematic"])
     ad = ControllerAdapter(cc, None, valves=([17, 27, 22, 23], False))
