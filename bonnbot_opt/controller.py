@@ -46,6 +46,9 @@ for its next committed target. With ``m > 0`` each target is planned with a wind
 formal problem's ``spray_time`` is ``spray_time + 2m``, its passing time ``m`` earlier): a spray may then move up
 to ``m`` earlier and ``m`` later at no risk; ``l`` lets it move up to ``l`` later still while the head waits there
 anyway (the head's next move, if not committed yet, is then planned from the later spray's end).
+Defaults ``m = 0``, ``l = 0.03 s``: moving later costs nothing where timing is exact (the same hits with true
+poses), while a margin lengthens every window the planner must fit (m = 5 ms cost 0–2 of ~60 hits, 20 ms cost 5);
+with the default 4 cm GNSS model ``l`` raised the hits of 15 simulated runs from 644 to 677 (issue 6's note).
 
 The commanded motion (:meth:`InterventionController.commanded`): each cycle's profile of a head starts where
 its committed motion ends, so the motion at time ``t`` is that of the last profile starting at or before
@@ -135,9 +138,11 @@ class ControllerConfig:
     ``quick_lead_s``: in a quick cycle, moves starting later than ``commit_horizon_s + quick_lead_s`` (s) from
     now may get an analytic placeholder (module docstring, step 5); ``forget_behind_m``: how far (m) behind the
     last head a sprayed or missed target leaves the map; ``refine_budget_s``: how long (s) a full cycle
-    may spend on such moves' QPs before it defers the rest. ``retime_margin_s``: how far (s) a committed
-    spray may be re-timed each way, planned into every window; ``retime_late_s``: how much later still (s) while
-    the head waits over the weed anyway (module docstring; both 0: never re-timed).
+    may spend on such moves' QPs before it defers the rest (5 ms: short enough not to hold up the next quick
+    cycle; at 15 Hz that is 75 ms of QPs a second, some 15–30 moves, against ~8 new moves a second at λ = 20).
+    ``retime_margin_s``: how far (s) a committed spray may be re-timed each way, planned into every window;
+    ``retime_late_s``: how much later still (s) while the head waits over the weed anyway (module docstring;
+    both 0: never re-timed).
     """
 
     head_offsets: tuple[float, ...] = (0.0, 0.12, 0.24, 0.36)
@@ -203,6 +208,11 @@ class ControllerConfig:
         return self.head_ids if self.head_ids is not None else tuple(range(len(self.head_offsets)))
 
     @property
+    def pulse_s(self) -> float:
+        """One spray's valve pulse (s): ``max(spray_time, min_pulse_s)``."""
+        return max(self.spray_time, self.min_pulse_s)
+
+    @property
     def plan_spray_time(self) -> float:
         """The spray window the planner and the profiles are given (s): ``spray_time + 2·retime_margin_s``."""
         return self.spray_time + 2.0 * self.retime_margin_s
@@ -262,7 +272,7 @@ class _Commit:
     t_arrive: float  # the planned window's start (the spray's earliest start)
     t_end: float  # the planned window's end; at rest at y until then
     t_nominal: float = math.nan  # the spray's planned start (the window's middle less half the spray)
-    t_spray: float = math.nan  # its scheduled start (re-timed within ±retime_margin_s of t_nominal)
+    t_spray: float = math.nan  # its scheduled start (re-timed: module docstring, "Spray re-timing")
     ticket: Any = None  # the valve bank's ticket of the scheduled pulse
 
 
@@ -284,6 +294,13 @@ class _HeadState:
     cuts: list[float] = field(default_factory=list)  # per piece: the end of the motion committed from it
     origin_y: float = 0.0  # the commanded position before the first piece (m)
     commit_end: float = -math.inf  # the end of the last committed spray (clock s)
+
+    def drop_commitments(self) -> None:
+        """Forget the committed targets, the plan and the commanded motion (a trip or a reset)."""
+        self.committed.clear()
+        self.committed_segments.clear()
+        self.planned = []
+        self.pieces, self.cuts, self.profile, self.commit_end = [], [], None, -math.inf
 
 
 @dataclass
@@ -385,13 +402,10 @@ class InterventionController:
             self.state = ControllerState.FAULTED
             raise
         for h in self.heads:
-            h.committed.clear()
-            h.committed_segments.clear()
+            h.drop_commitments()
             h.committed_t = h.committed_p = np.zeros(0)
-            h.planned = []
             h.handle = None
             h.sent_key = ()
-            h.pieces, h.cuts, h.profile, h.commit_end = [], [], None, -math.inf
         self.revision += 1
         for rec in self.targets.values():
             if rec.status == "aborted":
@@ -639,7 +653,7 @@ class InterventionController:
         predict, within what the committed motion allows (module docstring); returns how many moved."""
         cfg = self.config
         m, late = cfg.retime_margin_s, cfg.retime_late_s
-        pulse = max(cfg.spray_time, cfg.min_pulse_s)
+        pulse = cfg.pulse_s
         guard = getattr(self.valves, "latency_s", 0.0) + 1e-3  # an open command due this soon is left alone
         moved = 0
         for h in self.heads:
@@ -672,7 +686,7 @@ class InterventionController:
         """Commit the targets of ``prof`` (clock times) whose move starts within the horizon and schedule their
         sprays; the rest is the head's planned, uncommitted part."""
         horizon = now + self.config.commit_horizon_s
-        pulse = max(self.config.spray_time, self.config.min_pulse_s)
+        pulse = self.config.pulse_s
         done: list[Any] = []
         k_cut = 0
         for k, mv in enumerate(prof.moves):
@@ -762,7 +776,7 @@ class InterventionController:
         """``(head index, t_open, t_close)`` (clock s) of the committed sprays not over by ``now``, by opening time:
         what was scheduled on the valve bank (one pulse of ``max(spray_time, min_pulse_s)``)."""
         idx = {h.id: h.index for h in self.heads}
-        pulse = max(self.config.spray_time, self.config.min_pulse_s)
+        pulse = self.config.pulse_s
         out = []
         for rec in self.targets.values():
             if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
@@ -838,10 +852,7 @@ class InterventionController:
             if rec.status == "committed":
                 rec.status = "aborted"
         for h in self.heads:
-            h.committed.clear()
-            h.committed_segments.clear()
-            h.planned = []
-            h.pieces, h.cuts, h.profile, h.commit_end = [], [], None, -math.inf
+            h.drop_commitments()
             h.origin_y = float(held[h.index, 0])
         self.revision += 1
         self.state = ControllerState.FAULTED

@@ -24,6 +24,7 @@ valve bank use; the node converts to ROS time.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -60,15 +61,11 @@ class ControllerAdapter:
         if period_s is not None and c.commit_horizon_s <= period_s:
             raise InvalidInputError("controller.commit_horizon_s",
                                     f"must be longer than one cycle ({period_s:.4g} s), got {c.commit_horizon_s}")
+        same = {f.name: getattr(c, f.name) for f in dataclasses.fields(ControllerConfig) if hasattr(c, f.name)}
         self.config = ControllerConfig(
             head_offsets=tuple(float(d) for d in self.offsets), axis=axis, spray_time=spray,
             robot_speed=float(p.robot_speed), tool_x=self.mount_x, tool_y0=self.mount_y, assign=cfg.sim.run.assign,
-            profile_method=c.profile_method, profile_backend=c.profile_backend, tolerance=c.tolerance,
-            commit_horizon_s=c.commit_horizon_s, deadline_s=c.deadline_s, horizon_m=c.horizon_m,
-            merge_radius_m=c.merge_radius, axis_mode=c.axis_mode, min_pulse_s=c.min_pulse_s,
-            quick_lead_s=c.quick_lead_s, refine_budget_s=c.refine_budget_s, retime_margin_s=c.retime_margin_s,
-            retime_late_s=c.retime_late_s)
-        self.pulse = max(self.config.spray_time, self.config.min_pulse_s)
+            merge_radius_m=c.merge_radius, **same)
         self.home_speed = float(c.home_speed_mps)
         self.emulator: Any = None
         self.drives: list[Any] = []

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bonnbot_opt.controller import ControllerConfig
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.localization.ekf import EkfConfig
 from bonnbot_opt.localization.nmea import CKA_ALT, CKA_LAT, CKA_LON
@@ -110,24 +111,28 @@ class ControllerSettings:
     Node: ``cycle_rate`` (Hz; 0: ``camera.frame_rate``; a ``weeds`` message with a new weed also runs a cycle at
     once); ``min_speed`` (m/s; slower counts as stopped: the node holds, since committed sprays assume motion);
     ``speed_filter_s`` (s; time constant of the low-pass filter on the odometry's forward speed, 0: none);
-    ``trajectory_dt`` (s, sample period of ``tool/trajectory``); ``trajectory_keepalive_s`` (s, republish an
+    ``trajectory_dt`` (s, sample period of ``tool/trajectory``; 20 ms: the points carry velocity and acceleration,
+    and linear interpolation between them is off by at most a_max·dt²/8 = 0.5 mm mid-move, 0 at rest over a weed;
+    half the points of 10 ms halve the message cost); ``trajectory_keepalive_s`` (s, republish an
     unchanged trajectory at least this often); ``max_weeds_per_message`` (larger messages are dropped);
     ``markers_rate`` and ``diagnostics_rate`` (Hz; diagnostics also on every event)."""
 
-    profile_method: str = "qp"
+    # the plug-in controller's options take ControllerConfig's defaults (and names, but merge_radius), so that the
+    # two cannot drift apart; the adapter passes every same-named one on
+    profile_method: str = ControllerConfig.profile_method
     profile_backend: str = "qpoases"
-    tolerance: float = 0.002
-    commit_horizon_s: float = 0.15
-    deadline_s: float = 0.05
-    horizon_m: float = 2.5
-    merge_radius: float = 0.01
-    axis_mode: str = "pp"
-    min_pulse_s: float = 0.005
+    tolerance: float = ControllerConfig.tolerance
+    commit_horizon_s: float = ControllerConfig.commit_horizon_s
+    deadline_s: float = ControllerConfig.deadline_s
+    horizon_m: float = ControllerConfig.horizon_m
+    merge_radius: float = ControllerConfig.merge_radius_m
+    axis_mode: str = ControllerConfig.axis_mode
+    min_pulse_s: float = ControllerConfig.min_pulse_s
+    quick_lead_s: float = ControllerConfig.quick_lead_s
+    refine_budget_s: float = ControllerConfig.refine_budget_s
+    retime_margin_s: float = ControllerConfig.retime_margin_s
+    retime_late_s: float = ControllerConfig.retime_late_s
     home_speed_mps: float = 0.5
-    quick_lead_s: float = 0.1
-    refine_budget_s: float = 0.005
-    retime_margin_s: float = 0.0
-    retime_late_s: float = 0.03
     cycle_rate: float = 0.0
     min_speed: float = 0.05
     speed_filter_s: float = 0.3

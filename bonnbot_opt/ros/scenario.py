@@ -44,6 +44,7 @@ from bonnbot_opt.localization.sensors import (
     simulate_odometry,
     simulate_trajectory,
 )
+from bonnbot_opt.sim.simulator import Detections, detections
 
 
 @dataclass
@@ -76,7 +77,6 @@ def build(sim: Any, mount: Any, player: Any, odom_model: OdometryConfig, gnss_mo
     """The scenario for ``sim`` (a :class:`~bonnbot_opt.sim.platform.SimConfig`) with the tool ``mount``, the
     ``player`` settings and the sensor error models; seeded by ``sim.run.seed``."""
     from bonnbot_opt.sim.fields import make_field
-    from bonnbot_opt.sim.simulator import detections
 
     p, cam = sim.platform, sim.camera
     seed = int(sim.run.seed)
@@ -139,41 +139,33 @@ def perceived(scn: Scenario, weeds: np.ndarray, t_capture: float, est_pose: tupl
 
 
 @dataclass(frozen=True, eq=False)
-class LocalizedDetections:
-    """The detector stand-in's output seen through a pose estimate (a
-    :class:`~bonnbot_opt.sim.simulator.Detections` source for :func:`~bonnbot_opt.sim.simulator.simulate`).
+class LocalizedDetections(Detections):
+    """The detector stand-in's output seen through a pose estimate (made by :func:`localized_detections`):
+    ``xy`` has each weed where the camera pipeline reports it; a spray aimed at it at simulation time ``t`` lands
+    at the point the estimated pose at ``t`` takes for it, seen from the true pose (:meth:`aim`).
+    ``est_t``/``est_pose``: the estimate's history (simulation s; ``(x, y, yaw)`` m, m, rad)."""
 
-    ``xy``: each weed where the pipeline reports it (:func:`perceived` with the estimate at its capture); a spray
-    aimed at it at simulation time ``t`` lands at the point the estimated pose at ``t`` takes for it, seen from
-    the true pose (:meth:`aim`). ``est_t``/``est_pose``: the estimate's history (simulation s; ``(n, 3)`` m, rad)."""
-
-    xy: np.ndarray
-    detected: np.ndarray
-    available: np.ndarray
-    segment: np.ndarray
-    scenario: Scenario
-    est_t: np.ndarray
-    est_pose: np.ndarray
-    weed_index: np.ndarray | None = None
+    scenario: Any = None
+    est_t: Sequence[float] = ()
+    est_pose: Sequence[tuple[float, float, float]] = ()
 
     def aim(self, target: int, t: float) -> np.ndarray:
-        """Where a spray aimed at ``target`` at simulation time ``t`` lands (world = lane frame, m)."""
         from bonnbot_opt.ros.geometry import compose, inverse
 
-        est = interpolate_pose(t, self.est_t.tolist(), [tuple(p) for p in self.est_pose.tolist()])
+        est = interpolate_pose(t, self.est_t, self.est_pose)
         if est is None:  # no estimate then: the nodes would hold; score it as a miss far away
             return np.array([math.inf, math.inf])
         true = tuple(self.scenario.truth_pose(t)[0].tolist())
         x, y = self.xy[target]
-        rel = compose(inverse(est), (float(x), float(y), 0.0))
-        w = compose(true, rel)  # type: ignore[arg-type]
+        w = compose(true, compose(inverse(est), (float(x), float(y), 0.0)))  # type: ignore[arg-type]
         return np.array([w[0], w[1]])
 
 
 def localized_detections(scn: Scenario, est_t: Sequence[float], est_pose: Sequence[tuple[float, float, float]]
                          ) -> LocalizedDetections:
-    """The scenario's detections through the pose estimate ``est_t``/``est_pose`` (see :class:`LocalizedDetections`);
-    a weed captured where no estimate exists keeps its detected position."""
+    """The scenario's detections through the pose estimate ``est_t``/``est_pose`` (see :class:`LocalizedDetections`):
+    each weed put into the world with the estimate at its capture (:func:`perceived`); a weed captured where no
+    estimate exists keeps its detected position."""
     det = scn.detections
     cam = scn.sim.camera
     ts = [float(t) for t in est_t]
@@ -186,8 +178,7 @@ def localized_detections(scn: Scenario, est_t: Sequence[float], est_pose: Sequen
         if est is not None:
             xy[j] = perceived(scn, np.array([j]), tc, est)[0]
     xy[:, 1] = np.clip(xy[:, 1], lo, hi)
-    return LocalizedDetections(xy, det.detected, det.available, det.segment, scn, np.asarray(ts, dtype=float),
-                               np.asarray(poses, dtype=float).reshape(-1, 3), det.weed_index)
+    return LocalizedDetections(xy, det.detected, det.available, det.segment, det.weed_index, scn, ts, poses)
 
 
 # ----------------------------------------------------------------------------------------------- scoring

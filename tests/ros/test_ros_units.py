@@ -317,3 +317,22 @@ def test_gpio_valves_need_gpiozero_and_drive_the_pins(monkeypatch: pytest.Monkey
         ad.shutdown()
     assert calls[0] == (22, "on") and (22, "off") in calls
     assert sorted(p for p, what in calls if what == "close") == [17, 22, 23, 27]
+
+
+def test_the_simulator_through_a_pose_estimate() -> None:
+    """``localized_detections``: with the true pose as the estimate the simulator hits exactly what it hits plain;
+    a constant offset of the estimate cancels (the same estimate places the weeds and aims the sprays); an offset
+    that appears between detection and spray moves every spray by it and loses weeds."""
+    from bonnbot_opt.sim.metrics import run_metrics
+    from bonnbot_opt.sim.simulator import simulate
+
+    c, scn = _scenario()
+    t = scn.odometry.t
+    truth = [tuple(p) for p in scn.truth_pose(t).tolist()]
+    plain = run_metrics(simulate(c.sim, scn.field))["hit"]
+    assert run_metrics(simulate(c.sim, scn.field, det=S.localized_detections(scn, t, truth)))["hit"] == plain
+    shifted = [(x + 0.03, y, yaw) for x, y, yaw in truth]
+    assert run_metrics(simulate(c.sim, scn.field, det=S.localized_detections(scn, t, shifted)))["hit"] == plain
+    jump = [(x + (0.03 if tt > 0.0 else 0.0), y, yaw) for tt, (x, y, yaw) in zip(t.tolist(), truth, strict=True)]
+    worse = run_metrics(simulate(c.sim, scn.field, det=S.localized_detections(scn, t, jump)))["hit"]
+    assert worse < plain - 5, (worse, plain)
