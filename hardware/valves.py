@@ -80,7 +80,7 @@ class ValveBank(ABC):
         self._open = [False] * n
         self._heap: list[tuple[float, int, int, bool]] = []
         self._seq = itertools.count()
-        self._tickets: dict[int, tuple[int, int]] = {}  # ticket → (open seq, close seq) while the open is pending
+        self._tickets: dict[int, int] = {}  # ticket (= the open command's seq) → close seq, while the open is pending
         self._dropped: set[int] = set()  # seqs of cancelled commands still in the heap
         self._cond = threading.Condition()
         self._closed = False
@@ -156,7 +156,7 @@ class ValveBank(ABC):
             s_open, s_close = next(self._seq), next(self._seq)
             heapq.heappush(self._heap, (t_open_s - self.latency_s, s_open, i, True))
             heapq.heappush(self._heap, (t_close_s - self.close_latency_s, s_close, i, False))
-            self._tickets[s_open] = (s_open, s_close)
+            self._tickets[s_open] = s_close
             self._cond.notify_all()
             return s_open
 
@@ -164,10 +164,10 @@ class ValveBank(ABC):
         """Take back the pulse of ``ticket`` if its open command has not been issued yet (both commands go);
         ``False`` when it has (the pulse runs as scheduled) or the ticket is unknown."""
         with self._cond:
-            seqs = self._tickets.pop(ticket, None)
-            if seqs is None:
+            s_close = self._tickets.pop(ticket, None)
+            if s_close is None:
                 return False
-            self._dropped.update(seqs)
+            self._dropped.update((ticket, s_close))
             self._cond.notify_all()
             return True
 
