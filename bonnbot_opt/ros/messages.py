@@ -48,22 +48,25 @@ def stamp_s(stamp: Time) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
-def time_msg(t: float) -> Time:
-    """Seconds (>= 0) → ``builtin_interfaces/Time``."""
+def _sec_nsec(t: float) -> tuple[int, int]:
+    """Seconds (>= 0) → whole seconds and nanoseconds, rounded to the nanosecond (``nsec < 10⁹``)."""
     sec = math.floor(t)
     nsec = int(round((t - sec) * 1e9))
     if nsec >= 1_000_000_000:
         sec, nsec = sec + 1, nsec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nsec)
+    return int(sec), nsec
+
+
+def time_msg(t: float) -> Time:
+    """Seconds (>= 0) → ``builtin_interfaces/Time``."""
+    sec, nsec = _sec_nsec(t)
+    return Time(sec=sec, nanosec=nsec)
 
 
 def duration_msg(dt: float) -> Duration:
     """Seconds (>= 0) → ``builtin_interfaces/Duration``."""
-    sec = math.floor(dt)
-    nsec = int(round((dt - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
-    return Duration(sec=int(sec), nanosec=nsec)
+    sec, nsec = _sec_nsec(dt)
+    return Duration(sec=sec, nanosec=nsec)
 
 
 def _finite(*values: float) -> bool:
