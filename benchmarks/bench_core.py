@@ -1,4 +1,4 @@
-"""Formal-core benchmarks (issue 2): route solvers at n = 10, dag-dp scaling, joint solvers, a full lane.
+"""Formal-core benchmarks (DESIGN §6.1, §6.2): route solvers at n = 10, dag-dp scaling, joint solvers, a full lane.
 
 Solver rows time ``solver.solve(graph)`` on one prebuilt route DAG, so that every solver is measured
 on the same formulation (building the DAG takes ~30 µs at n = 10 and is the same for all); a second

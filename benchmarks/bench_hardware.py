@@ -1,4 +1,4 @@
-"""Hardware benchmarks (issue 4): Modbus round trips to the dryve D1 emulator over loopback TCP.
+"""Hardware benchmarks (DESIGN §6.8): Modbus round trips to the dryve D1 emulator over loopback TCP.
 
 The emulator runs in its own process (``bonnbot-opt emulator``), as a real drive is its own device;
 the client is the full driver stack (:meth:`Axis.read`: telegram encode, transport, decode, checks).

@@ -1,4 +1,4 @@
-"""Motion benchmarks (issue 4): the axis-profile QP, the controller cycle, the smoothness gained.
+"""Motion benchmarks (DESIGN §6.4, §6.5): the axis-profile QP, the controller cycle, the smoothness gained.
 
 * profile QP for 10 targets over ~2 s (target: median < 20 ms), each problem new to the solver (its CasADi
   problems are built, warm, and no move repeats), beside Ruckig's time for the same 10 segments (Ruckig

@@ -1,5 +1,5 @@
-"""ROS 2 benchmarks (issue 6): weeds → tool/trajectory latency of the controller node, and the localisation node's
-sustained update rate, each beside a plain std_msgs echo between two nodes measured in the same run.
+"""ROS 2 benchmarks (DESIGN §6.7, §6.8): weeds → tool/trajectory latency of the controller node, and the
+localisation node's sustained update rate, each beside a plain std_msgs echo between two nodes measured in the same run.
 
 Everything runs in a private loopback-only network namespace (:mod:`bonnbot_opt.ros.netns`; DESIGN §5), the nodes
 as separate processes (``python -m bonnbot_opt.cli ros …``), the measuring node in this process. Without the

@@ -1,4 +1,5 @@
-"""Simulator benchmarks (issue 3): one 20 m × 3-row lane at λ = 40, H = 4 with ``joint``, and the whole ``figure``.
+"""Simulator benchmarks (DESIGN §6.3, §6.8): one 20 m × 3-row lane at λ = 40, H = 4 with ``joint``, and the
+whole ``figure``.
 
 * ``lane`` rows: wall time of one online run (field, detector, planner, heads, valves; the bound not included),
   median of 3, against the same run with ``distance``; and the per-frame planning time (p95 over the frames in

@@ -17,9 +17,9 @@ What is checked, by finite differences of the position samples ``(t, p)`` (s, m)
 
 Tolerances are stated here (they absorb floating-point round-off of the samples, nothing more).
 
-The physical limit (issue 4): the time-optimal rest-to-rest duration for a distance, from Ruckig
-(``ruckig`` on PyPI, jerk unlimited), is a lower bound for every move; :func:`ruckig_violations` checks from
-the samples that no profile reaches a target sooner than that.
+The physical limit (no drive moves faster; DESIGN §6.4): the time-optimal rest-to-rest duration for a
+distance, from Ruckig (``ruckig`` on PyPI, jerk unlimited), is a lower bound for every move;
+:func:`ruckig_violations` checks from the samples that no profile reaches a target sooner than that.
 """
 
 from __future__ import annotations

@@ -4,9 +4,9 @@ Frames and units: times are seconds of *plan time* (``t = 0`` when the instance 
 are metres along the axis in the tool's ``y`` (the stroke ``[stroke_lo, stroke_hi]``), velocities m/s,
 accelerations m/s², jerks m/s³.
 
-The problem (DESIGN §1, issue 4 item 1). Given the axis's state ``(p0, v0)`` at ``t0`` and the route's
-targets ``(t_j, y_j)`` — weed ``j`` passes the head at ``t_j`` and is sprayed from ``t_j`` to
-``t_j + s`` — find a motion on a time grid (default step 5 ms) with
+The problem (DESIGN §1, §6.4: smooth motion that still meets every spray window). Given the axis's state
+``(p0, v0)`` at ``t0`` and the route's targets ``(t_j, y_j)`` — weed ``j`` passes the head at ``t_j`` and is
+sprayed from ``t_j`` to ``t_j + s`` — find a motion on a time grid (default step 5 ms) with
 
 * states position ``p`` and velocity ``v`` (and acceleration ``a`` when the control is jerk), exact
   double-integrator (triple-integrator) dynamics with the control constant over each step;

@@ -3,7 +3,7 @@
 :func:`process_row` renders (or reads) every frame once, runs the detector once per frame and feeds
 every requested (tracker, localisation) pair, so the comparison sees identical detections.
 
-:func:`detect_weeds_world` is the hand-over to the planner and simulator (issue 5, item 7): given a
+:func:`detect_weeds_world` is the hand-over to the planner and simulator (DESIGN §6.6): given a
 generated row (frames + poses) it returns the detected plants as world-frame ``(x, y)`` positions,
 placed with the EKF pose (fusing the row's odometry and GNSS).
 """

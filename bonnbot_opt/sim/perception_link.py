@@ -1,4 +1,4 @@
-"""Perception feeds the planner (issue 5, item 7): the weeding simulation on the perception chain's weed map.
+"""Perception feeds the planner: the weeding simulation on the perception chain's weed map (DESIGN §6.6).
 
 The simulator replaces the camera and the drives, not the code in between (DESIGN §2). Here the camera is the
 synthetic row of :mod:`bonnbot_opt.perception.synth` (rendered frames, true trajectory, wheel odometry, GNSS); the

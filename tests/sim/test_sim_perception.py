@@ -1,4 +1,4 @@
-"""Perception feeds the planner (issue 5, item 7): ``simulate --perception`` and bonnbot_opt.sim.perception_link.
+"""Perception feeds the planner (DESIGN §6.6): ``simulate --perception`` and bonnbot_opt.sim.perception_link.
 
 What these tests prove:
 
