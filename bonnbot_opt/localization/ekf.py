@@ -105,15 +105,11 @@ class PoseEKF:
                  k0: float = 1.0, backend: str = "filterpy") -> None:
         if backend not in ("filterpy", "fast"):
             raise ValueError(f"backend: expected 'filterpy' or 'fast', got {backend!r}")
-        self.cfg = cfg
         self.backend = backend
-        self._gate_pos = cfg.gate_pos if cfg.gating else math.inf
-        self._gate_yaw = cfg.gate_yaw if cfg.gating else math.inf
+        self.set_config(cfg)
         P0 = np.diag([cfg.init_sigma_pos ** 2, cfg.init_sigma_pos ** 2, cfg.init_sigma_yaw ** 2,
                       cfg.init_sigma_scale ** 2])
         x = np.array([x0[0], x0[1], x0[2], k0], dtype=float)
-        self._R_pos = np.eye(2) * cfg.sigma_pos ** 2
-        self._R_yaw = np.array([[cfg.sigma_heading ** 2]])
         if backend == "filterpy":
             self._f = _FilterpyModel(dim_x=4, dim_z=2)
             self._f.x = x.reshape(4, 1)
@@ -122,6 +118,15 @@ class PoseEKF:
             self._x = x
             self._P = P0
         self.last_nis = float("nan")
+
+    def set_config(self, cfg: EkfConfig) -> None:
+        """Use ``cfg``'s noise model and gating from the next step on (the state and covariance stay; the
+        ``init_*`` values only matter at construction)."""
+        self.cfg = cfg
+        self._gate_pos = cfg.gate_pos if cfg.gating else math.inf
+        self._gate_yaw = cfg.gate_yaw if cfg.gating else math.inf
+        self._R_pos = np.eye(2) * cfg.sigma_pos ** 2
+        self._R_yaw = np.array([[cfg.sigma_heading ** 2]])
 
     # -- state access
     @property
@@ -153,21 +158,36 @@ class PoseEKF:
         self._P = F @ self._P @ F.T + Q
 
     # -- measurement updates
-    def update_position(self, zx: float, zy: float, sigma: float | None = None) -> bool:
-        """GNSS position update (m, world); returns False (and changes nothing) when gated out."""
+    def update_position(self, zx: float, zy: float, sigma: float | None = None,
+                        lever: tuple[float, float] = (0.0, 0.0)) -> bool:
+        """GNSS position update (m, world); returns False (and changes nothing) when gated out. ``lever``: the
+        antenna's position in the robot's frame (m, forward and left of the tracked point): the fix measures
+        ``(x, y) + R(yaw)·lever``, whose yaw derivative enters the Jacobian, so the offset is removed rotated by
+        the estimated heading and a heading error shows up in the position residual."""
         R = self._R_pos if sigma is None else np.eye(2) * sigma ** 2
         x, P = (self._f.x[:, 0], self._f.P) if self.backend == "filterpy" else (self._x, self._P)
-        y = np.array([zx - x[0], zy - x[1]])
-        S = P[:2, :2] + R
+        ax, ay = float(lever[0]), float(lever[1])
+        if ax == 0.0 and ay == 0.0:
+            H, hx = _H_POS, (x[0], x[1])
+        else:
+            c, s = math.cos(x[2]), math.sin(x[2])
+            hx = (x[0] + c * ax - s * ay, x[1] + s * ax + c * ay)
+            H = np.array([[1.0, 0.0, -s * ax - c * ay, 0.0], [0.0, 1.0, c * ax - s * ay, 0.0]])
+        y = np.array([zx - hx[0], zy - hx[1]])
+        S = H @ P @ H.T + R
         det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
         nis = (S[1, 1] * y[0] * y[0] - 2 * S[0, 1] * y[0] * y[1] + S[0, 0] * y[1] * y[1]) / det
         self.last_nis = nis
         if nis > self._gate_pos:
             return False
         if self.backend == "filterpy":
-            self._f.update(np.array([[zx], [zy]]), lambda _x: _H_POS, lambda s: _H_POS @ s, R=R)
+            def h_of(st: np.ndarray) -> np.ndarray:
+                c, s = math.cos(st[2, 0]), math.sin(st[2, 0])
+                return np.array([[st[0, 0] + c * ax - s * ay], [st[1, 0] + s * ax + c * ay]])
+
+            self._f.update(np.array([[zx], [zy]]), lambda _x: H, h_of, R=R)
             return True
-        self._joseph(_H_POS, y, S, R)
+        self._joseph(H, y, S, R)
         return True
 
     def update_heading(self, z_yaw: float, sigma: float | None = None) -> bool:

@@ -5,9 +5,9 @@ Nodes (``bonnbot-opt ros controller|localization|play-sim``; ROS arguments after
 * :mod:`.controller_node` — the plug-in :class:`~bonnbot_opt.controller.InterventionController` (through
   :mod:`.adapter`): subscribes ``weeds`` (``geometry_msgs/PoseArray``, world frame) and ``odometry/filtered``
   (``nav_msgs/Odometry``); publishes ``tool/trajectory`` and ``tool/valves`` (``trajectory_msgs/JointTrajectory``),
-  ``diagnostics`` and ``markers``; ``--drives`` adds dryve D1 axes.
-* :mod:`.localization_node` — the project's EKF as a drop-in for robot_localization's ``ekf_node`` +
-  ``navsat_transform_node`` pair: ``gnss/fix`` (``sensor_msgs/NavSatFix``), ``gnss/heading``
+  ``/diagnostics`` and ``markers``; ``~/reset`` (``std_srvs/Trigger``); ``--drives`` adds dryve D1 axes.
+* :mod:`.localization_node` — the project's EKF, output-compatible with robot_localization (``odometry/filtered``;
+  its inputs, parameters and TF are not: see the module): ``gnss/fix`` (``sensor_msgs/NavSatFix``), ``gnss/heading``
   (``sensor_msgs/Imu`` orientation by default, or ``std_msgs/Float64`` yaw with ``gnss.heading_type:=float64``)
   and ``wheel/odometry`` in, ``odometry/filtered`` out.
 * :mod:`.player` — plays a simulated field (detections, wheel odometry, GNSS) at real rate and scores what the
@@ -33,7 +33,7 @@ __all__ = ["ros_available"]
 def ros_available() -> bool:
     """Whether ``rclpy`` and the message packages the nodes need are importable (nothing is imported)."""
     names = ("rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "sensor_msgs", "trajectory_msgs",
-             "visualization_msgs", "diagnostic_msgs")
+             "visualization_msgs", "diagnostic_msgs", "std_srvs")
     try:
         return all(importlib.util.find_spec(n) is not None for n in names)
     except (ImportError, ValueError):  # pragma: no cover - broken installs

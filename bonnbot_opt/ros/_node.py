@@ -9,6 +9,7 @@ destroys the node and shuts rclpy down.
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import threading
 import time
@@ -16,7 +17,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -45,27 +46,45 @@ def now_s(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
+def _describe(name: str, live: bool) -> str:
+    sec, key = name.split(".", 1)
+    how = ("live: a set is checked by the start-up rules and applied at once, or refused with the rule"
+           if live else "read-only: set at start-up (--config, --params-file, -p); restart the node to change it")
+    return f"[{sec}] {key} (bonnbot_opt.ros.config); {how}"
+
+
+def _plain_value(v: Any) -> Any:
+    if hasattr(v, "tolist"):
+        v = v.tolist()
+    return list(v) if isinstance(v, tuple | list) else v
+
+
 def declare_config(node: Node, kind: str, base: rcfg.NodeConfig) -> rcfg.NodeConfig:
-    """Declare one parameter per ``section.key`` of ``base`` (its value as the default) and return the
+    """Declare one parameter per ``section.key`` of ``base`` (its value as the default; read-only unless it is in
+    :data:`~bonnbot_opt.ros.config.LIVE_PARAMETERS`, with a description saying which) and return the
     configuration with the parameters' values (params file, ``-p``) applied; raises ``InvalidInputError`` for
     a bad value or an unknown key in a section the node owns."""
-    desc = ParameterDescriptor(dynamic_typing=True)
+    live = rcfg.LIVE_PARAMETERS[kind]
     values: dict[str, Any] = {}
     flat = base.flat()
     for name, default in flat.items():
+        is_live = name in live
         try:
             if isinstance(default, list) and not default:  # an empty list has no type: say which
-                node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY)
+                desc = ParameterDescriptor(read_only=not is_live, description=_describe(name, is_live))
+                node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
             else:
+                # dynamic typing: 5 for a float is 5.0 (the config's coercion), a string for a number is refused
+                # by the config's rule with its reason rather than by rclpy's type check
+                desc = ParameterDescriptor(dynamic_typing=True, read_only=not is_live,
+                                           description=_describe(name, is_live))
                 node.declare_parameter(name, default, desc)
             v = node.get_parameter(name).value
         except ParameterUninitializedException:
             v = default
         except (InvalidParameterTypeException, InvalidParameterValueException, TypeError) as exc:
             raise InvalidInputError(name, " ".join(str(exc).split())) from None
-        if hasattr(v, "tolist"):
-            v = v.tolist()
-        values[name] = list(v) if isinstance(v, tuple | list) else v
+        values[name] = _plain_value(v)
     overrides = list(getattr(node, "_parameter_overrides", {}).keys())
     unknown = rcfg.unknown_overrides(kind, overrides, set(flat))
     if unknown:
@@ -73,6 +92,60 @@ def declare_config(node: Node, kind: str, base: rcfg.NodeConfig) -> rcfg.NodeCon
         allowed = ", ".join(k.split(".", 1)[1] for k in flat if k.startswith(sec + "."))
         raise InvalidInputError(unknown[0], f"unknown parameter (allowed in {sec}: {allowed})")
     return rcfg.from_parameters(kind, base, values)
+
+
+def watch_config(node: Node, kind: str, current: Callable[[], rcfg.NodeConfig],
+                 apply: Callable[[rcfg.NodeConfig, list[str]], None]) -> None:
+    """Apply ``ros2 param set`` of live parameters: each set (read-only ones are refused by rclpy before this)
+    is checked by the configuration's own rules against ``current()`` and either refused with the rule's one
+    line as the ``reason`` (nothing changes) or handed to ``apply(new_config, changed_names)``; a failing
+    ``apply`` refuses the set too. Parameters outside the node's sections (``use_sim_time``) pass through."""
+
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        values = {p.name: _plain_value(p.value) for p in params if "." in p.name}
+        if not values:
+            return SetParametersResult(successful=True)
+        try:
+            new = rcfg.from_parameters(kind, current(), values)
+            apply(new, sorted(values))
+        except InvalidInputError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:  # noqa: BLE001 - refuse, and say why, rather than half-apply
+            return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
+        node.get_logger().info("parameters applied: " + ", ".join(f"{k}={v!r}" for k, v in sorted(values.items())))
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+
+
+class EventDiagnostics:
+    """When to publish diagnostics: every ``1/rate`` s (:meth:`due`), and on events (:meth:`event`: a hold, a
+    dropped message) at most once per ``min_interval_s`` — an event inside that interval is folded into the
+    next publication (:meth:`due` turns true at the interval's end), so a flood of malformed input cannot
+    flood ``/diagnostics``."""
+
+    def __init__(self, rate_hz: float, min_interval_s: float = rcfg.DIAGNOSTICS_MIN_INTERVAL_S) -> None:
+        self.rate_hz = float(rate_hz)
+        self.min_interval_s = float(min_interval_s)
+        self.last = -math.inf
+        self.pending = False
+
+    def event(self, now: float) -> bool:
+        """An event at ``now`` (s): whether to publish now (else it is pending)."""
+        if now - self.last >= self.min_interval_s:
+            return True
+        self.pending = True
+        return False
+
+    def due(self, now: float) -> bool:
+        """Whether a periodic (or a pending event's) publication is due at ``now`` (s)."""
+        if self.pending and now - self.last >= self.min_interval_s:
+            return True
+        return self.rate_hz > 0 and now - self.last >= 1.0 / self.rate_hz
+
+    def published(self, now: float) -> None:
+        self.last = now
+        self.pending = False
 
 
 class _Stop:

@@ -99,6 +99,7 @@ class ControllerAdapter:
             endpoints = [(self.emulator.host, port) for port in self.emulator.ports]
         else:
             endpoints = list(drives)  # type: ignore[arg-type]
+        self.endpoints = [(str(h), int(p)) for h, p in endpoints]
         return [Axis(host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"head_{k}")
                 for k, (host, port) in enumerate(endpoints)]
 
@@ -210,6 +211,10 @@ class ControllerAdapter:
                         pts.append((float(w[0, 0]), float(w[0, 1])))
             out.append(np.array(pts, dtype=float).reshape(-1, 2))
         return out
+
+    def drive_addresses(self) -> list[str]:
+        """Each drive's Modbus TCP address ``host:port`` (empty without drives): its ``hardware_id``."""
+        return [f"[{h}]:{p}" if ":" in h else f"{h}:{p}" for h, p in getattr(self, "endpoints", [])]
 
     def drive_status(self) -> dict[str, object]:
         """Per drive, its state (empty without drives)."""

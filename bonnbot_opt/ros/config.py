@@ -9,7 +9,9 @@ One TOML file can configure every node. Its sections are the simulator's (``[pla
 ``[safety]``       :class:`Safety` — stale-odometry timeout, drive checks
 ``[controller]``   :class:`ControllerSettings` — the plug-in controller's options, cycle rate, sampling
 ``[ekf]``          :class:`EkfSettings` — the EKF's noise model (:class:`~bonnbot_opt.localization.ekf.EkfConfig`)
-``[gnss]``         :class:`GnssSettings` — datum of the local tangent plane, heading message type
+``[gnss]``         :class:`GnssSettings` — datum of the local tangent plane, heading message type, antenna lever
+                   arm and heading offset
+``[localization]`` :class:`LocalizationSettings` — the localisation node's output rate
 ``[player]``       :class:`PlayerSettings` — rates and options of the simulation player
 ``[odometry_model]`` / ``[gnss_model]``  the player's sensor error models (:mod:`bonnbot_opt.localization.sensors`)
 =================  ======================================================================================
@@ -25,6 +27,7 @@ ignored so that one params file (``/**:``) can serve every node.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +41,9 @@ from bonnbot_opt.localization.sensors import GnssConfig, OdometryConfig
 from bonnbot_opt.validation import choice, coerce_field, number
 
 SIM_SECTIONS = ("platform", "camera", "field", "run")
+#: Event-driven diagnostics (a dropped message, a hold) come at most this often (s) on top of the periodic ones,
+#: so that a flood of malformed messages cannot flood ``/diagnostics``.
+DIAGNOSTICS_MIN_INTERVAL_S = 0.2
 
 
 def _frame_id(value: Any, name: str) -> str:
@@ -215,7 +221,10 @@ class GnssSettings:
     """GNSS input: the datum (deg, deg, m) of the world frame's local tangent plane (ENU), the heading message
     type (``imu``: ``sensor_msgs/Imu`` orientation, yaw ENU; ``float64``: ``std_msgs/Float64`` yaw in rad, ENU,
     counter-clockwise from east), whether a fix's ``position_covariance`` is used (when its type is known), and
-    the lowest ``status.status`` accepted (0 ``STATUS_FIX``)."""
+    the lowest ``status.status`` accepted (0 ``STATUS_FIX``), the (position) antenna's lever arm on ``base_link``
+    (``antenna_x`` forward, ``antenna_y`` left, m; the fix is the antenna's, the estimate ``base_link``'s) and the
+    heading offset (rad): the measured heading minus ``base_link``'s yaw (a dual-antenna baseline mounted at an
+    angle; ``+pi/2`` for antennas side by side, the secondary on the left)."""
 
     datum_latitude: float = CKA_LAT
     datum_longitude: float = CKA_LON
@@ -223,6 +232,9 @@ class GnssSettings:
     heading_type: str = "imu"
     use_fix_covariance: bool = True
     min_status: int = 0
+    antenna_x: float = 0.0
+    antenna_y: float = 0.0
+    heading_offset: float = 0.0
 
     def validate(self) -> GnssSettings:
         number(self.datum_latitude, "gnss.datum_latitude", lo=-90.0, hi=90.0, unit="deg")
@@ -234,6 +246,25 @@ class GnssSettings:
                                     f"must be true or false, got {self.use_fix_covariance!r}")
         if isinstance(self.min_status, bool) or not isinstance(self.min_status, int) or not -1 <= self.min_status <= 2:
             raise InvalidInputError("gnss.min_status", f"must be an integer in -1..2, got {self.min_status!r}")
+        number(self.antenna_x, "gnss.antenna_x", lo=-10.0, hi=10.0, unit="m")
+        number(self.antenna_y, "gnss.antenna_y", lo=-10.0, hi=10.0, unit="m")
+        number(self.heading_offset, "gnss.heading_offset", lo=-math.pi, hi=math.pi, unit="rad")
+        return self
+
+
+@dataclass(frozen=True)
+class LocalizationSettings:
+    """The localisation node's output: ``frequency`` (Hz; 0: one ``odometry/filtered`` per wheel odometry message,
+    stamped with its time; > 0: at this fixed rate, the latest estimate carried to now at its twist, like
+    robot_localization's ``frequency``) and ``diagnostics_rate`` (Hz; dropped input adds at most one more
+    diagnostics message per :data:`DIAGNOSTICS_MIN_INTERVAL_S`)."""
+
+    frequency: float = 0.0
+    diagnostics_rate: float = 1.0
+
+    def validate(self) -> LocalizationSettings:
+        number(self.frequency, "localization.frequency", lo=0.0, hi=1000.0, unit="Hz")
+        number(self.diagnostics_rate, "localization.diagnostics_rate", lo=0.0, hi=100.0, unit="Hz")
         return self
 
 
@@ -287,15 +318,32 @@ def _validate_plain(obj: Any, section: str) -> Any:
 #: The ROS nodes' own sections (the simulator's are :data:`SIM_SECTIONS`).
 ROS_SECTIONS: dict[str, type] = {
     "tool": ToolMount, "frames": Frames, "safety": Safety, "controller": ControllerSettings,
-    "ekf": EkfSettings, "gnss": GnssSettings, "player": PlayerSettings,
+    "ekf": EkfSettings, "gnss": GnssSettings, "localization": LocalizationSettings, "player": PlayerSettings,
     "odometry_model": OdometryConfig, "gnss_model": GnssConfig,
 }
 
 #: The sections each node declares as ROS parameters.
 NODE_SECTIONS: dict[str, tuple[str, ...]] = {
     "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller"),
-    "localization": ("frames", "ekf", "gnss"),
+    "localization": ("frames", "ekf", "gnss", "localization"),
     "player": (*SIM_SECTIONS, "tool", "frames", "gnss", "player", "odometry_model", "gnss_model"),
+}
+
+
+#: The parameters each node applies while it runs (``ros2 param set``); every other one is declared read-only
+#: (set at start-up: ``--config``, ``--params-file``, ``-p``) and a set is refused with that reason. A set of a
+#: live parameter is checked by the same rules as at start-up and refused with the rule's one line when it fails.
+LIVE_PARAMETERS: dict[str, frozenset[str]] = {
+    "controller": frozenset({
+        "safety.odometry_timeout_s", "safety.drive_auto_reset", "safety.drive_retry_s",
+        "controller.min_speed", "controller.speed_filter_s", "controller.trajectory_dt",
+        "controller.trajectory_keepalive_s", "controller.max_weeds_per_message", "controller.markers_rate",
+        "controller.diagnostics_rate"}),
+    "localization": frozenset({
+        "ekf.sigma_ds_frac", "ekf.sigma_ds_min", "ekf.sigma_dtheta", "ekf.scale_rw", "ekf.sigma_pos",
+        "ekf.sigma_heading", "ekf.gate_prob", "ekf.gating", "gnss.use_fix_covariance", "gnss.min_status",
+        "gnss.antenna_x", "gnss.antenna_y", "gnss.heading_offset", "localization.diagnostics_rate"}),
+    "player": frozenset(),
 }
 
 

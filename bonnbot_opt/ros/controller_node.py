@@ -7,8 +7,10 @@ Topics (relative names; remap with ``--ros-args -r``):
                                                                a weed within ``controller.merge_radius`` of a known
                                                                one is the same weed, so a camera may repeat them
 ``odometry/filtered``  ``nav_msgs/Odometry`` in                the robot's pose in ``frames.world`` and forward speed
-``~/reset``            ``std_msgs/Empty`` in                   after a drive fault: the controller's reset (fault reset,
-                                                               enable, home if needed), then resume
+``~/reset``            ``std_srvs/Trigger`` service            after a drive fault: the controller's reset (fault reset,
+                                                               enable, home if needed), then resume; ``success`` and
+                                                               ``message`` say how it went (also a ``std_msgs/Empty``
+                                                               topic of that name, deprecated, gone next release)
 ``tool/trajectory``    ``trajectory_msgs/JointTrajectory``     joints ``head_0 … head_{H-1}``: position (m, stroke
                        out                                     coordinates), velocity, acceleration every
                                                                ``controller.trajectory_dt`` s from ``header.stamp``
@@ -18,8 +20,10 @@ Topics (relative names; remap with ``--ros-args -r``):
 ``tool/valves``        ``trajectory_msgs/JointTrajectory``     joints ``valve_0 …``: 1.0 open / 0.0 closed; the first
                        out                                     point (t = 0) is the state now, then one point per
                                                                event; every cycle; only committed targets are sprayed
-``diagnostics``        ``diagnostic_msgs/DiagnosticArray`` out  planner (cycle time, deadline overruns), safety (state,
-                                                               odometry age), input (dropped messages), drives
+``/diagnostics``       ``diagnostic_msgs/DiagnosticArray`` out  planner (cycle time, deadline overruns), safety (state,
+                                                               odometry age), input (dropped messages), drives (one
+                                                               status per drive, ``hardware_id`` its address);
+                                                               absolute, like every ROS diagnostics publisher
 ``markers``            ``visualization_msgs/MarkerArray`` out  targets by state, planned routes, nozzles (RViz)
 =====================  =====================================  ===============================================
 
@@ -45,7 +49,15 @@ on arrival) or slower than ``controller.min_speed``, and after a drive fault or 
 until ``~/reset`` or, with ``safety.drive_auto_reset``, a successful retry). When fresh odometry arrives it
 resets the controller and resumes by itself.
 Malformed messages (non-finite poses, wrong frame, empty or oversized arrays, bad quaternions) are dropped,
-counted and reported on ``diagnostics``. On SIGINT/SIGTERM the node closes the valves (and halts the drives)
+counted and reported on ``/diagnostics`` (every ``1/controller.diagnostics_rate`` s, and on an event at most every
+:data:`~bonnbot_opt.ros.config.DIAGNOSTICS_MIN_INTERVAL_S`, so a flood of bad input is not echoed one for one).
+
+Parameters: one per ``section.key`` (:mod:`bonnbot_opt.ros.config`); those in
+:data:`~bonnbot_opt.ros.config.LIVE_PARAMETERS` (safety limits, speed filter, output rates) are applied by
+``ros2 param set`` after the start-up checks (a value that fails them is refused with the rule), every other one
+is read-only (refused: the plan, drives and valve bank are built from it at start-up).
+
+On SIGINT/SIGTERM the node closes the valves (and halts the drives)
 before anything else, publishes the closed state and only then shuts down.
 """
 
@@ -62,6 +74,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -137,17 +150,19 @@ class ControllerNode(Node):
         self._last_traj: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, t_rel, P)
         self._last_revision = -1  # the controller's motion revision last sampled for tool/trajectory
         self._last_markers = -math.inf
-        self._last_diag = -math.inf
+        self.diag = _node.EventDiagnostics(s.diagnostics_rate)
         self._last_retry = -math.inf
         self._shut = False
         # ROS interfaces
         self.pub_traj = self.create_publisher(JointTrajectory, "tool/trajectory", QOS)
         self.pub_valves = self.create_publisher(JointTrajectory, "tool/valves", QOS)
-        self.pub_diag = self.create_publisher(M.DiagnosticArray, "diagnostics", QOS)
+        self.pub_diag = self.create_publisher(M.DiagnosticArray, "/diagnostics", QOS)  # absolute (REP 107)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", QOS)
         self.create_subscription(M.PoseArray, "weeds", self._on_weeds, INPUT_QOS)
         self.create_subscription(Odometry, "odometry/filtered", self._on_odom, INPUT_QOS)
-        self.create_subscription(Empty, "~/reset", self._on_reset, QOS)
+        self.create_subscription(Empty, "~/reset", self._on_reset_topic, QOS)  # deprecated: the service below
+        self.create_service(Trigger, "~/reset", self._on_reset_service)
+        _node.watch_config(self, "controller", lambda: self.cfg, self._apply_config)
         self.timer = self.create_timer(self.period, lambda: self._cycle("timer"))
         # A cycle that finds the odometry stale looks again once the executor has taken what arrived meanwhile:
         # the executor serves timers before subscriptions, so after a long callback the timer would otherwise
@@ -170,7 +185,7 @@ class ControllerNode(Node):
         self.dropped[key] = self.dropped.get(key, 0) + 1
         self.last_drop = f"{topic}: {exc}"
         self.get_logger().warning(f"dropped {topic} message: {exc}", throttle_duration_sec=1.0)
-        self._publish_diagnostics(_node.now_s(self))
+        self._diagnostics_event(_node.now_s(self))
 
     def _is_new(self, xy: np.ndarray) -> np.ndarray:
         """Which detections match no target of the controller's map and no detection still waiting for the next
@@ -225,11 +240,32 @@ class ControllerNode(Node):
         self.last_fresh_receipt = now
         self.counts["odometry"] += 1
 
-    def _on_reset(self, _msg: Empty) -> None:
+    def _on_reset_topic(self, _msg: Empty) -> None:
+        self.get_logger().warning("the ~/reset topic (std_msgs/Empty) is deprecated and goes in the next release: "
+                                  "call the ~/reset service (std_srvs/Trigger)", once=True)
+        self._reset()
+
+    def _on_reset_service(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self._reset()
+        return response
+
+    def _reset(self) -> tuple[bool, str]:
+        """``~/reset``: after a drive fault the controller's reset; ``(success, message)``."""
         if self.hold_kind != "drive":
-            self.get_logger().info("reset: nothing to reset")
-            return
-        self._try_reset()
+            text = f"nothing to reset: {self.mode}" + (f" ({self.hold_reason})" if self.hold_reason else "")
+            self.get_logger().info(f"reset: {text}")
+            return True, text
+        ok = self._try_reset()
+        return ok, ("drives reset; resuming on fresh odometry" if ok else self.hold_reason)
+
+    def _apply_config(self, new: rcfg.NodeConfig, changed: list[str]) -> None:
+        """A live parameter set (:func:`~bonnbot_opt.ros._node.watch_config`): only the live ones change."""
+        self.cfg = new
+        self.settings = new.controller
+        self.safety = new.safety
+        self.timeout = float(new.safety.odometry_timeout_s)
+        self.diag.rate_hz = float(new.controller.diagnostics_rate)
+        self._diagnostics_event(_node.now_s(self))
 
     def _try_reset(self) -> bool:
         ok, text = self.ad.reset()
@@ -239,7 +275,7 @@ class ControllerNode(Node):
             self.hold_kind = "data"  # the next cycle resumes when the odometry is fresh
         else:
             self.hold_reason = text
-        self._publish_diagnostics(_node.now_s(self))
+        self._diagnostics_event(_node.now_s(self))
         return ok
 
     # ------------------------------------------------------------------ the cycle
@@ -273,7 +309,7 @@ class ControllerNode(Node):
             s = self.settings
             if s.markers_rate > 0 and now - self._last_markers >= 1.0 / s.markers_rate:
                 self._publish_markers(now, mono)
-            if s.diagnostics_rate > 0 and now - self._last_diag >= 1.0 / s.diagnostics_rate:
+            if self.diag.due(now):
                 self._publish_diagnostics(now)
 
     def _run_cycle(self, now: float, mono: float, trigger: str) -> None:
@@ -301,7 +337,7 @@ class ControllerNode(Node):
             if self.mode == "hold":
                 self.get_logger().info(f"resuming after {now - self.hold_since:.2f} s of hold ({self.hold_reason})")
             self.mode, self.hold_kind, self.hold_reason = "running", None, ""
-            self._publish_diagnostics(now)
+            self._diagnostics_event(now)
         dets = np.vstack(self._dets) if self._dets else np.zeros((0, 2))
         self._dets = []
         # a cycle a new weed triggers is quick: its far moves' QPs wait for the next timed cycle
@@ -329,7 +365,7 @@ class ControllerNode(Node):
         self.hold_reason = reason
         self._publish_valves(now, mono, [])
         if first:
-            self._publish_diagnostics(now)
+            self._diagnostics_event(now)
 
     # ------------------------------------------------------------------ output
     def _publish_valves(self, now: float, mono: float, intervals: list[tuple[int, float, float]]) -> None:
@@ -396,8 +432,7 @@ class ControllerNode(Node):
                    "weeds_response_p95_ms": float(np.percentile(rt, 95) * 1e3) if rt.size else 0.0,
                    **{f"targets_{k}": v for k, v in counts.items()}, **self.counts}
         msg = f"{counts['pending']} pending, {counts['committed']} committed, {counts['sprayed']} sprayed"
-        st = [M.status("bonnbot_controller: planner", "warn" if self.overruns else "ok", msg, planner,
-                       self.get_name())]
+        st = [M.status("bonnbot_controller: planner", "warn" if self.overruns else "ok", msg, planner)]
         age = now - self.odom[5] if self.odom is not None else math.inf
         safety = {"state": self.mode, "hold": self.hold_kind or "", "reason": self.hold_reason,
                   "odometry_age_s": age, "odometry_timeout_s": self.timeout, "holds": self.holds,
@@ -405,22 +440,32 @@ class ControllerNode(Node):
                   "last_fresh_odometry": self.last_fresh_receipt, "speed_mps": self.speed}
         lv = {"running": "ok", "waiting": "warn", "hold": "error"}[self.mode]
         text = self.mode + (f": {self.hold_reason}" if self.hold_reason else "")
-        st.append(M.status("bonnbot_controller: safety", lv, text, safety, self.get_name()))
+        st.append(M.status("bonnbot_controller: safety", lv, text, safety))
         inp: dict[str, object] = {f"dropped.{k}": v for k, v in sorted(self.dropped.items())}
         inp["dropped_total"] = sum(self.dropped.values())
         inp["last_drop"] = self.last_drop
         st.append(M.status("bonnbot_controller: input", "warn" if self.dropped else "ok",
-                           f"{sum(self.dropped.values())} messages dropped", inp, self.get_name()))
+                           f"{sum(self.dropped.values())} messages dropped", inp))
         if self.with_drives:
             dv: dict[str, object] = {"fault": self.ad.fault or ""}
-            dv.update(self.ad.drive_status())
+            states = self.ad.drive_status()
+            dv.update(states)
             faulted = self.hold_kind == "drive"
             st.append(M.status("bonnbot_controller: drives", "error" if faulted else "ok",
-                               self.hold_reason if faulted else "ok", dv, self.get_name()))
+                               self.hold_reason if faulted else "ok", dv))
+            for i, addr in enumerate(self.ad.drive_addresses()):  # one status per drive: hardware_id its address
+                state = str(states.get(f"head_{i}", ""))
+                bad = state.startswith("no answer") or f"axis {i}" in (self.ad.fault or "")
+                st.append(M.status(f"bonnbot_controller: drive head_{i}", "error" if bad else "ok", state,
+                                   {"head": i, "address": addr, "state": state}, hardware_id=addr))
         return st
 
+    def _diagnostics_event(self, now: float) -> None:
+        if self.diag.event(now):
+            self._publish_diagnostics(now)
+
     def _publish_diagnostics(self, now: float) -> None:
-        self._last_diag = now
+        self.diag.published(now)
         self.pub_diag.publish(M.diagnostic_array(now, self.diagnostics(now)))
 
     # ------------------------------------------------------------------ shutdown

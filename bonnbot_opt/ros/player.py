@@ -49,6 +49,7 @@ from bonnbot_opt.ros import _node
 from bonnbot_opt.ros import config as rcfg
 from bonnbot_opt.ros import messages as M
 from bonnbot_opt.ros import scenario as S
+from bonnbot_opt.ros.geometry import wrap
 
 log = logging.getLogger(__name__)
 
@@ -178,14 +179,20 @@ class PlayerNode(Node):
         elif kind == 1:
             g = scn.gnss
             sa = float(self.cfg.gnss_model.sigma_axis)
-            lat, lon, alt = self.ltp.to_geodetic(float(g.x[k]), float(g.y[k]), 0.0)
+            # the antenna sits at gnss.antenna_x/y on base_link and its heading reads gnss.heading_offset more
+            yaw_true = float(scn.truth_pose(t)[0][2])
+            ax, ay = float(self.cfg.gnss.antenna_x), float(self.cfg.gnss.antenna_y)
+            ex = float(g.x[k]) + math.cos(yaw_true) * ax - math.sin(yaw_true) * ay
+            ny = float(g.y[k]) + math.sin(yaw_true) * ax + math.cos(yaw_true) * ay
+            lat, lon, alt = self.ltp.to_geodetic(ex, ny, 0.0)
             self.pub_fix.publish(M.navsatfix_msg(stamp, "gnss", float(lat), float(lon), float(alt), sa))
             if math.isfinite(float(g.heading[k])):
                 sig = math.radians(float(self.cfg.gnss_model.sigma_heading_deg))
+                hd = wrap(float(g.heading[k]) + float(self.cfg.gnss.heading_offset))
                 if self.heading_float:
-                    self.pub_heading.publish(Float64(data=float(g.heading[k])))
+                    self.pub_heading.publish(Float64(data=hd))
                 else:
-                    self.pub_heading.publish(M.imu_heading_msg(stamp, "gnss", float(g.heading[k]), sig))
+                    self.pub_heading.publish(M.imu_heading_msg(stamp, "gnss", hd, sig))
         else:
             weeds = scn.batches[k]
             tc = scn.capture_times[k]

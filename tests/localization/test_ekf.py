@@ -117,3 +117,26 @@ def test_filterpy_and_fast_backends_agree():
 def test_bad_backend_is_an_error():
     with pytest.raises(ValueError):
         PoseEKF(backend="nope")
+
+
+def test_antenna_lever_arm_is_removed_rotated_by_the_heading_and_both_backends_agree():
+    """Fixes of an antenna 0.5 m ahead / 0.2 m left of the tracked point, robot at yaw 1.2 rad: the estimate
+    converges on the point, not on the antenna; the yaw column of the Jacobian (lever arm) lets a heading error
+    show in the position residual; the fast and the filterpy back-ends give the same state."""
+    lever, yaw, base = (0.5, 0.2), 1.2, np.array([3.0, -1.0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    antenna = base + np.array([c * lever[0] - s * lever[1], s * lever[0] + c * lever[1]])
+    out = []
+    for backend in ("fast", "filterpy"):
+        f = PoseEKF(EkfConfig(init_sigma_pos=1.0), (0.0, 0.0, yaw), backend=backend)
+        for _ in range(50):
+            f.predict(0.0, 0.0, 0.1)
+            assert f.update_position(*antenna, sigma=0.02, lever=lever)
+        out.append(f.x)
+        assert np.hypot(*(f.x[:2] - base)) < 1e-3, f.x
+    np.testing.assert_allclose(out[0], out[1], atol=1e-9)
+    # with the lever arm, the position fix informs the yaw (its covariance shrinks); without, it cannot
+    f0, f1 = (PoseEKF(EkfConfig(init_sigma_yaw=0.2), (0.0, 0.0, 0.0), backend="fast") for _ in range(2))
+    f0.update_position(0.0, 0.0, 0.02)
+    f1.update_position(0.5, 0.0, 0.02, lever=(0.5, 0.0))
+    assert f1.P[2, 2] < 0.5 * f0.P[2, 2] and abs(f0.P[2, 2] - 0.04) < 1e-12

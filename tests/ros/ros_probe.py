@@ -147,3 +147,28 @@ class StraightOdometry:
 
     def resume(self) -> None:
         self.running = True
+
+
+def call(probe: Probe, srv_type: Any, name: str, request: Any, timeout_s: float = 20.0) -> Any:
+    """Call service ``name`` from the probe node and spin until the response (None on timeout)."""
+    client = probe.node.create_client(srv_type, name)
+    try:
+        if not probe.spin_until(client.service_is_ready, timeout_s):
+            return None
+        future = client.call_async(request)
+        probe.spin_until(future.done, timeout_s)
+        return future.result() if future.done() else None
+    finally:
+        probe.node.destroy_client(client)
+
+
+def set_parameter(probe: Probe, node: str, name: str, value: Any) -> Any:
+    """``ros2 param set node name value``: the ``SetParametersResult`` (``successful``, ``reason``)."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    req = SetParameters.Request()
+    req.parameters = [Parameter(name, value=value).to_parameter_msg()]
+    res = call(probe, SetParameters, f"/{node}/set_parameters", req)
+    assert res is not None, f"/{node}/set_parameters did not answer"
+    return res.results[0]

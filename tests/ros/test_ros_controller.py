@@ -17,7 +17,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray
 from nav_msgs.msg import Odometry
-from ros_probe import StraightOdometry, latest_diag
+from ros_probe import StraightOdometry, call, latest_diag, set_parameter
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -247,3 +247,34 @@ def test_parameters_from_a_params_file(ros, case: str) -> None:  # noqa: ANN001
     assert pr.spin_until(lambda: len(traj) > 0 and latest_diag(diag, "safety") is not None, 20.0), ros.logs()
     assert list(traj.last().joint_names) == ["head_0", "head_1"]
     assert latest_diag(diag, "safety")["odometry_timeout_s"] == "0.5"
+
+
+def test_live_parameters_are_refused_with_a_reason_or_applied_and_reset_is_a_trigger_service(ros) -> None:  # noqa: ANN001
+    from std_srvs.srv import Trigger
+
+    node, _weeds, _odom, _traj, _valves, diag = start_controller(ros)
+    pr = ros.probe
+
+    def safety() -> dict[str, str]:
+        return latest_diag(diag, "safety") or {}
+
+    # refused, with the rule or the reason, and nothing changes
+    bad_type = set_parameter(pr, "controller", "controller.min_speed", "oops")
+    assert not bad_type.successful and bad_type.reason.startswith("controller.min_speed:"), bad_type.reason
+    bad_value = set_parameter(pr, "controller", "safety.odometry_timeout_s", -1.0)
+    assert not bad_value.successful and "safety.odometry_timeout_s" in bad_value.reason, bad_value.reason
+    read_only = set_parameter(pr, "controller", "platform.heads", 2)
+    assert not read_only.successful and "read-only" in read_only.reason, read_only.reason
+    pr.spin_for(0.5)
+    assert safety().get("state") == "running", safety()
+    # applied, and visible in what the node does: at min_speed 5 m/s the robot (0.5 m/s) counts as stopped
+    ok = set_parameter(pr, "controller", "controller.min_speed", 5.0)
+    assert ok.successful, ok.reason
+    assert pr.spin_until(lambda: safety().get("state") == "hold" and "robot stopped" in safety().get("reason", ""),
+                         10.0), (safety(), ros.logs())
+    assert set_parameter(pr, "controller", "controller.min_speed", 0.05).successful
+    assert pr.spin_until(lambda: safety().get("state") == "running", 10.0), (safety(), ros.logs())
+    # ~/reset is a std_srvs/Trigger service: with no drive fault there is nothing to reset, and it says so
+    res = call(pr, Trigger, "/controller/reset", Trigger.Request())
+    assert res is not None and res.success and res.message.startswith("nothing to reset: running"), res
+    assert node.alive(), ros.logs()

@@ -11,8 +11,9 @@ import signal
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from ros_probe import StraightOdometry, latest_diag
+from ros_probe import StraightOdometry, call, latest_diag
 from std_msgs.msg import Empty
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from bonnbot_opt.hardware.dryve import run_in_thread
@@ -62,10 +63,16 @@ def test_drive_fault_closes_valves_holds_and_resumes_after_reset(ros) -> None:  
         pr.spin_for(0.5)
         assert all(len(m.points) == 1 and not any(m.points[0].positions) for m in valves.msgs[n:])
         assert latest_diag(diag, "drives")["_level"] == "2"  # ERROR
+        # one status per drive, its hardware_id the drive's address; the faulted one is in error
+        per_drive = {st.name: st for st in diag.last().status if ": drive head_" in st.name}
+        assert [per_drive[f"bonnbot_controller: drive head_{i}"].hardware_id for i in range(4)] == \
+            [f"{emu.host}:{p}" for p in emu.ports], per_drive
+        assert per_drive["bonnbot_controller: drive head_2"].level == b"\x02", per_drive
         # it stays held with fresh odometry; ~/reset (fault reset, enable) resumes it
         pr.spin_for(0.5)
         assert _state(diag) == "hold"
-        reset.publish(Empty())
+        res = call(pr, Trigger, "/controller/reset", Trigger.Request())  # the std_srvs/Trigger service
+        assert res is not None and res.success, (res, ros.logs())
         assert pr.spin_until(lambda: _state(diag) == "running", 20.0), ros.logs()
         n = len(valves)
         x = odom.x_at(pr.now())
@@ -80,7 +87,7 @@ def test_drive_fault_closes_valves_holds_and_resumes_after_reset(ros) -> None:  
         pr.spin_for(0.3)
         assert all(len(m.points) == 1 and not any(m.points[0].positions) for m in valves.msgs[n:])
         pr.spin_for(1.5)  # the drive answers again
-        reset.publish(Empty())
+        reset.publish(Empty())  # the deprecated topic still works for this release
         assert pr.spin_until(lambda: _state(diag) == "running", 20.0), ros.logs()
         node.signal(signal.SIGINT)
         assert node.wait(30.0) == 130, ros.logs()

@@ -97,8 +97,16 @@ def test_localization_node_tracks_better_than_wheel_odometry(ros) -> None:  # no
     assert d is not None and int(d["fixes_used"]) > 0.6 * len(gnss.t), d  # outliers are gated, a few lost
 
 
+LEVER = (0.5, 0.2)  # antenna on base_link (m, forward and left)
+HEADING_OFFSET = 0.1  # rad: the dual-antenna heading reads this much more than base_link's yaw
+
+
 def test_localization_node_survives_malformed_input_and_takes_float64_yaw(ros) -> None:  # noqa: ANN001
-    node = ros.start("localization", "ros", "localization", "--ros-args", "-p", "gnss.heading_type:=float64")
+    """Also: diagnostics stay rate-bounded under a flood of malformed messages, and the antenna lever arm and the
+    heading offset put the estimate at base_link (the fix minus the lever arm rotated by the yaw)."""
+    mount = ("-p", f"gnss.antenna_x:={LEVER[0]}", "-p", f"gnss.antenna_y:={LEVER[1]}",
+             "-p", f"gnss.heading_offset:={HEADING_OFFSET}")
+    node = ros.start("localization", "ros", "localization", "--ros-args", "-p", "gnss.heading_type:=float64", *mount)
     pr = ros.probe
     p_odom, p_fix = pr.publisher(Odometry, "wheel/odometry"), pr.publisher(NavSatFix, "gnss/fix")
     p_yaw = pr.publisher(Float64, "gnss/heading")
@@ -133,13 +141,30 @@ def test_localization_node_survives_malformed_input_and_takes_float64_yaw(ros) -
             break
     assert all(int(dropped().get(k, 0)) >= 1 for k in keys), (dropped(), ros.logs())
     assert len(out) == 0 and dropped().get("odometry") == "0"
+    # a flood: 600 malformed messages in about a second give a few diagnostics, not one each
+    def total() -> int:
+        return sum(int(v) for k, v in dropped().items() if k.startswith("dropped."))
+
+    before, n_diag, t0 = total(), len(diag), pr.now()
+    for _ in range(100):
+        publish_malformed()
+        pr.spin_for(0.01)
+    pr.spin_for(0.5)
+    span = pr.now() - t0
+    arrived = total() - before
+    sent = len(diag) - n_diag
+    assert arrived >= 100, (arrived, ros.logs())
+    assert sent <= span / 0.2 + span * 1.0 + 3, (sent, span, arrived)
     assert node.alive()
-    # then good data: a fix, a Float64 yaw (rad, ENU) and odometry driving along the heading
+    # then good data: a fix of the antenna, a Float64 heading (rad, ENU) and odometry driving along the yaw
     yaw = 0.3
-    e, n = 2.0, 1.0
-    lat, lon, alt = ltp.to_geodetic(e, n, 0.0)
+    e, n = 2.0, 1.0  # base_link; the antenna is at base_link + R(yaw)·lever
+    ae = e + math.cos(yaw) * LEVER[0] - math.sin(yaw) * LEVER[1]
+    an = n + math.sin(yaw) * LEVER[0] + math.cos(yaw) * LEVER[1]
+    lat, lon, alt = ltp.to_geodetic(ae, an, 0.0)
+    now = pr.now()
     p_fix.publish(M.navsatfix_msg(now, "gnss", float(lat), float(lon), float(alt), 0.01))
-    p_yaw.publish(Float64(data=yaw))
+    p_yaw.publish(Float64(data=yaw + HEADING_OFFSET))
     pr.spin_for(0.3)
     for k in range(60):
         t = now + 0.02 * k
@@ -151,7 +176,8 @@ def test_localization_node_survives_malformed_input_and_takes_float64_yaw(ros) -
     assert pr.spin_until(lambda: len(out) > 40 and int(dropped().get("dropped.wheel/odometry.time", 0)) >= 1, 20.0), \
         (len(out), dropped(), ros.logs())
     _, x, y, yaw_out, _, _ = M.odometry_2d(out.last(), "map")
-    # started at the fix, driven 0.59 m (odometry) along yaw 0.3 rad; the fix covariance said 1 cm
+    # started at the fix less the rotated lever arm (0.54 m: ignoring it, or not rotating it, is off by 0.54 m
+    # or 0.16 m), driven 0.59 m (odometry) along yaw 0.3 rad; the fix covariance said 1 cm
     assert abs(yaw_out - yaw) < math.radians(2)
-    assert math.hypot(x - (e + 0.59 * math.cos(yaw)), y - (n + 0.59 * math.sin(yaw))) < 0.05
+    assert math.hypot(x - (e + 0.59 * math.cos(yaw)), y - (n + 0.59 * math.sin(yaw))) < 0.03
     assert node.alive(), ros.logs()
