@@ -102,7 +102,7 @@ def profile_qp(quick: bool) -> list[Row]:
 
 
 def controller_cycle(quick: bool) -> list[Row]:
-    from bonnbot_opt.commands.motion import run_field
+    from bonnbot_opt.field_run import run_field
 
     length = 2.0 if quick else 5.0
     out = {}

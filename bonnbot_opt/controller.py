@@ -10,21 +10,29 @@ formal core (DESIGN §1): a weed's ``x`` is its distance ahead of the first axis
 its ``y`` runs along the stroke, ``y_tool = y_robot - tool_y0`` (``tool_y0``: where the stroke's zero end
 lies in the robot frame, e.g. ``-0.65`` for a 1.3 m stroke centred on the robot).
 
+The parts: the weed map is a :class:`~bonnbot_opt.target_map.TargetMap` (statuses
+:class:`~bonnbot_opt.target_map.TargetStatus`), each head's commanded motion a
+:class:`~bonnbot_opt.commanded_motion.CommandedMotion`, each drive an :class:`~bonnbot_opt.drive_link.AxisPort`
+(which says itself what is wrong with it: ``fault() -> str | None``; the dryve driver decodes its CiA 402
+statusword, the controller never does). The in-process stand-in axis is
+:class:`~bonnbot_opt.kinematic_axis.KinematicAxis`. :meth:`InterventionController.step` reads merge → retire →
+plan → commit → send, with the health check between merge and retire.
+
 Each cycle (``now`` = the clock at the call, plan time 0):
 
-1. the target map takes the detections: one with a known id, or within ``merge_radius_m`` of a target, is
+1. merge: the target map takes the detections: one with a known id, or within ``merge_radius_m`` of a target, is
    that target seen again (a pending target takes the new position; a committed, sprayed or aborted one
    keeps its own, so a camera may report a weed in every frame without it being sprayed twice); otherwise
    it is a new target;
-2. health: every axis's statusword and its follow thread; a fault, a lost connection or the loss of enable
+2. health: every axis's ``fault()`` and its follow thread; a fault, a lost connection or the loss of enable
    (DI7) trips the controller (below) and nothing else happens;
-3. committed targets whose spray has ended become ``sprayed``; pending targets behind the last head ``missed``;
+3. retire: committed targets whose spray has ended become ``sprayed``; pending targets behind the last head ``missed``;
    sprayed and missed targets more than ``forget_behind_m`` behind the last head leave the map (no camera sees
    them again; :meth:`InterventionController.counts` keeps counting them), so a long run's map stays small;
 4. commitments: a head is busy with its *committed* targets (their move has started or starts within
    ``commit_horizon_s``); it rests at the last one's ``y`` from the end of its spray (``t_free``, at least
    ``deadline_s`` from now: a new profile cannot act sooner);
-5. the robot-frame :class:`~bonnbot_opt.model.Instance` of the pending targets within ``horizon_m`` is
+5. plan: the robot-frame :class:`~bonnbot_opt.model.Instance` of the pending targets within ``horizon_m`` is
    planned (assignment + routes, :func:`bonnbot_opt.plan`), and each head's route gets an axis profile (QP
    with the analytic fallback) within what is left of ``deadline_s``; a cycle that overruns its deadline
    is dropped (reported) and changes nothing. A move that starts more than ``commit_horizon_s + quick_lead_s``
@@ -32,8 +40,8 @@ Each cycle (``now`` = the clock at the call, plan time 0):
    ``refine_budget_s`` on such moves — at once in a *quick* cycle (``step(..., quick=True)``, e.g. the one a
    new detection triggers) — and a later cycle solves its QP, long before the move can be committed (a
    committed move is always the QP's, or its documented fallback);
-6. targets whose move starts within ``commit_horizon_s`` are committed: their sprays are scheduled on the
-   :class:`~bonnbot_opt.hardware.valves.ValveBank` (which compensates the valve latency) and each head's
+6. commit: targets whose move starts within ``commit_horizon_s`` are committed: their sprays are scheduled on
+   the :class:`~bonnbot_opt.hardware.valves.ValveBank` (which compensates the valve latency); send: each head's
    committed profile-position segments (or cyclic-synchronous samples) are sent to its axis when they
    changed. Only committed motion reaches a drive: if the loop stalls, the heads wait at their last target.
 
@@ -50,10 +58,12 @@ Defaults ``m = 0``, ``l = 0.03 s``: moving later costs nothing where timing is e
 poses), while a margin lengthens every window the planner must fit (m = 5 ms cost 0–2 of ~60 hits, 20 ms cost 5);
 with the default 4 cm GNSS model ``l`` raised the hits of 15 simulated runs from 644 to 677 (issue 6's note).
 
-The commanded motion (:meth:`InterventionController.commanded`): each cycle's profile of a head starts where
+The commanded motion (:meth:`InterventionController.commanded`, one
+:class:`~bonnbot_opt.commanded_motion.CommandedMotion` per head): each cycle's profile of a head starts where
 its committed motion ends, so the motion at time ``t`` is that of the last profile starting at or before
 ``t`` — the latest entirely (committed, then planned), an earlier one up to the end of what was committed
-from it (its planned rest was replaced). :attr:`InterventionController.revision` counts the changes of that
+from it (its planned rest was replaced); a trip holds every head where it was told to be. The last 30 s are
+kept; earlier times are refused. :attr:`InterventionController.revision` counts the changes of that
 motion: a cycle whose profile of a head equals the one before (the same motion from its start on) keeps it.
 
 Trip (any fault): all valves closed and pending sprays cancelled, every axis stopped at once (its follow
@@ -68,25 +78,27 @@ import logging
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from bonnbot_opt.commanded_motion import CommandedMotion
+from bonnbot_opt.drive_link import AxisPort, FollowRequest
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
 from bonnbot_opt.formulations.axis_profile import (
     DEFAULT_DT,
     DEFAULT_MAX_STEPS,
     DEFAULT_TOLERANCE,
     ProfileProblem,
-    rest_to_rest_phases,
     step_bucket,
 )
-from bonnbot_opt.hardware.dryve import cia402
+from bonnbot_opt.kinematic_axis import KinematicAxis  # re-exported: it used to live here
 from bonnbot_opt.model import AxisLimits, Head, HeadId, Instance, Weed
 from bonnbot_opt.planner import plan as plan_instance
 from bonnbot_opt.solvers.profile import AxisProfile, ProfileSegment, ProfileSolver, analytic_profile
+from bonnbot_opt.target_map import Detection, TargetMap, TargetRecord, TargetStatus
 
 log = logging.getLogger(__name__)
 
@@ -104,20 +116,6 @@ class ControllerState(StrEnum):
 
     def __str__(self) -> str:
         return self.value
-
-
-class AxisPort(Protocol):
-    """What the controller needs from an axis (:class:`bonnbot_opt.hardware.dryve.Axis` has it all)."""
-
-    def statusword(self) -> int: ...
-    def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, wait: bool = True,
-               **kwargs: Any) -> Any: ...
-    def halt(self) -> None: ...
-    def quick_stop(self) -> None: ...
-    def position(self) -> float: ...
-    def enable(self) -> Any: ...
-    def fault_reset(self) -> Any: ...
-    def home(self, **kwargs: Any) -> None: ...
 
 
 # --------------------------------------------------------------------------- configuration and records
@@ -218,32 +216,6 @@ class ControllerConfig:
         return self.spray_time + 2.0 * self.retime_margin_s
 
 
-@dataclass(frozen=True)
-class Detection:
-    """A weed seen in the world frame (m). ``id``: the tracker's id, if it has one."""
-
-    x: float
-    y: float
-    id: Any = None
-
-
-@dataclass
-class TargetRecord:
-    """One weed of the target map. ``x, y``: world frame (m). ``status``: ``pending``, ``committed``,
-    ``sprayed`` (its spray window has passed), ``missed`` (passed unplanned) or ``aborted`` (by a trip).
-    ``head``: the head it was committed to; ``t_spray``: when its spray starts (clock s); ``y_tool``: the
-    stroke position aimed at (m)."""
-
-    id: Any
-    x: float
-    y: float
-    status: str = "pending"
-    head: HeadId | None = None
-    t_spray: float | None = None
-    y_tool: float | None = None
-    seen: int = 1
-
-
 @dataclass
 class CycleReport:
     """What one :meth:`InterventionController.step` did. ``t``: clock (s); durations in s."""
@@ -289,27 +261,22 @@ class _HeadState:
     planned: list[ProfileSegment] = field(default_factory=list)  # the last plan's uncommitted part (not sent)
     handle: Any = None
     sent_key: tuple = ()
-    profile: AxisProfile | None = None  # the latest profile (clock times) = pieces[-1]
-    pieces: list[AxisProfile] = field(default_factory=list)  # the commanded motion (module docstring)
-    cuts: list[float] = field(default_factory=list)  # per piece: the end of the motion committed from it
-    origin_y: float = 0.0  # the commanded position before the first piece (m)
+    motion: CommandedMotion = field(default_factory=CommandedMotion)  # what the head was told (module docstring)
     commit_end: float = -math.inf  # the end of the last committed spray (clock s)
 
-    def drop_commitments(self) -> None:
-        """Forget the committed targets, the plan and the commanded motion (a trip or a reset)."""
+    @property
+    def profile(self) -> AxisProfile | None:
+        """The latest profile (clock times): committed, then planned."""
+        return self.motion.latest
+
+    def drop_commitments(self, held_y: float, now: float) -> None:
+        """Forget the committed targets and the plan; from ``now`` the head is told to rest at ``held_y`` (m)
+        (a trip or a reset)."""
         self.committed.clear()
         self.committed_segments.clear()
         self.planned = []
-        self.pieces, self.cuts, self.profile, self.commit_end = [], [], None, -math.inf
-
-
-@dataclass
-class _FollowProfile:
-    """What :meth:`Axis.follow` is given: segments (profile position) or samples (cyclic synchronous)."""
-
-    segments: list[ProfileSegment] | None = None
-    t: np.ndarray | None = None
-    p: np.ndarray | None = None
+        self.commit_end = -math.inf
+        self.motion.hold(held_y, now)
 
 
 # --------------------------------------------------------------------------- the controller
@@ -335,7 +302,8 @@ class InterventionController:
         self.solver = profile_solver or ProfileSolver(self.config.profile_backend)
         self.heads = [_HeadState(i, hid, d) for i, (hid, d) in
                       enumerate(zip(self.config.ids, self.config.head_offsets, strict=True))]
-        self.targets: dict[Any, TargetRecord] = {}
+        #: The weed map (:class:`~bonnbot_opt.target_map.TargetMap`): every target seen, its status.
+        self.map = TargetMap(self.config.merge_radius_m)
         self.state = ControllerState.IDLE
         self.fault: str | None = None
         #: ``(clock s, reason)`` of every trip.
@@ -346,17 +314,25 @@ class InterventionController:
         self.cycles = 0
         #: Counts the changes of the commanded motion (:meth:`commanded`); unchanged, so is the motion.
         self.revision = 0
-        self._next_id = 0
-        self._cell = max(self.config.merge_radius_m, 1e-3)  # the target map's grid index: cell → target ids
-        self._index: dict[tuple[int, int], list[Any]] = {}
-        #: Targets the map forgot (``forget_behind_m``), by their last status.
-        self.forgotten: dict[str, int] = {"sprayed": 0, "missed": 0}
+
+    @property
+    def targets(self) -> dict[Any, TargetRecord]:
+        """The map's targets by id (:attr:`map` ``.records``)."""
+        return self.map.records
+
+    @property
+    def forgotten(self) -> dict[str, int]:
+        """Targets the map forgot (``forget_behind_m``), by their last status."""
+        return self.map.forgotten
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start(self, *, home: bool = True, home_speed_mps: float = 0.5, warm_up: bool = True) -> None:
         """Enable (and home, if not homed) every axis, read where the heads are, build the QP problems of every
         size a move can have (so that the first cycles meet their deadline); then RUNNING."""
-        self._bring_up(home=home, home_speed_mps=home_speed_mps)
+        now = self.clock()
+        for h, y in zip(self.heads, self._bring_up(home=home, home_speed_mps=home_speed_mps), strict=True):
+            h.rest_y = y
+            h.motion = CommandedMotion(y, since=now)
         if warm_up and self.config.profile_method == "qp":
             st = self.config.plan_spray_time
             w = int(math.ceil(st / DEFAULT_DT - 1e-9)) if st > 1e-12 else 0
@@ -372,18 +348,21 @@ class InterventionController:
         self.fault = None
         log.info("intervention controller running: %d heads", len(self.heads))
 
-    def _bring_up(self, *, home: bool, home_speed_mps: float) -> None:
+    def _bring_up(self, *, home: bool, home_speed_mps: float) -> list[float]:
+        """Fault reset where an axis reports a problem, enable, home if not homed; where each head is (m)."""
+        at = []
         for i, axis in enumerate(self.axes):
             try:
-                if int(axis.statusword()) & cia402.SW_FAULT:
+                if axis.fault() is not None:
                     axis.fault_reset()
                 axis.enable()
                 if home and not getattr(axis, "homed", True):
                     a = self.config.axis.a_max
                     axis.home(speed_mps=home_speed_mps, acceleration_mps2=5.0 if a is None else min(5.0, float(a)))
-                self.heads[i].rest_y = self.heads[i].origin_y = self._clamp_y(float(axis.position()))
+                at.append(self._clamp_y(float(axis.position())))
             except Exception as exc:
                 raise ControllerFaultError(f"axis {i}: bring-up failed: {type(exc).__name__}: {exc}") from exc
+        return at
 
     def _clamp_y(self, y: float) -> float:
         ax = self.config.axis
@@ -396,20 +375,21 @@ class InterventionController:
             return
         try:
             self._wait_standstill()
-            self._bring_up(home=True, home_speed_mps=home_speed_mps)
+            at = self._bring_up(home=True, home_speed_mps=home_speed_mps)
         except ControllerFaultError as exc:
             self.fault = str(exc)
             self.state = ControllerState.FAULTED
             raise
-        for h in self.heads:
-            h.drop_commitments()
+        now = self.clock()
+        for h, y in zip(self.heads, at, strict=True):
+            h.drop_commitments(y, now)
+            h.rest_y = y
             h.committed_t = h.committed_p = np.zeros(0)
             h.handle = None
             h.sent_key = ()
         self.revision += 1
-        for rec in self.targets.values():
-            if rec.status == "aborted":
-                rec.status, rec.head, rec.t_spray, rec.y_tool = "pending", None, None, None
+        for rec in self.map.with_status(TargetStatus.ABORTED):
+            rec.status, rec.head, rec.t_spray, rec.y_tool = TargetStatus.PENDING, None, None, None
         log.info("intervention controller reset (was: %s)", self.fault)
         self.fault = None
         self.state = ControllerState.RUNNING
@@ -446,53 +426,13 @@ class InterventionController:
 
     # -- the target map -----------------------------------------------------------------------------
     def add_detections(self, detections: Iterable[Any]) -> None:
-        """Merge detections (``Detection``, ``(x, y)`` or ``(id, x, y)``; world frame, m) into the map: one with
-        a known id, or within ``merge_radius_m`` of a target (the nearest), is that target seen again — a
-        pending target takes its position, any other keeps its own; the rest become new pending targets."""
-        for det in detections:
-            d = _as_detection(det)
-            rec = self.targets.get(d.id) if d.id is not None else None
-            if rec is None and d.id is None:
-                rec = self.match(d.x, d.y)
-            if rec is not None:
-                if rec.status == "pending":
-                    self._unindex(rec)
-                    rec.x, rec.y = float(d.x), float(d.y)
-                    self._reindex(rec)
-                rec.seen += 1
-                continue
-            tid = d.id
-            if tid is None:
-                tid = f"t{self._next_id}"
-                self._next_id += 1
-            rec = TargetRecord(tid, float(d.x), float(d.y))
-            self.targets[tid] = rec
-            self._reindex(rec)
+        """Merge detections (``Detection``, ``(x, y)`` or ``(id, x, y)``; world frame, m) into the map
+        (:meth:`bonnbot_opt.target_map.TargetMap.add`)."""
+        self.map.add(detections)
 
     def match(self, x: float, y: float) -> TargetRecord | None:
         """The target of the map nearest to world ``(x, y)`` (m) within ``merge_radius_m``, or ``None``."""
-        r2 = self.config.merge_radius_m ** 2
-        cx, cy = int(math.floor(x / self._cell)), int(math.floor(y / self._cell))
-        best, best_d2 = None, math.inf
-        for i in (cx - 1, cx, cx + 1):
-            for j in (cy - 1, cy, cy + 1):
-                for tid in self._index.get((i, j), ()):
-                    rec = self.targets[tid]
-                    d2 = (rec.x - x) ** 2 + (rec.y - y) ** 2
-                    if d2 <= r2 and d2 < best_d2:
-                        best, best_d2 = rec, d2
-        return best
-
-    def _key(self, rec: TargetRecord) -> tuple[int, int]:
-        return int(math.floor(rec.x / self._cell)), int(math.floor(rec.y / self._cell))
-
-    def _reindex(self, rec: TargetRecord) -> None:
-        self._index.setdefault(self._key(rec), []).append(rec.id)
-
-    def _unindex(self, rec: TargetRecord) -> None:
-        cell = self._index.get(self._key(rec))
-        if cell is not None:
-            cell.remove(rec.id)
+        return self.map.match(x, y)
 
     def to_tool(self, x: Any, y: Any, pose: tuple[float, float, float] | None = None) -> tuple[Any, Any]:
         """World ``(x, y)`` → tool frame ``(x_tool, y_tool)`` (m) at ``pose`` (default: the last one)."""
@@ -503,24 +443,20 @@ class InterventionController:
 
     def counts(self) -> dict[str, int]:
         """How many targets there were in each status (those the map forgot included)."""
-        out = {"pending": 0, "committed": 0, "sprayed": 0, "missed": 0, "aborted": 0}
-        for k, v in self.forgotten.items():
-            out[k] += v
-        for rec in self.targets.values():
-            out[rec.status] = out.get(rec.status, 0) + 1
-        return out
+        return self.map.counts()
 
     # -- the cycle ----------------------------------------------------------------------------------
     def step(self, detections: Iterable[Any], pose: tuple[float, float, float], *, now: float | None = None,
              speed: float | None = None, quick: bool = False) -> CycleReport:
-        """One control cycle (see the module docstring). ``pose``: world ``(x, y, yaw)`` (m, m, rad) at
-        ``now`` (default: the clock); ``speed``: the measured forward speed (m/s; default the configured);
-        ``quick``: answer sooner, leaving far moves' QPs to the next full cycle (module docstring, step 5)."""
+        """One control cycle (see the module docstring): merge → (health) → retire → plan → commit → send.
+        ``pose``: world ``(x, y, yaw)`` (m, m, rad) at ``now`` (default: the clock); ``speed``: the measured
+        forward speed (m/s; default the configured); ``quick``: answer sooner, leaving far moves' QPs to the
+        next full cycle (module docstring, step 5)."""
         now = self.clock() if now is None else float(now)
         t_clock = time.perf_counter()
         self.cycles += 1
         self.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
-        self.add_detections(detections)
+        self.map.add(detections)  # merge
         rep = CycleReport(now, str(self.state))
         self.last_report = rep
         if self.state is not ControllerState.RUNNING:
@@ -539,39 +475,7 @@ class InterventionController:
         if self.config.retime_margin_s > 0 or self.config.retime_late_s > 0:
             rep.retimed = self._retime(now, gamma)
         inst, ids = self._instance(now, gamma)
-        rep.candidates = len(inst.weeds)
-        try:
-            plan = plan_instance(inst, assign=self.config.assign, solver=self.config.solver)
-        except Exception as exc:  # keep what is committed; nothing new this cycle
-            log.warning("planning failed, nothing new committed this cycle: %s", exc)
-            plan = None
-        rep.plan_s = time.perf_counter() - t_clock
-        new: dict[int, AxisProfile] = {}
-        defer = self.config.commit_horizon_s + self.config.quick_lead_s
-        t_refine = time.perf_counter() + (0.0 if quick else self.config.refine_budget_s)  # far QPs until then
-        if plan is not None:
-            self.last_plan = plan
-            rep.planned = plan.sprayed
-            routes = {r.head: r for r in plan.routes if r.weeds}
-            left_heads = sum(1 for h in self.heads if h.id in routes)
-            for h in self.heads:
-                route = routes.get(h.id)
-                if route is None:
-                    hd = inst.heads[h.index]
-                    new[h.index] = analytic_profile(ProfileProblem(hd.t_free, hd.y, (), inst.axis, inst.spray_time,
-                                                                   head=h.id), method="qp")
-                    continue
-                problem = ProfileProblem.for_route(inst, route, tolerance=self.config.tolerance)
-                if self.config.profile_method == "analytic":
-                    prof = analytic_profile(problem, "analytic profiles configured")
-                else:
-                    left = self.config.deadline_s - (time.perf_counter() - t_clock)
-                    prof = self.solver.solve(problem, budget_s=max(0.0, left) / max(1, left_heads),
-                                             defer_after=defer, defer_budget_s=t_refine - time.perf_counter())
-                    rep.fallbacks += int(prof.method == "fallback")
-                    rep.deferred += int(prof.stats.get("deferred_moves", 0))
-                left_heads -= 1
-                new[h.index] = prof
+        new = self._plan(inst, rep, t_clock, quick)
         rep.elapsed_s = time.perf_counter() - t_clock
         rep.profile_s = rep.elapsed_s - rep.plan_s
         if rep.elapsed_s > self.config.deadline_s:
@@ -595,14 +499,53 @@ class InterventionController:
         rep.elapsed_s = time.perf_counter() - t_clock
         return rep
 
+    def _plan(self, inst: Instance, rep: CycleReport, t_clock: float, quick: bool) -> dict[int, AxisProfile]:
+        """Plan ``inst`` (assignment + routes) and give each head's route an axis profile within what is left of
+        the cycle's deadline (plan time; ``t_clock``: the cycle's start on ``time.perf_counter``)."""
+        rep.candidates = len(inst.weeds)
+        try:
+            plan = plan_instance(inst, assign=self.config.assign, solver=self.config.solver)
+        except Exception as exc:  # keep what is committed; nothing new this cycle
+            log.warning("planning failed, nothing new committed this cycle: %s", exc)
+            plan = None
+        rep.plan_s = time.perf_counter() - t_clock
+        new: dict[int, AxisProfile] = {}
+        if plan is None:
+            return new
+        defer = self.config.commit_horizon_s + self.config.quick_lead_s
+        t_refine = time.perf_counter() + (0.0 if quick else self.config.refine_budget_s)  # far QPs until then
+        self.last_plan = plan
+        rep.planned = plan.sprayed
+        routes = {r.head: r for r in plan.routes if r.weeds}
+        left_heads = sum(1 for h in self.heads if h.id in routes)
+        for h in self.heads:
+            route = routes.get(h.id)
+            if route is None:
+                hd = inst.heads[h.index]
+                new[h.index] = analytic_profile(ProfileProblem(hd.t_free, hd.y, (), inst.axis, inst.spray_time,
+                                                               head=h.id), method="qp")
+                continue
+            problem = ProfileProblem.for_route(inst, route, tolerance=self.config.tolerance)
+            if self.config.profile_method == "analytic":
+                prof = analytic_profile(problem, "analytic profiles configured")
+            else:
+                left = self.config.deadline_s - (time.perf_counter() - t_clock)
+                prof = self.solver.solve(problem, budget_s=max(0.0, left) / max(1, left_heads),
+                                         defer_after=defer, defer_budget_s=t_refine - time.perf_counter())
+                rep.fallbacks += int(prof.method == "fallback")
+                rep.deferred += int(prof.stats.get("deferred_moves", 0))
+            left_heads -= 1
+            new[h.index] = prof
+        return new
+
     def _retire(self, now: float) -> None:
         """Committed targets whose spray ended → sprayed; pending targets behind the last head → missed."""
         for h in self.heads:
             while h.committed and h.committed[0].t_end <= now:
                 c = h.committed.pop(0)
                 rec = self.targets.get(c.target)
-                if rec is not None and rec.status == "committed":
-                    rec.status = "sprayed"
+                if rec is not None and rec.status == TargetStatus.COMMITTED:
+                    rec.status = TargetStatus.SPRAYED
                 h.rest_y = c.y
             h.committed_segments = [(s, ta) for s, ta in h.committed_segments if ta > now - 5.0]
             if h.committed_t.size:
@@ -610,20 +553,18 @@ class InterventionController:
                 keep[-1] = True
                 h.committed_t, h.committed_p = h.committed_t[keep], h.committed_p[keep]
         last = max(h.offset for h in self.heads)
-        pend = [rec for rec in self.targets.values() if rec.status == "pending"]
+        pend = self.map.with_status(TargetStatus.PENDING)
         if pend:
             xs, _ = self.to_tool(np.array([r.x for r in pend]), np.array([r.y for r in pend]))
             for rec, x in zip(pend, np.atleast_1d(xs), strict=True):
                 if x < -last - 0.05:
-                    rec.status = "missed"
-        done = [rec for rec in self.targets.values() if rec.status in ("sprayed", "missed")]
+                    rec.status = TargetStatus.MISSED
+        done = self.map.with_status(TargetStatus.SPRAYED, TargetStatus.MISSED)
         if done and math.isfinite(self.config.forget_behind_m):
             xs, _ = self.to_tool(np.array([r.x for r in done]), np.array([r.y for r in done]))
             for rec, x in zip(done, np.atleast_1d(xs), strict=True):
                 if x < -last - self.config.forget_behind_m:
-                    self._unindex(rec)
-                    del self.targets[rec.id]
-                    self.forgotten[rec.status] += 1
+                    self.map.forget(rec)
 
     def _instance(self, now: float, gamma: float) -> tuple[Instance, list[Any]]:
         """The robot-frame instance of the pending targets at plan time ``now`` (and their map ids)."""
@@ -635,7 +576,7 @@ class InterventionController:
             else:
                 y, t_free = h.rest_y, 0.0
             heads.append(Head(h.id, self._clamp_y(y), h.offset, max(t_free, cfg.deadline_s)))
-        pend = [rec for rec in self.targets.values() if rec.status == "pending"]
+        pend = self.map.with_status(TargetStatus.PENDING)
         weeds: list[Weed] = []
         ids: list[Any] = []
         early = cfg.retime_margin_s * gamma  # the window opens this much (m) before the weed passes
@@ -661,7 +602,7 @@ class InterventionController:
                 if c.ticket is None or c.t_spray - guard <= now:
                     continue
                 rec = self.targets.get(c.target)
-                if rec is None or rec.status != "committed":
+                if rec is None or rec.status != TargetStatus.COMMITTED:
                     continue
                 x, _ = self.to_tool(rec.x, rec.y)
                 t_pass = now + (float(x) + h.offset) / gamma
@@ -697,7 +638,7 @@ class InterventionController:
             rec = self.targets[tid]
             t_spray = tg.t + self.config.retime_margin_s  # the window's middle
             t_end = tg.t + self.config.plan_spray_time
-            rec.status, rec.head, rec.t_spray, rec.y_tool = "committed", h.id, t_spray, tg.y
+            rec.status, rec.head, rec.t_spray, rec.y_tool = TargetStatus.COMMITTED, h.id, t_spray, tg.y
             ticket = self.valves.schedule(h.index, t_spray, t_spray + pulse)
             h.committed.append(_Commit(tid, tg.y, mv.t_start, tg.t, t_end, t_spray, t_spray, ticket))
             h.commit_end = max(h.commit_end, t_end)
@@ -720,45 +661,21 @@ class InterventionController:
     def _record_motion(self, h: _HeadState, prof: AxisProfile, now: float) -> None:
         """Make ``prof`` (clock times) the head's latest piece of commanded motion, unless the latest piece
         already moves the same from ``prof``'s start on (then only its committed end advances)."""
-        if h.pieces and _same_motion(h.pieces[-1], prof):
-            h.cuts[-1] = max(h.cuts[-1], min(h.commit_end, float(h.pieces[-1].t[-1])))
-        else:
-            h.pieces.append(prof)
-            h.cuts.append(max(float(prof.t[0]), h.commit_end))
+        if h.motion.record(prof, h.commit_end, now):
             self.revision += 1
-        while len(h.pieces) > 1 and float(h.pieces[1].t[0]) <= now - 0.1:  # superseded before now
-            h.pieces.pop(0)
-            h.cuts.pop(0)
-        h.profile = h.pieces[-1]
 
     # -- what is commanded --------------------------------------------------------------------------
     def commanded(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Commanded ``(p, v, a)`` of every head (heads × len(t); m in stroke coordinates, m/s, m/s²) at clock
-        times ``t`` (s, increasing): what the axes are told to do, committed and planned (module docstring)."""
+        times ``t`` (s, increasing): what the axes are told to do, committed and planned (module docstring).
+        Times before the kept history (:class:`~bonnbot_opt.commanded_motion.CommandedMotion`) are refused."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         n = len(self.heads)
         P = np.empty((n, t.size))
         V = np.zeros((n, t.size))
         A = np.zeros((n, t.size))
         for i, h in enumerate(self.heads):
-            P[i] = h.origin_y
-            if not h.pieces:
-                continue
-            starts = np.array([float(pr.t[0]) for pr in h.pieces])
-            which = np.searchsorted(starts, t, side="right") - 1  # the last profile starting at or before t
-            last = len(h.pieces) - 1
-            for k in np.unique(which[which >= 0]).tolist():
-                prof = h.pieces[k]
-                sel = which == k
-                tt = t[sel]
-                cut = math.inf if k == last else h.cuts[k]
-                te = np.minimum(tt, cut)
-                p, v = prof.at(te)
-                j = np.clip(np.searchsorted(prof.t, te, side="right") - 1, 0, prof.t.size - 1)
-                still = (te >= float(prof.t[-1])) | (tt > cut)
-                P[i, sel] = p
-                V[i, sel] = np.where(still, 0.0, v)
-                A[i, sel] = np.where(still | (j >= prof.t.size - 1), 0.0, prof.a[j])
+            P[i], V[i], A[i] = h.motion.at(t)
         ax = self.config.axis
         return np.clip(P, ax.stroke_lo, ax.stroke_hi), V, A
 
@@ -766,8 +683,7 @@ class InterventionController:
         """The last time (clock s) any head's commanded motion or committed spray is defined (``now`` at least)."""
         end = now
         for h in self.heads:
-            if h.pieces:
-                end = max(end, float(h.pieces[-1].t[-1]))
+            end = max(end, h.motion.end())
         for _, _, t1 in self.sprays(now):
             end = max(end, t1)
         return end
@@ -778,8 +694,8 @@ class InterventionController:
         idx = {h.id: h.index for h in self.heads}
         pulse = self.config.pulse_s
         out = []
-        for rec in self.targets.values():
-            if rec.status in ("committed", "sprayed") and rec.t_spray is not None and rec.head in idx:
+        for rec in self.map.with_status(TargetStatus.COMMITTED, TargetStatus.SPRAYED):
+            if rec.t_spray is not None and rec.head in idx:
                 t0 = float(rec.t_spray)
                 if t0 + pulse > now:
                     out.append((idx[rec.head], t0, t0 + pulse))
@@ -798,7 +714,7 @@ class InterventionController:
                 # the driver skips segments whose successor has started and sends the current one at once:
                 # give it the move still under way, if any, so that it is not cut short
                 moving = [s for s, ta in segs if s.t_start <= now - 1e-3 and ta > now][-1:]
-                body = _FollowProfile(segments=moving + future)
+                body = FollowRequest(segments=moving + future)
             else:
                 t, p = h.committed_t, h.committed_p
                 if t.size < 2 or t[-1] <= now:
@@ -806,7 +722,7 @@ class InterventionController:
                 key = (round(float(t[-1]), 6), int(t.size), round(float(p[-1]), 7))
                 if key == h.sent_key:
                     continue
-                body = _FollowProfile(t=t, p=p)
+                body = FollowRequest(t=t, p=p)
             old = h.handle
             if old is not None and not old.done():
                 old.cancel(wait=True)
@@ -821,7 +737,8 @@ class InterventionController:
 
     # -- faults -------------------------------------------------------------------------------------
     def _health(self) -> str:
-        """Empty when every axis answers, is enabled and fault-free, and no follow ended in an error."""
+        """Empty when every axis answers and reports nothing wrong (:meth:`AxisPort.fault`) and no follow ended in
+        an error; otherwise why not, per axis."""
         problems = []
         for i, axis in enumerate(self.axes):
             handle = self.heads[i].handle
@@ -829,16 +746,12 @@ class InterventionController:
                 problems.append(f"axis {i}: {type(handle.error).__name__}: {handle.error}")
                 continue
             try:
-                sw = int(axis.statusword())
+                why = axis.fault()
             except Exception as exc:  # lost connection, timeout, protocol error
                 problems.append(f"axis {i}: no answer ({type(exc).__name__}: {exc})")
                 continue
-            if sw & cia402.SW_FAULT:
-                problems.append(f"axis {i}: drive fault (statusword {sw:#06x})")
-            elif not sw & cia402.SW_REMOTE:
-                problems.append(f"axis {i}: enable input DI7 off (statusword {sw:#06x})")
-            elif cia402.decode_state(sw) is not cia402.State.OPERATION_ENABLED:
-                problems.append(f"axis {i}: drive left operation enabled ({cia402.decode_state(sw)})")
+            if why is not None:
+                problems.append(f"axis {i}: {why}")
         return "; ".join(problems)
 
     def trip(self, reason: str, *, now: float | None = None) -> None:
@@ -848,12 +761,10 @@ class InterventionController:
         held, _, _ = self.commanded([now])  # before the stop: where the heads were told to be
         notes = self._stop_everything()
         full = reason + (f" [{'; '.join(notes)}]" if notes else "")
-        for rec in self.targets.values():
-            if rec.status == "committed":
-                rec.status = "aborted"
+        for rec in self.map.with_status(TargetStatus.COMMITTED):
+            rec.status = TargetStatus.ABORTED
         for h in self.heads:
-            h.drop_commitments()
-            h.origin_y = float(held[h.index, 0])
+            h.drop_commitments(float(held[h.index, 0]), now)
         self.revision += 1
         self.state = ControllerState.FAULTED
         self.fault = full
@@ -883,135 +794,6 @@ class InterventionController:
         return notes
 
 
-def _same_motion(old: AxisProfile, new: AxisProfile, tol_m: float = 1e-7, tol_s: float = 1e-7) -> bool:
-    """Whether ``old`` moves exactly as ``new`` from ``new``'s start on (clock times; each rests at its last
-    position after its last sample): positions and velocities within ``tol_m`` (m, m/s)."""
-    if old.t[0] > new.t[0] + tol_s:
-        return False
-    p, v = old.at(new.t)
-    if not (np.max(np.abs(p - new.p)) <= tol_m and np.max(np.abs(v - new.v)) <= tol_m):
-        return False
-    beyond = old.t > new.t[-1] + tol_s  # old goes on after new has come to rest: it must rest there too
-    return bool(not beyond.any() or (np.max(np.abs(old.p[beyond] - new.p[-1])) <= tol_m
-                                     and np.max(np.abs(old.v[beyond])) <= tol_m))
-
-
-def _as_detection(d: Any) -> Detection:
-    if isinstance(d, Detection):
-        return d
-    if isinstance(d, Weed):
-        return Detection(d.x, d.y, d.id)
-    if isinstance(d, Sequence) and not isinstance(d, str) and len(d) in (2, 3):
-        return Detection(float(d[0]), float(d[1])) if len(d) == 2 else Detection(float(d[1]), float(d[2]), d[0])
-    if hasattr(d, "x") and hasattr(d, "y"):
-        return Detection(float(d.x), float(d.y), getattr(d, "id", None))
-    raise InvalidInputError("detections", f"expected Detection, (x, y) or (id, x, y), got {d!r}")
-
-
-# --------------------------------------------------------------------------- an in-process axis
-@dataclass
-class _KinematicHandle:
-    error: BaseException | None = None
-    cancelled: bool = False
-
-    def done(self) -> bool:
-        return True
-
-    def cancel(self, wait: bool = True, timeout_s: float = 2.0) -> None:
-        self.cancelled = True
-
-    def wait(self, timeout_s: float | None = None) -> None:
-        return None
-
-
-class KinematicAxis:
-    """An in-process stand-in for a drive in profile-position mode (no I/O, no threads), on ``clock``.
-
-    Set-points (:meth:`follow` with segments, issued at ``t0 + t_start``) run as rest-to-rest trapezoids with
-    their own ``v``/``a``; one that arrives while the axis moves starts from where the axis is, at rest (a
-    simplification). :meth:`halt` stops it at once; :meth:`trip` makes it report a drive fault.
-    """
-
-    def __init__(self, position: float = 0.0, *, clock: Callable[[], float] = time.monotonic) -> None:
-        self.clock = clock
-        self._p0 = float(position)
-        self._segments: list[ProfileSegment] = []  # clock times, ascending
-        self.faulted = False
-        self.homed = True
-        self.halts = 0
-        self.follows = 0
-
-    def statusword(self) -> int:
-        if self.faulted:
-            return 0x0008 | cia402.SW_REMOTE
-        return 0x0027 | cia402.SW_VOLTAGE_ENABLED | cia402.SW_REMOTE
-
-    def enable(self) -> None:
-        if self.faulted:
-            raise ControllerFaultError("kinematic axis in fault")
-
-    def fault_reset(self) -> None:
-        self.faulted = False
-
-    def trip(self) -> None:
-        self._freeze()
-        self.faulted = True
-
-    def home(self, **kwargs: Any) -> None:
-        self._segments, self._p0, self.homed = [], 0.0, True
-
-    def halt(self) -> None:
-        self.halts += 1
-        self._freeze()
-
-    quick_stop = halt
-
-    def _freeze(self) -> None:
-        self._p0 = self.position_at(self.clock())
-        self._segments = []
-
-    def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, wait: bool = True,
-               **kwargs: Any) -> _KinematicHandle:
-        t0 = self.clock() if t0 is None else float(t0)
-        now = self.clock()
-        segs = sorted((replace(s, t_start=s.t_start + t0) for s in (profile.segments or [])), key=lambda s: s.t_start)
-        # set-points that have started stay (they say where the axis is); one re-sent while under way is not
-        # taken twice; future set-points are replaced
-        kept = [s for s in self._segments if s.t_start <= now]
-        self._segments = kept + [s for s in segs if s.t_start > now or not kept]
-        while len(self._segments) >= 2 and self._segments[1].t_start <= now:  # fold finished history into _p0
-            self._p0 = self.position_at(self._segments[1].t_start)
-            self._segments.pop(0)
-        self.follows += 1
-        return _KinematicHandle()
-
-    def position(self) -> float:
-        return self.position_at(self.clock())
-
-    def position_at(self, t: float) -> float:
-        """Where the axis is at clock time ``t`` (m), replaying the set-points from ``_p0``."""
-        p = self._p0
-        segs = self._segments
-        for k, s in enumerate(segs):
-            if s.t_start > t:
-                break
-            t_next = segs[k + 1].t_start if k + 1 < len(segs) else math.inf
-            a = s.a if math.isfinite(s.a) else None
-            phases = rest_to_rest_phases(p, s.p_target, s.t_start, s.v, a)
-            t_eval = min(t, t_next)
-            if phases and t_eval < phases[-1].t1:
-                ph = next(ph for ph in phases if t_eval < ph.t1)
-                tau = max(0.0, t_eval - ph.t0)
-                p = ph.p0 + ph.v0 * tau + 0.5 * ph.a * tau * tau
-            else:
-                p = s.p_target
-        return p
-
-    def trace(self, t: np.ndarray) -> np.ndarray:
-        """Positions (m) at clock times ``t``."""
-        return np.array([self.position_at(float(x)) for x in np.asarray(t, dtype=float)])
-
-
 __all__ = [
     "AxisPort",
     "ControllerConfig",
@@ -1022,4 +804,5 @@ __all__ = [
     "InterventionController",
     "KinematicAxis",
     "TargetRecord",
+    "TargetStatus",
 ]

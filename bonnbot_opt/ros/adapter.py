@@ -3,7 +3,7 @@
 :class:`ControllerAdapter` owns an :class:`~bonnbot_opt.controller.InterventionController`, its axes and its
 valve bank, and turns what the controller decided into what the node publishes:
 
-* axes: without drives, in-process :class:`~bonnbot_opt.controller.KinematicAxis` stand-ins (the node's output
+* axes: without drives, in-process :class:`~bonnbot_opt.kinematic_axis.KinematicAxis` stand-ins (the node's output
   is then the command for whatever drive stack follows ``tool/trajectory``); with ``--drives emulate``, a
   :class:`~bonnbot_opt.hardware.dryve.EmulatorThread` on 127.0.0.1 and one dryve
   :class:`~bonnbot_opt.hardware.dryve.Axis` per head; with ``HOST:PORT,...``, real dryve D1 gateways. The valve
@@ -48,8 +48,9 @@ class ControllerAdapter:
     def __init__(self, cfg: Any, drives: None | str | Sequence[tuple[str, int]] = None, *,
                  clock: Callable[[], float] = time.monotonic, period_s: float | None = None,
                  valves: tuple[Sequence[int], bool] | None = None) -> None:
-        from bonnbot_opt.controller import ControllerConfig, InterventionController, KinematicAxis
+        from bonnbot_opt.controller import ControllerConfig, InterventionController
         from bonnbot_opt.hardware.valves import GpioValveBank, SimulatedValveBank
+        from bonnbot_opt.kinematic_axis import KinematicAxis
 
         p, c = cfg.sim.platform, cfg.controller
         axis, spray = p.axis()
@@ -185,7 +186,7 @@ class ControllerAdapter:
         if not recs:
             return np.zeros((0, 2)), np.zeros(0, dtype=np.int8)
         xy = np.array([(r.x, r.y) for r in recs], dtype=float)
-        st = np.array([STATUS_CODES.get(r.status, 0) for r in recs], dtype=np.int8)
+        st = np.array([STATUS_CODES.get(str(r.status), 0) for r in recs], dtype=np.int8)
         return xy, st
 
     def routes(self, now: float, pose: tuple[float, float, float], speed: float) -> list[np.ndarray]:

@@ -289,6 +289,12 @@ class Axis:
     def statusword(self) -> int:
         return self.read(od.STATUSWORD)
 
+    def fault(self) -> str | None:
+        """Why the drive cannot follow set-points now (a fault, DI7 off, not *operation enabled*; decoded from the
+        statusword by :func:`.cia402.fault_reason`), ``None`` when it can. Raises :class:`DryveError` when the drive
+        does not answer."""
+        return cia402.fault_reason(self.statusword())
+
     def position(self) -> float:
         """Actual position (m)."""
         return self.units.to_m(self.read(od.POSITION_ACTUAL))

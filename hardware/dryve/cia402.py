@@ -130,3 +130,16 @@ def describe_statusword(sw: int) -> str:
         if sw & bit:
             parts.append(name)
     return ", ".join(parts)
+
+
+def fault_reason(statusword: int) -> str | None:
+    """Why a drive showing ``statusword`` cannot follow set-points now, or ``None`` when it can: a fault (bit 3),
+    the DI7 enable input off (bit 9, dryve "remote"), or a power state other than *operation enabled*."""
+    if statusword & SW_FAULT:
+        return f"drive fault (statusword {statusword:#06x})"
+    if not statusword & SW_REMOTE:
+        return f"enable input DI7 off (statusword {statusword:#06x})"
+    state = decode_state(statusword)
+    if state is not State.OPERATION_ENABLED:
+        return f"drive left operation enabled ({state})"
+    return None

@@ -64,7 +64,7 @@ class EmuRig:
 
     def cycles(self, n: int, period: float = 0.05) -> list[Any]:
         """Run ``n`` real-time cycles; the camera sees every weed 0.2–1.2 m ahead of the first axis."""
-        from bonnbot_opt.controller import Detection
+        from bonnbot_opt.target_map import Detection
 
         reps = []
         for _ in range(n):

@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from bonnbot_opt.commands.motion import run_field
 from bonnbot_opt.controller import (
     ControllerConfig,
     ControllerFaultError,
     ControllerState,
     Detection,
     InterventionController,
-    KinematicAxis,
 )
+from bonnbot_opt.field_run import run_field
 from bonnbot_opt.hardware.valves import SimulatedValveBank
+from bonnbot_opt.kinematic_axis import KinematicAxis
 
 
 class Clock:
@@ -300,3 +300,30 @@ def test_targets_far_behind_leave_the_map_and_are_still_counted():
     assert ctl.match(*weeds[0]) is None  # forgotten: its cell of the index is empty too
     with pytest.raises(ValueError, match="forget_behind_m"):
         ControllerConfig(forget_behind_m=-1.0)
+
+
+def test_commanded_motion_re_queried_after_a_run_is_what_was_commanded_live():
+    """``commanded(t)`` asked after the run gives what it gave live at ``t`` (issue 15 item 4: up to 0.47 m apart
+    before, from dropped pieces); a trip holds the heads and keeps the history before it."""
+    clock, axes, valves, ctl = _rig(2)
+    weeds = [(0.3 + 0.2 * k, 0.1 + 0.12 * k) for k in range(8)]
+    live_t, live_p = [], []
+    t_end = clock.t + 4.0
+    next_cycle = clock.t
+    while clock.t < t_end:
+        if clock.t >= next_cycle - 1e-12:
+            pose = (-1.0 + 0.5 * (clock.t - 100.0), 0.0, 0.0)
+            ctl.step([Detection(x, y, k) for k, (x, y) in enumerate(weeds) if 0.2 <= x - pose[0] <= 1.2], pose)
+            live_t.append(clock.t)
+            live_p.append(ctl.commanded([clock.t])[0][:, 0])
+            next_cycle += 0.05
+        valves.run_pending(clock.t)
+        clock.t = round(clock.t + 0.001, 9)
+    assert ctl.counts()["sprayed"] >= 3
+    again = ctl.commanded(live_t)[0]
+    assert np.max(np.abs(again - np.array(live_p).T)) < 1e-9
+    axes[0].trip()
+    ctl.step([], (0.0, 0.0, 0.0))
+    assert np.max(np.abs(ctl.commanded(live_t)[0] - np.array(live_p).T)) < 1e-9
+    held = ctl.commanded([clock.t, clock.t + 5.0])[0]
+    assert np.all(held[:, 0] == held[:, 1])

@@ -12,8 +12,8 @@ from motion_helpers import emu_rig, stopped
 
 import bonnbot_opt
 from bonnbot_opt.axis_profiles import profiles
-from bonnbot_opt.commands.motion import run_field
 from bonnbot_opt.controller import ControllerFaultError, ControllerState
+from bonnbot_opt.field_run import run_field
 from bonnbot_opt.generate import random_instance
 from bonnbot_opt.hardware.dryve import Axis, run_in_thread
 

@@ -1,0 +1,208 @@
+"""A simulated field driven through the intervention controller: the loop behind ``bonnbot-opt run``.
+
+:func:`run_field` drives a uniform field under the robot through an
+:class:`~bonnbot_opt.controller.InterventionController`, on in-process
+:class:`~bonnbot_opt.kinematic_axis.KinematicAxis` stand-ins and a simulated clock (fast, deterministic), or on
+emulated igus dryve D1 drives over Modbus TCP on 127.0.0.1 in real time (``emulate=True``); valves are simulated.
+It returns a :class:`FieldRunResult`: which weeds were hit within the spray footprint, and the run's counters.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class FieldRunResult:
+    """The outcome of :func:`run_field`. Counts are weeds of the field; ``hit``: sprayed within the footprint
+    (the nozzle within ``footprint/2`` of the weed, across and along, while its valve sprayed)."""
+
+    weeds: int
+    planned: int
+    hit: int
+    planned_hit: int
+    missed: int
+    cycles: int
+    overruns: int
+    fallbacks: int
+    cycle_p95_ms: float
+    faults: list[str] = field(default_factory=list)
+    unhit_planned: list[Any] = field(default_factory=list)
+    emulated: bool = False
+    duration_s: float = 0.0
+    late_valve_commands: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def hit_rate(self) -> float:
+        return self.hit / self.weeds if self.weeds else 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"weeds": self.weeds, "planned": self.planned, "hit": self.hit, "planned_hit": self.planned_hit,
+                "hit_rate": self.hit_rate, "missed": self.missed, "cycles": self.cycles, "overruns": self.overruns,
+                "fallbacks": self.fallbacks, "cycle_p95_ms": self.cycle_p95_ms, "faults": self.faults,
+                "unhit_planned": [str(x) for x in self.unhit_planned], "emulated": self.emulated,
+                "duration_s": self.duration_s, "late_valve_commands": self.late_valve_commands, **self.extra}
+
+
+def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10.0, heads: int = 4,
+              speed: float = 0.5, seed: int = 0, period_s: float = 0.05, profile_method: str = "qp",
+              axis_mode: str = "pp", footprint: float = 0.05, camera: tuple[float, float] = (0.3, 1.1),
+              on_cycle: Any = None) -> FieldRunResult:
+    """Drive a uniform field (``length`` m × the 1.3 m stroke, ``density`` weeds/m²) under the robot at
+    ``speed`` through the intervention controller; the camera sees weeds ``camera`` = (near, far) m ahead of
+    the first axis. ``emulate``: dryve emulator on 127.0.0.1 in real time; otherwise kinematic axes on a
+    simulated clock. ``on_cycle(controller, t)`` is called after every cycle (tests inject faults there)."""
+    import numpy as np
+
+    from bonnbot_opt.controller import ControllerConfig, InterventionController
+    from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.generate import default_heads
+    from bonnbot_opt.hardware.valves import SimulatedValveBank
+    from bonnbot_opt.kinematic_axis import KinematicAxis
+    from bonnbot_opt.model import AxisLimits
+    from bonnbot_opt.sim.fields import FieldSpec, make_field
+    from bonnbot_opt.target_map import Detection
+
+    for name, val in (("length", length), ("density", density), ("speed", speed), ("period", period_s),
+                      ("footprint", footprint)):
+        if not (math.isfinite(val) and val > 0):
+            raise InvalidInputError(f"--{name}", f"must be > 0, got {val}")
+    if not 1 <= heads <= 8:
+        raise InvalidInputError("--heads", f"must be 1..8, got {heads}")
+    axis = AxisLimits(0.0, 1.3, 5.0, 10.0)
+    fld = make_field(FieldSpec(kind="uniform", density=density, length=length), (0.0, 1.3), seed)
+    weeds = np.asarray(fld.weeds, dtype=float).reshape(-1, 2)
+    offsets = tuple(h.offset for h in default_heads(heads))
+    cfg = ControllerConfig(head_offsets=offsets, axis=axis, spray_time=0.011, robot_speed=speed, tool_x=0.0,
+                           tool_y0=0.0, profile_method=profile_method, axis_mode=axis_mode,
+                           commit_horizon_s=max(0.15, 2.5 * period_s), deadline_s=min(0.05, 0.8 * period_s),
+                           horizon_m=camera[1] + 0.1,
+                           forget_behind_m=math.inf)  # the evaluation reads every target's record at the end
+    x_start = -camera[1] - 0.05
+    t_total = (length - x_start + max(offsets) + 0.15) / speed
+    radius = footprint / 2
+    cycle_ms: list[float] = []
+    overruns = fallbacks = 0
+    if emulate:
+        from bonnbot_opt.hardware.dryve import Axis, run_in_thread
+
+        with run_in_thread(axes=heads) as emu:
+            drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
+                      for k, port in enumerate(emu.ports)]
+            valves = SimulatedValveBank(heads)
+            ctl = InterventionController(drives, valves, cfg)
+            try:
+                ctl.start(home=True, home_speed_mps=0.5)
+                t0 = time.monotonic()
+                trace_since = t0
+                k = 0
+                while True:
+                    now = time.monotonic()
+                    t_rel = now - t0
+                    if t_rel > t_total:
+                        break
+                    pose = (x_start + speed * t_rel, 0.0, 0.0)
+                    dets = _visible(weeds, pose[0], camera)
+                    rep = ctl.step([Detection(float(x), float(y), int(i)) for i, x, y in dets], pose, now=now)
+                    cycle_ms.append(rep.elapsed_s * 1e3)
+                    overruns += rep.overrun
+                    fallbacks += rep.fallbacks
+                    if on_cycle is not None:
+                        on_cycle(ctl, t_rel, emu)
+                    k += 1
+                    time.sleep(max(0.0, t0 + k * period_s - time.monotonic()))
+                time.sleep(0.05)
+                traces = [emu.trace(i, since=trace_since) for i in range(heads)]
+            finally:
+                ctl.shutdown()
+                for d in drives:
+                    d.close()
+                valves.shutdown()
+
+        def head_y(i: int, t: Any) -> Any:
+            tt, pp = traces[i]
+            return np.interp(t, tt, pp)
+
+        def robot_x(t: Any) -> Any:
+            return x_start + speed * (np.asarray(t) - t0)
+
+        late = valves.late_commands
+    else:
+        clock = _SimClock()
+        drives = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
+        valves = SimulatedValveBank(heads, clock=clock, threaded=False)
+        ctl = InterventionController(drives, valves, cfg, clock=clock)
+        ctl.start(home=True)
+        tick = 0.001
+        n_ticks = int(t_total / tick) + 1
+        per = max(1, round(period_s / tick))
+        ts = np.arange(n_ticks) * tick
+        pos = np.zeros((heads, n_ticks))
+        for k in range(n_ticks):
+            clock.t = float(ts[k])
+            if k % per == 0:
+                pose = (x_start + speed * clock.t, 0.0, 0.0)
+                dets = _visible(weeds, pose[0], camera)
+                rep = ctl.step([Detection(float(x), float(y), int(i)) for i, x, y in dets], pose)
+                cycle_ms.append(rep.elapsed_s * 1e3)
+                overruns += rep.overrun
+                fallbacks += rep.fallbacks
+                if on_cycle is not None:
+                    on_cycle(ctl, clock.t, None)
+            valves.run_pending(clock.t)
+            for i, d in enumerate(drives):
+                pos[i, k] = d.position_at(clock.t)
+        ctl.shutdown()
+
+        def head_y(i: int, t: Any) -> Any:
+            return np.interp(t, ts, pos[i])
+
+        def robot_x(t: Any) -> Any:
+            return x_start + speed * np.asarray(t)
+
+        late = valves.late_commands
+    # which weeds were sprayed within the footprint
+    hit = np.zeros(len(weeds), dtype=bool)
+    for i in range(heads):
+        for a, b in valves.spray_intervals(i):
+            if not math.isfinite(b):
+                continue
+            tt = np.arange(a, b + 1e-9, 0.0005)
+            xs = robot_x(tt) - offsets[i]  # the nozzle along the lane (tool_x = 0)
+            ys = head_y(i, tt)
+            near = np.abs(weeds[:, 0][:, None] - xs[None, :]) <= radius
+            close = np.abs(weeds[:, 1][:, None] - ys[None, :]) <= radius
+            hit |= (near & close).any(axis=1)
+    recs = ctl.targets
+    planned_ids = [tid for tid, r in recs.items() if r.status in ("sprayed", "committed")]
+    planned_hit = sum(bool(hit[int(t)]) for t in planned_ids)
+    unhit = [t for t in planned_ids if not hit[int(t)]]
+    return FieldRunResult(
+        weeds=len(weeds), planned=len(planned_ids), hit=int(hit.sum()), planned_hit=planned_hit,
+        missed=sum(1 for r in recs.values() if r.status == "missed"), cycles=len(cycle_ms), overruns=int(overruns),
+        fallbacks=int(fallbacks), cycle_p95_ms=float(np.percentile(cycle_ms, 95)) if cycle_ms else 0.0,
+        faults=[f for _, f in ctl.faults], unhit_planned=unhit, emulated=emulate, duration_s=t_total,
+        late_valve_commands=int(late),
+        extra={"never_seen": int(len(weeds) - len(recs)), "profile_fallbacks_solver": ctl.solver.counters["fallbacks"]},
+    )
+
+
+class _SimClock:
+    """A settable clock (s) for the simulated-time loop."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _visible(weeds: Any, x_robot: float, camera: tuple[float, float]) -> list[tuple[int, float, float]]:
+    near, far = camera
+    dx = weeds[:, 0] - x_robot
+    idx = [int(i) for i in range(len(weeds)) if near <= dx[i] <= far]
+    return [(i, float(weeds[i, 0]), float(weeds[i, 1])) for i in idx]
