@@ -6,7 +6,7 @@ to the end of what was committed from it (its planned rest was replaced). A trip
 head at rest where it was told to be). :attr:`CommandedMotion.revision` counts the changes: a piece that moves
 exactly as the latest one from its start on only advances the latest one's committed end.
 
-History (issue: "history accessors lie"). The pieces of the last ``history_s`` seconds are kept (default 30 s:
+History. The pieces of the last ``history_s`` seconds are kept (default 30 s:
 about 450 pieces at 15 Hz, each a few hundred samples); :meth:`CommandedMotion.at` refuses, with a
 :class:`~bonnbot_opt.errors.InvalidInputError`, a time before :attr:`CommandedMotion.since`, the start of what is
 kept, rather than answering from a piece that has been dropped.

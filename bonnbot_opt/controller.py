@@ -56,7 +56,7 @@ to ``m`` earlier and ``m`` later at no risk; ``l`` lets it move up to ``l`` late
 anyway (the head's next move, if not committed yet, is then planned from the later spray's end).
 Defaults ``m = 0``, ``l = 0.03 s``: moving later costs nothing where timing is exact (the same hits with true
 poses), while a margin lengthens every window the planner must fit (m = 5 ms cost 0–2 of ~60 hits, 20 ms cost 5);
-with the default 4 cm GNSS model ``l`` raised the hits of 15 simulated runs from 644 to 677 (issue 6's note).
+with the default 4 cm GNSS model ``l`` raised the hits of 15 simulated runs from 644 to 677 (DESIGN §6.5).
 
 The commanded motion (:meth:`InterventionController.commanded`, one
 :class:`~bonnbot_opt.commanded_motion.CommandedMotion` per head): each cycle's profile of a head starts where

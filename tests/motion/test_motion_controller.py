@@ -303,8 +303,8 @@ def test_targets_far_behind_leave_the_map_and_are_still_counted():
 
 
 def test_commanded_motion_re_queried_after_a_run_is_what_was_commanded_live():
-    """``commanded(t)`` asked after the run gives what it gave live at ``t`` (issue 15 item 4: up to 0.47 m apart
-    before, from dropped pieces); a trip holds the heads and keeps the history before it."""
+    """``commanded(t)`` asked after the run gives what it gave live at ``t`` (up to 0.47 m apart before, from
+    pieces dropped 0.1 s after they were superseded); a trip holds the heads and keeps the history before it."""
     clock, axes, valves, ctl = _rig(2)
     weeds = [(0.3 + 0.2 * k, 0.1 + 0.12 * k) for k in range(8)]
     live_t, live_p = [], []

@@ -54,7 +54,7 @@ def test_the_controller_does_not_decode_statuswords():
 
 
 def test_kinematic_axis_keeps_its_history_after_later_set_points():
-    """``trace`` of a past move is the move, not the position after a later ``follow`` (issue 15 item 4); times
+    """``trace`` of a past move is the move, not the position after a later ``follow`` ; times
     before the kept history are refused."""
     clock = Clock()
     ax = KinematicAxis(0.0, clock=clock, history_s=5.0)
@@ -75,7 +75,8 @@ def test_kinematic_axis_keeps_its_history_after_later_set_points():
 
 
 def test_kinematic_axis_follows_cyclic_synchronous_samples():
-    """``csp`` with the stand-in moves the axis along the samples (it did nothing before: issue 15 item 2), and a
+    """``csp`` with the stand-in moves the axis along the samples (it ignored samples before, so ``csp`` runs
+    sprayed while no head moved), and a
     re-send far from where the axis is gets refused like the driver refuses it."""
     clock = Clock(10.0)
     ax = KinematicAxis(0.2, clock=clock)
