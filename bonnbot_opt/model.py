@@ -345,6 +345,12 @@ class Plan:
     ``sprayed`` counts the weeds in all routes, ``cost`` (m²) and ``travel`` (m) sum over routes,
     ``unreachable`` lists weeds no head can reach (outside the stroke, already passed, or too far
     for the first move), ``solve_time_s`` is the wall time of assignment plus routing.
+
+    ``status`` is ``optimal`` unless a limit stopped a solver early (``time_limit``, ``gap_limit``, …; the
+    plan is then the best feasible one found, with incumbent and bound in ``stats``). The wall time splits
+    into ``build_s`` (formulation: route DAG, MILP matrices, flow arcs), ``setup_s`` (solver start-up:
+    loading the model into the back-end, plus one-time process start-up on a solver's first call, when
+    ``stats["cold"]`` is true) and ``solve_s`` (the back-end's run); ``solve_time_s`` is their sum.
     """
 
     routes: tuple[Route, ...]
@@ -356,6 +362,10 @@ class Plan:
     solve_time_s: float = 0.0
     unreachable: tuple[WeedId, ...] = ()
     stats: dict[str, Any] = field(default_factory=dict, compare=False)
+    status: str = "optimal"
+    build_s: float = field(default=0.0, compare=False)
+    setup_s: float = field(default=0.0, compare=False)
+    solve_s: float = field(default=0.0, compare=False)
 
     def route_of(self, head: HeadId) -> Route:
         for r in self.routes:
@@ -379,6 +389,10 @@ class Plan:
             "solver": self.solver,
             "solve_time_s": self.solve_time_s,
             "unreachable": list(self.unreachable),
+            "status": self.status,
+            "build_s": self.build_s,
+            "setup_s": self.setup_s,
+            "solve_s": self.solve_s,
         }
         if self.stats:
             d["stats"] = self.stats
@@ -390,7 +404,7 @@ class Plan:
     @classmethod
     def from_dict(cls, d: Any) -> Plan:
         keys = ["schema", "routes", "sprayed", "cost", "travel", "assign", "solver", "solve_time_s",
-                "unreachable", "stats"]
+                "unreachable", "stats", "status", "build_s", "setup_s", "solve_s"]
         d = _mapping(d, "", keys, ["routes"])
         if "schema" in d and d["schema"] != PLAN_SCHEMA:
             raise InvalidInputError("schema", f"must be {PLAN_SCHEMA!r}, got {d['schema']!r}")
@@ -422,6 +436,9 @@ class Plan:
         stats = d.get("stats", {})
         if not isinstance(stats, Mapping):
             raise InvalidInputError("stats", "must be an object")
+        status = d.get("status", "optimal")
+        if not isinstance(status, str) or not status:
+            raise InvalidInputError("status", f"must be a non-empty string, got {status!r}")
         return cls(
             tuple(routes),
             sprayed,
@@ -432,6 +449,8 @@ class Plan:
             _non_negative(d.get("solve_time_s", 0.0), "solve_time_s"),
             unreachable,
             dict(stats),
+            status,
+            *(_non_negative(d.get(k, 0.0), k) for k in ("build_s", "setup_s", "solve_s")),
         )
 
 

@@ -15,10 +15,15 @@ of phase 1 is integral.
 **The lexicographic objective, exactly, in two phases** (rather than a weighted sum, whose big weight
 would have to be traded against the solvers' tolerances): phase 1 maximises ``Σ v`` (the number of
 weeds sprayed); phase 2 fixes ``Σ v`` to phase 1's optimum and minimises the movement cost.
+
+Variables and rows carry readable names (:meth:`RoutingMILP.column_names`, :meth:`RoutingMILP.row_names`)
+built from the instance's head and weed ids, so that an exported model (``bonnbot-opt export-milp``) can be
+read next to the instance.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +44,9 @@ class StandardFormMILP:
     lb: np.ndarray
     ub: np.ndarray
     integrality: np.ndarray
+    col_names: tuple[str, ...] | None = None
+    row_names: tuple[str, ...] | None = None
+    maximize: bool = False
 
     @property
     def n_vars(self) -> int:
@@ -104,29 +112,54 @@ class RoutingMILP:
         off = len(self.start_head) + len(self.arc_tail)
         return slice(off, off + self.graph.n)
 
-    def phase1(self) -> StandardFormMILP:
-        """Maximise the number of weeds sprayed (as ``min -Σ v``)."""
+    @property
+    def cost_scale(self) -> float:
+        """Factor from m² to phase 2's objective units (a full-stroke move costs 1000)."""
+        return 1e3 / self.graph.instance.axis.width**2
+
+    def phase1(self, maximize: bool = False) -> StandardFormMILP:
+        """Maximise the number of weeds sprayed: as ``min -Σ v`` (default), or ``max Σ v`` with ``maximize``
+        (the exported form, whose objective value is the count itself)."""
         c = np.zeros(self.n_vars)
-        c[self.visit_slice] = -1.0
-        return self._model(c, sp.csr_matrix((0, self.n_vars)), np.zeros(0))
+        c[self.visit_slice] = 1.0 if maximize else -1.0
+        return StandardFormMILP(c, self.A_eq, self.b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
+                                np.zeros(self.n_vars), np.ones(self.n_vars), np.ones(self.n_vars, dtype=bool),
+                                self.column_names(), self.row_names(), maximize)
 
-    def phase2(self, count: int) -> StandardFormMILP:
-        """Least movement cost among plans that spray exactly ``count`` weeds.
+    def phase2(self, count: int, scale: float | None = None) -> StandardFormMILP:
+        """Least movement cost among plans that spray exactly ``count`` weeds (row ``count``).
 
-        The objective is scaled so that a full-stroke move costs 1000: cost differences between
-        nearly equal plans then stand well clear of the solvers' absolute optimality tolerances.
+        The objective is ``scale`` × cost in m²; by default :attr:`cost_scale`, so that a full-stroke move
+        costs 1000: cost differences between nearly equal plans then stand well clear of the solvers'
+        absolute optimality tolerances (the export uses ``scale=1``: the objective in m²).
         """
         row = np.zeros((1, self.n_vars))
         row[0, self.visit_slice] = 1.0
         A_eq = sp.vstack([self.A_eq, sp.csr_matrix(row)]).tocsr()
         b_eq = np.concatenate((self.b_eq, [float(count)]))
-        scaled = self.cost * (1e3 / self.graph.instance.axis.width**2)
-        return StandardFormMILP(scaled, A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
-                                np.zeros(self.n_vars), np.ones(self.n_vars), np.ones(self.n_vars, dtype=bool))
+        c = self.cost * (self.cost_scale if scale is None else scale)
+        return StandardFormMILP(c, A_eq, b_eq, sp.csr_matrix((0, self.n_vars)), np.zeros(0),
+                                np.zeros(self.n_vars), np.ones(self.n_vars), np.ones(self.n_vars, dtype=bool),
+                                self.column_names(), (*self.row_names(), "count"))
 
-    def _model(self, c: np.ndarray, A_ub: sp.csr_matrix, b_ub: np.ndarray) -> StandardFormMILP:
-        return StandardFormMILP(c, self.A_eq, self.b_eq, A_ub, b_ub, np.zeros(self.n_vars), np.ones(self.n_vars),
-                                np.ones(self.n_vars, dtype=bool))
+    def column_names(self) -> tuple[str, ...]:
+        """One name per variable, from head and weed ids: ``start_<head>_<weed>`` (``s``), ``arc_<weed>_<weed>``
+        (``e``), ``spray_<weed>`` (``v``), ``end_<weed>`` (``z``), ``idle_<head>``."""
+        inst, g = self.graph.instance, self.graph
+        hid = [_name(inst.heads[int(i)].id) for i in g.heads]
+        wid = [_name(inst.weeds[int(k)].id) for k in g.weeds]
+        names = [f"start_{hid[h]}_{wid[k]}" for h, k in zip(self.start_head.tolist(), self.start_node.tolist(),
+                                                             strict=True)]
+        names += [f"arc_{wid[j]}_{wid[k]}" for j, k in zip(self.arc_tail.tolist(), self.arc_head.tolist(), strict=True)]
+        names += [f"spray_{w}" for w in wid] + [f"end_{w}" for w in wid] + [f"idle_{h}" for h in hid]
+        return _unique(names)
+
+    def row_names(self) -> tuple[str, ...]:
+        """One name per flow-conservation row: ``head_<head>``, ``in_<weed>``, ``out_<weed>``."""
+        inst, g = self.graph.instance, self.graph
+        hid = [_name(inst.heads[int(i)].id) for i in g.heads]
+        wid = [_name(inst.weeds[int(k)].id) for k in g.weeds]
+        return _unique([f"head_{h}" for h in hid] + [f"in_{w}" for w in wid] + [f"out_{w}" for w in wid])
 
     def decode(self, x: np.ndarray) -> list[list[int]]:
         """Paths (node indices) per head from a 0/1 solution vector."""
@@ -143,3 +176,17 @@ class RoutingMILP:
                 path.append(succ[path[-1]])
             paths[hh] = path
         return paths
+
+
+def _name(ident: object) -> str:
+    """An id as a name token that MPS and LP files accept (no spaces; only ``[A-Za-z0-9_.]``)."""
+    return re.sub(r"[^A-Za-z0-9_.]", "_", str(ident))
+
+
+def _unique(names: list[str]) -> tuple[str, ...]:
+    """``names``, with ``_<position>`` appended to every name that occurs more than once (ids such as
+    ``"a b"``/``"a_b"`` or ``"a_b"``+``"c"``/``"a"``+``"b_c"`` map to the same token)."""
+    seen: dict[str, int] = {}
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+    return tuple(n if seen[n] == 1 else f"{n}_{i}" for i, n in enumerate(names))

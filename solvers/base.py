@@ -3,13 +3,22 @@
 A solver takes a :class:`~bonnbot_opt.formulations.route_graph.RoutingGraph` (one head, or several
 heads sharing pairwise feasibility) and returns a :class:`GraphSolution`: one path of node indices per
 head of the graph, optimal for the lexicographic objective of DESIGN §1 (most weeds, then least
-``Σ Δy²``). Solvers never print, read files or parse arguments.
+``Σ Δy²``), or, when a limit in :class:`SolveOptions` stopped it early, its best feasible paths with a
+``status`` saying which limit. Solvers never print, read files or parse arguments.
+
+Timing contract (DESIGN "Solver studies"): a solver may report, in ``GraphSolution.timings``, the seconds
+it spent building its own formulation (``build_s``: MILP matrices, flow arcs) and loading it into the
+back-end (``setup_s``); the planner counts the rest of the call as ``solve_s``. One-time process start-up
+(importing a back-end, its first object) belongs in the optional ``prepare()`` method, which the planner
+calls and times as ``setup_s`` of the first ("cold") call only.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -22,7 +31,10 @@ class SolverInfo:
     """What a solver is and can do.
 
     ``route``: routes a single head; ``joint``: solves the joint assignment + routing of several heads;
-    ``max_weeds``: the largest number of candidate weeds (nodes of the graph) it accepts, ``None`` = any.
+    ``max_weeds``: the largest number of candidate weeds (nodes of the graph) it accepts, ``None`` = any;
+    ``limits``: it honours ``time_limit_s`` and ``mip_gap`` (it can stop early with an incumbent; the others
+    always run to a proven optimum, which meets any gap, and ignore the time limit); ``options``: the
+    ``solver_options`` keys it accepts (``("*",)``: its back-end's own options, checked by the back-end).
     """
 
     name: str
@@ -32,6 +44,8 @@ class SolverInfo:
     max_weeds: int | None
     complexity: str
     description: str
+    limits: bool = False
+    options: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -42,21 +56,83 @@ class SolverInfo:
             "max_weeds": self.max_weeds,
             "complexity": self.complexity,
             "description": self.description,
+            "limits": self.limits,
         }
+
+
+#: Plan and solution status values. ``optimal``: proven optimal; ``time_limit``: stopped by
+#: ``time_limit_s`` (best plan found so far, possibly empty); ``gap_limit``: stopped within ``mip_gap``
+#: of the bound; ``iteration_limit``, ``solution_limit``, ``interrupted``: other back-end limits
+#: (set through ``solver_options``).
+OPTIMAL = "optimal"
+TIME_LIMIT = "time_limit"
+GAP_LIMIT = "gap_limit"
+STATUSES = (OPTIMAL, TIME_LIMIT, GAP_LIMIT, "iteration_limit", "solution_limit", "interrupted")
+
+
+def worst_status(statuses: list[str]) -> str:
+    """The plan status of several sub-solves: ``optimal`` only if every one is; else the first other."""
+    return next((s for s in statuses if s != OPTIMAL), OPTIMAL)
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """Limits and back-end options of one solve.
+
+    ``time_limit_s``: wall-clock budget (s) of the whole ``plan()`` call's solving, ``None`` = none;
+    ``mip_gap``: relative gap at which a MILP may stop (0: prove optimality); ``solver_options``: passed to
+    the back-end as they are (HiGHS option names for ``milp-highs``, SCIP parameter names for ``milp-ortools``).
+    ``deadline`` (``time.perf_counter()`` seconds) is set by the planner from ``time_limit_s``.
+    """
+
+    time_limit_s: float | None = None
+    mip_gap: float = 0.0
+    solver_options: Mapping[str, Any] = field(default_factory=dict)
+    deadline: float | None = None
+
+    def __post_init__(self) -> None:
+        t = self.time_limit_s
+        bad_t = isinstance(t, bool) or not isinstance(t, int | float) or not (math.isfinite(t) and t > 0)
+        if t is not None and bad_t:
+            raise InvalidInputError("time_limit_s", f"must be a positive number of seconds or None, got {t!r}")
+        g = self.mip_gap
+        if isinstance(g, bool) or not isinstance(g, int | float) or not (math.isfinite(g) and g >= 0):
+            raise InvalidInputError("mip_gap", f"must be a number >= 0, got {g!r}")
+        if not isinstance(self.solver_options, Mapping):
+            raise InvalidInputError("solver_options", f"must be a mapping of option name to value, got "
+                                    f"{type(self.solver_options).__name__}")
+        for k, v in self.solver_options.items():
+            if not isinstance(k, str) or not isinstance(v, bool | int | float | str):
+                raise InvalidInputError(f"solver_options.{k}", "must map a name to a bool, number or string")
+
+    def remaining_s(self, now: float) -> float | None:
+        """Seconds left until the deadline (never negative), ``None`` without a time limit."""
+        return None if self.deadline is None else max(0.0, self.deadline - now)
+
+
+DEFAULT_OPTIONS = SolveOptions()
 
 
 @dataclass
 class GraphSolution:
-    """One path per head of the graph (node indices in visiting order) and solver statistics."""
+    """One path per head of the graph (node indices in visiting order), the status, statistics, timings.
+
+    ``stats`` of a solver that stopped early hold ``incumbent_count``/``incumbent_cost`` (the returned paths'
+    objective, m²) and ``bound_count``/``bound_cost`` (what the back-end proved: no plan sprays more than
+    ``bound_count``; none with ``incumbent_count`` weeds costs less than ``bound_cost``; ``None`` if unknown).
+    ``timings``: ``build_s`` and ``setup_s`` spent inside the solver (see the module docstring).
+    """
 
     paths: list[list[int]]
     stats: dict[str, Any] = field(default_factory=dict)
+    status: str = OPTIMAL
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 class Solver(Protocol):
     info: SolverInfo
 
-    def solve(self, graph: RoutingGraph) -> GraphSolution: ...
+    def solve(self, graph: RoutingGraph, options: SolveOptions = DEFAULT_OPTIONS) -> GraphSolution: ...
 
 
 _REGISTRY: dict[str, Solver] = {}
@@ -81,6 +157,34 @@ def available_solvers() -> list[SolverInfo]:
     """Every registered solver's :class:`SolverInfo`, in registry order."""
     _load_builtin()
     return [s.info for s in _REGISTRY.values()]
+
+
+def check_options(info: SolverInfo, options: SolveOptions) -> None:
+    """Refuse ``solver_options`` that ``info``'s solver does not take (one line naming them)."""
+    if "*" in info.options:
+        return
+    unknown = sorted(set(options.solver_options) - set(info.options))
+    if unknown:
+        takes = ", ".join(info.options) if info.options else "none"
+        raise InvalidInputError(f"solver_options.{unknown[0]}", f"{info.name} does not take this option "
+                                f"(it takes: {takes})")
+
+
+def prepare(solver: Solver) -> bool:
+    """Run ``solver``'s one-time start-up (``prepare()``) if it has one and it has not run yet.
+
+    Returns True when start-up work was done now (the call is "cold")."""
+    key = solver.info.name
+    if key in _prepared:
+        return False
+    fn = getattr(solver, "prepare", None)
+    if fn is not None:
+        fn()
+    _prepared.add(key)
+    return fn is not None
+
+
+_prepared: set[str] = set()
 
 
 def check_size(info: SolverInfo, graph: RoutingGraph) -> None:

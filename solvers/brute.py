@@ -20,7 +20,15 @@ import numpy as np
 
 from bonnbot_opt.errors import SolverLimitError
 from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
+from bonnbot_opt.solvers.base import (
+    DEFAULT_OPTIONS,
+    GraphSolution,
+    SolveOptions,
+    SolverInfo,
+    check_options,
+    check_size,
+    register,
+)
 
 MAX_ROUTE_WEEDS = 10
 MAX_JOINT_WEEDS = 8
@@ -139,8 +147,9 @@ class Brute:
         description="the paper's Brute-Force: every permutation (and, for joint, every assignment)",
     )
 
-    def solve(self, graph: RoutingGraph) -> GraphSolution:
+    def solve(self, graph: RoutingGraph, options: SolveOptions = DEFAULT_OPTIONS) -> GraphSolution:
         check_size(self.info, graph)
+        check_options(self.info, options)
         if graph.n_heads == 1:
             return GraphSolution([best_route_brute(graph, 0)])
         return GraphSolution(best_joint_brute(graph))

@@ -22,7 +22,15 @@ import math
 
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.kinematics import FEAS_TOL
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
+from bonnbot_opt.solvers.base import (
+    DEFAULT_OPTIONS,
+    GraphSolution,
+    SolveOptions,
+    SolverInfo,
+    check_options,
+    check_size,
+    register,
+)
 
 _INF = math.inf
 
@@ -185,8 +193,9 @@ class DagDP:
         description="exact DP on the time-ordered DAG with a Li Chao envelope for far predecessors",
     )
 
-    def solve(self, graph: RoutingGraph) -> GraphSolution:
+    def solve(self, graph: RoutingGraph, options: SolveOptions = DEFAULT_OPTIONS) -> GraphSolution:
         check_size(self.info, graph)
+        check_options(self.info, options)
         return GraphSolution([best_route(graph, 0)] if graph.n_heads else [])
 
 

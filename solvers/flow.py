@@ -19,11 +19,21 @@ cost is tens of m²); ``stats["quantum_m2"]`` reports the quantum.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from bonnbot_opt.errors import SolverError, SolverLimitError
 from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
+from bonnbot_opt.solvers.base import (
+    DEFAULT_OPTIONS,
+    GraphSolution,
+    SolveOptions,
+    SolverInfo,
+    check_options,
+    check_size,
+    register,
+)
 
 _INT63 = 2**63 - 1
 
@@ -48,6 +58,7 @@ def solve_flow(graph: RoutingGraph) -> GraphSolution:
     n, h = graph.n, graph.n_heads
     if n == 0:
         return GraphSolution([[] for _ in range(h)])
+    t0 = time.perf_counter()
     width2 = graph.instance.axis.width ** 2
     source, sink = 0, 1
     head_node = 2 + np.arange(h)
@@ -74,9 +85,11 @@ def solve_flow(graph: RoutingGraph) -> GraphSolution:
     hd = np.concatenate([b[1] for b in blocks]).astype(np.int64)
     cost = np.concatenate([b[2] for b in blocks]).astype(np.int64)
     cap = np.ones(len(t), dtype=np.int64)
+    t1 = time.perf_counter()
     smcf = min_cost_flow.SimpleMinCostFlow()
     arcs = smcf.add_arcs_with_capacity_and_unit_cost(t, hd, cap, cost)
     smcf.set_nodes_supplies(np.array([source, sink], np.int64), np.array([h, -h], np.int64))
+    t2 = time.perf_counter()
     status = smcf.solve()
     if status != smcf.OPTIMAL:
         raise SolverError(f"flow: OR-Tools min_cost_flow ended with status {status}")
@@ -94,7 +107,8 @@ def solve_flow(graph: RoutingGraph) -> GraphSolution:
             path.append(k)
             node = succ.get(int(out_node[k]))
         paths.append(path)
-    return GraphSolution(paths, {"arcs": int(len(t)), "quantum_m2": width2 / q})
+    return GraphSolution(paths, {"arcs": int(len(t)), "quantum_m2": width2 / q},
+                         timings={"build_s": t1 - t0, "setup_s": t2 - t1})
 
 
 class Flow:
@@ -108,8 +122,15 @@ class Flow:
         description="joint assignment + routing as a min-cost flow of H units with unit node capacities",
     )
 
-    def solve(self, graph: RoutingGraph) -> GraphSolution:
+    def prepare(self) -> None:
+        """Import OR-Tools' min-cost flow (process start-up, timed as ``setup_s``)."""
+        from ortools.graph.python import min_cost_flow
+
+        min_cost_flow.SimpleMinCostFlow()
+
+    def solve(self, graph: RoutingGraph, options: SolveOptions = DEFAULT_OPTIONS) -> GraphSolution:
         check_size(self.info, graph)
+        check_options(self.info, options)
         return solve_flow(graph)
 
 

@@ -11,7 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.solvers.base import GraphSolution, SolverInfo, check_size, register
+from bonnbot_opt.solvers.base import (
+    DEFAULT_OPTIONS,
+    GraphSolution,
+    SolveOptions,
+    SolverInfo,
+    check_options,
+    check_size,
+    register,
+)
 
 
 def best_route_subsets(graph: RoutingGraph, head: int = 0) -> list[int]:
@@ -75,8 +83,9 @@ class SubsetDP:
         description="the paper's nOTSP dynamic program over subsets (reference)",
     )
 
-    def solve(self, graph: RoutingGraph) -> GraphSolution:
+    def solve(self, graph: RoutingGraph, options: SolveOptions = DEFAULT_OPTIONS) -> GraphSolution:
         check_size(self.info, graph)
+        check_options(self.info, options)
         return GraphSolution([best_route_subsets(graph, 0)] if graph.n_heads else [])
 
 

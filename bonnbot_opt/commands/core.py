@@ -16,6 +16,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--assign", default="joint", choices=["distance", "static", "dynamic", "joint"],
                    help="target assignment strategy (default: joint)")
     p.add_argument("--solver", default=None, help="solver (default: flow for joint, dag-dp otherwise); see `solvers`")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="stop a MILP solver after S seconds with its best plan (status time_limit)")
+    p.add_argument("--mip-gap", type=float, default=0.0, metavar="G", help="relative MIP gap (default 0: proven)")
+    p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="back-end option (HiGHS/SCIP name), repeatable")
     p.add_argument("-o", "--output", default=None, help="also write the plan JSON to this file")
     p.add_argument("--no-verify", action="store_true", help="skip the independent check of the plan")
     add_format_argument(p, default="json")
@@ -48,7 +53,8 @@ def _plan(args: argparse.Namespace) -> int:
     import bonnbot_opt
 
     inst = bonnbot_opt.load_instance(read_json(args.instance, "instance"))
-    result = bonnbot_opt.plan(inst, assign=args.assign, solver=args.solver)
+    result = bonnbot_opt.plan(inst, assign=args.assign, solver=args.solver, time_limit_s=args.time_limit,
+                              mip_gap=args.mip_gap, solver_options=parse_solver_options(args.solver_option))
     if not args.no_verify:
         bonnbot_opt.verify(inst, result).raise_if_invalid()
     text = dump_json(result.to_dict())
@@ -65,8 +71,31 @@ def _plan(args: argparse.Namespace) -> int:
         sys.stdout.write(format_table(rows))
         print(f"sprayed {result.sprayed} of {len(inst.weeds)} ({len(result.unreachable)} unreachable), "
               f"cost {result.cost:.6g} m², travel {result.travel:.4g} m, {result.assign}/{result.solver} "
-              f"in {result.solve_time_s * 1e3:.3f} ms")
+              f"in {result.solve_time_s * 1e3:.3f} ms (solve {result.solve_s * 1e3:.3f} ms), {result.status}")
     return 0
+
+
+def parse_solver_options(items: list[str]) -> dict[str, bool | int | float | str]:
+    """``KEY=VALUE`` strings as a dict; values become bool (true/false), int or float where they parse."""
+    from bonnbot_opt.errors import InvalidInputError
+
+    out: dict[str, bool | int | float | str] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise InvalidInputError("--solver-option", f"must be KEY=VALUE, got {item!r}")
+        value: bool | int | float | str = raw
+        if raw.lower() in ("true", "false"):
+            value = raw.lower() == "true"
+        else:
+            for cast in (int, float):
+                try:
+                    value = cast(raw)
+                    break
+                except ValueError:
+                    continue
+        out[key] = value
+    return out
 
 
 def _verify(args: argparse.Namespace) -> int:
@@ -92,7 +121,7 @@ def _solvers(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(json.dumps(rows, indent=2))
     else:
-        sys.stdout.write(format_table(rows, ["name", "exact", "route", "joint", "max_weeds", "complexity"]))
+        sys.stdout.write(format_table(rows, ["name", "exact", "route", "joint", "max_weeds", "limits", "complexity"]))
     return 0
 
 

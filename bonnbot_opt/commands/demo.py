@@ -3,7 +3,8 @@
 One simulated 3-row × 20 m lane at the paper's defaults (γ = 0.5 m/s, ϑ = 5 m/s, paper model, H = 4 heads,
 uniform weeds at λ = 10 weeds/m²), run online once per strategy on the same field, next to the offline bound:
 loss, travel and per-frame planning time per strategy. ``demo --solvers`` prints the former demo instead: every
-exact solver on one random instance, each plan checked by the independent verifier.
+exact solver on one random instance, each plan checked by the independent verifier (times of a second, warm call:
+``time_ms`` the whole ``plan()``, ``solve_ms`` the back-end's run).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
             cases += [(a, None) for a in ("distance", "static", "dynamic")] if info.route else []
             for assign, _ in cases:
                 try:
+                    bonnbot_opt.plan(inst, assign=assign, solver=info.name)  # warm-up: start-up is not timed
                     plan = bonnbot_opt.plan(inst, assign=assign, solver=info.name)
                 except bonnbot_opt.SolverLimitError as exc:
                     rows.append({"model": model, "assign": assign, "solver": info.name, "note": str(exc)})
@@ -51,7 +53,8 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
                 ok = bonnbot_opt.verify(inst, plan).ok
                 rows.append({"model": model, "assign": assign, "solver": info.name, "sprayed": plan.sprayed,
                              "weeds": n_weeds, "cost_m2": round(plan.cost, 9), "travel_m": round(plan.travel, 6),
-                             "time_ms": plan.solve_time_s * 1e3, "verified": ok})
+                             "time_ms": plan.solve_time_s * 1e3, "solve_ms": plan.solve_s * 1e3,
+                             "verified": ok})
     return rows
 
 
@@ -104,7 +107,7 @@ def _demo(args: argparse.Namespace) -> int:
             print(json.dumps({"results": rows}, indent=2))
         else:
             sys.stdout.write(format_table(rows, ["model", "assign", "solver", "sprayed", "weeds", "cost_m2",
-                                                 "travel_m", "time_ms", "verified"]))
+                                                 "travel_m", "time_ms", "solve_ms", "verified"]))
         return 0
     from bonnbot_opt.errors import InvalidInputError
 
