@@ -10,6 +10,7 @@ import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.model import AxisLimits, Head, Instance, Weed
+from bonnbot_opt.validation import MAX_COUNT, MAX_HEADS, integer, number
 
 STROKE = (0.0, 1.3)  # m
 V_MAX = 5.0  # m/s (ϑ)
@@ -31,8 +32,7 @@ def axis_for(model: str, stroke: tuple[float, float] = STROKE, v_max: float = V_
 
 def default_heads(n_heads: int, stroke: tuple[float, float] = STROKE, depth: float = WORKSPACE_DEPTH) -> list[Head]:
     """``n_heads`` heads, offsets evenly over ``depth`` metres, each resting at the centre of its static section."""
-    if n_heads < 1:
-        raise InvalidInputError("heads", f"must be >= 1, got {n_heads}")
+    integer(n_heads, "heads", lo=1, hi=MAX_HEADS)
     lo, hi = stroke
     w = (hi - lo) / n_heads
     offsets = np.linspace(0.0, depth, n_heads) if n_heads > 1 else np.zeros(1)
@@ -55,10 +55,9 @@ def random_instance(
     The patch is ``n_weeds / (density · W)`` m long and starts ``ahead`` m in front of the first axis;
     heads get a random ``t_free`` in ``[0, t_free_max]`` s.
     """
-    if n_weeds < 0:
-        raise InvalidInputError("weeds", f"must be >= 0, got {n_weeds}")
-    if not density > 0:
-        raise InvalidInputError("density", f"must be > 0 weeds/m², got {density}")
+    integer(n_weeds, "weeds", lo=0, hi=MAX_COUNT)
+    number(density, "density", lo=0.0, strict=True, unit="weeds/m²")
+    number(robot_speed, "robot_speed", lo=0.0, strict=True, unit="m/s")
     rng = np.random.default_rng(seed)
     axis, spray = axis_for(model)
     length = n_weeds / (density * axis.width)

@@ -16,12 +16,13 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.io import read_json
+from bonnbot_opt.validation import describe, finite, positive
 
 INSTANCE_SCHEMA = "bonnbot-opt/instance/v1"
 PLAN_SCHEMA = "bonnbot-opt/plan/v1"
@@ -32,31 +33,23 @@ HeadId = str | int
 
 # --------------------------------------------------------------------------- validation helpers
 def _finite(value: Any, field_: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InvalidInputError(field_, f"must be a finite number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InvalidInputError(field_, f"must be a finite number, got {value!r}")
-    return v
+    return finite(value, field_)  # finite, |v| <= 1e9 (bonnbot_opt.validation)
 
 
 def _positive(value: Any, field_: str) -> float:
-    v = _finite(value, field_)
-    if v <= 0:
-        raise InvalidInputError(field_, f"must be > 0, got {value!r}")
-    return v
+    return positive(value, field_)  # and >= 1e-9
 
 
 def _non_negative(value: Any, field_: str) -> float:
     v = _finite(value, field_)
     if v < 0:
-        raise InvalidInputError(field_, f"must be >= 0, got {value!r}")
+        raise InvalidInputError(field_, f"must be >= 0, got {describe(value)}")
     return v
 
 
 def _ident(value: Any, field_: str) -> str | int:
     if isinstance(value, bool) or not isinstance(value, str | int):
-        raise InvalidInputError(field_, f"must be a string or an integer, got {value!r}")
+        raise InvalidInputError(field_, f"must be a string or an integer, got {describe(value)}")
     if isinstance(value, str) and not value:
         raise InvalidInputError(field_, "must not be empty")
     return value
@@ -101,7 +94,8 @@ class AxisLimits:
             if isinstance(self.a_max, bool) or not isinstance(self.a_max, int | float) or not (
                 math.isfinite(self.a_max) and self.a_max > 0
             ):
-                raise InvalidInputError("axis.a_max", f"must be null or a positive number, got {self.a_max!r}")
+                raise InvalidInputError("axis.a_max", f"must be null or a positive number, got {describe(self.a_max)}")
+            positive(self.a_max, "axis.a_max")
 
     @property
     def width(self) -> float:
@@ -302,16 +296,7 @@ def load_instance(source: str | os.PathLike[str] | Mapping[str, Any]) -> Instanc
     """An :class:`Instance` from a JSON file path or an already parsed dict (validated)."""
     if not isinstance(source, str | os.PathLike):
         return Instance.from_dict(source)  # a dict, or anything else: from_dict names what is wrong
-    path = Path(source)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError("instance", f"file not found: {path}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError("instance", f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return Instance.from_dict(data)
+    return Instance.from_dict(read_json(source, "instance"))
 
 
 # --------------------------------------------------------------------------- plans
@@ -458,11 +443,4 @@ def load_plan(source: str | os.PathLike[str] | Mapping[str, Any]) -> Plan:
     """A :class:`Plan` from a JSON file path or a parsed dict."""
     if not isinstance(source, str | os.PathLike):
         return Plan.from_dict(source)
-    path = Path(source)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InvalidInputError("plan", f"file not found: {path}") from None
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError("plan", f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return Plan.from_dict(data)
+    return Plan.from_dict(read_json(source, "plan"))

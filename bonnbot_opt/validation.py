@@ -1,7 +1,26 @@
-"""Shared checks for configuration values: one message format for every config section.
+"""Shared checks for input values: one message format and one set of bounds for every input (DESIGN §3).
 
 Each check raises :class:`~bonnbot_opt.errors.InvalidInputError` naming the field (``section.key``)
 and the rule, e.g. ``platform.v_max: must be > 0 m/s, got -1``.
+
+The bounds below hold for every number this project reads (instances, plans, configs, sweep files, CLI
+options); they are here, and only here, so that a bad value is refused in one line before it can
+overflow, underflow or make a run that never ends:
+
+* :data:`MAX_MAGNITUDE`: every number is finite and at most 1e9 in magnitude in its SI unit (1e9 m is
+  2.6 times the distance to the Moon, 1e9 s is 31 years); squares and products of such values stay far
+  from the float range, so nothing downstream overflows.
+* :data:`MIN_POSITIVE`: a quantity that must be > 0 (speeds, accelerations, rates, lengths of a view)
+  must be at least 1e-9 in its unit; smaller values are rounding noise or subnormal and turn a division
+  into an overflow.
+* :data:`MAX_INT_DIGITS`: an integer literal of more than 300 digits is refused (it would not even
+  convert to a float); the parsers turn it into an :class:`OversizedInt` that the checks reject.
+* :data:`MAX_NESTING`: a JSON or TOML document nests at most 64 levels (ours need 4).
+* :data:`MAX_COUNT`: counts (rows, weeds, seeds, ...) are at most 1e6 unless a check says less;
+  :data:`MAX_HEADS`: at most 1000 heads; :data:`MAX_SEED`: a seed fits in 63 bits.
+* :data:`MAX_SIM_FRAMES` and :data:`MAX_SIM_WEEDS`: a simulated run has at most 1e7 camera frames and
+  at most 1e6 expected weeds; :data:`MAX_SWEEP_RUNS`: a sweep has at most 1e6 runs,
+  on at most :data:`MAX_WORKERS` (1024) local processes or Dask workers.
 """
 
 from __future__ import annotations
@@ -12,24 +31,118 @@ from typing import Any
 
 from bonnbot_opt.errors import InvalidInputError
 
+MAX_MAGNITUDE = 1e9
+MIN_POSITIVE = 1e-9
+MAX_INT_DIGITS = 300
+MAX_NESTING = 64
+MAX_COUNT = 1_000_000
+MAX_HEADS = 1000
+MAX_SEED = 2**63 - 1
+MAX_SIM_FRAMES = 10_000_000
+MAX_SIM_WEEDS = 1_000_000
+MAX_SWEEP_RUNS = 1_000_000
+MAX_WORKERS = 1024
+
+
+class OversizedInt(float):
+    """What the JSON reader makes of an integer literal of more than :data:`MAX_INT_DIGITS` digits.
+
+    It is a non-finite float, so every number check refuses it naming the field; its ``repr`` says what it was.
+    """
+
+    digits: int
+
+    def __new__(cls, digits: int) -> OversizedInt:
+        obj = super().__new__(cls, math.inf)
+        obj.digits = digits
+        return obj
+
+    def __repr__(self) -> str:
+        return f"an integer of {self.digits} digits (at most {MAX_INT_DIGITS} are read)"
+
+    __str__ = __repr__
+
+
+def describe(value: Any) -> str:
+    """``repr(value)`` cut to 60 characters (a huge integer or string stays one short line)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**MAX_INT_DIGITS:
+        return f"an integer of {len(str(abs(value))) if value.bit_length() < 14000 else 'over 4000'} digits"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def finite(value: Any, name: str) -> float:
+    """``value`` as a float if it is a real number (not a bool), finite and within ±:data:`MAX_MAGNITUDE`.
+
+    Integers are compared before conversion, so a 400-digit integer is refused instead of overflowing.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidInputError(name, f"must be a finite number, got {describe(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise InvalidInputError(name, f"must be a finite number, got {describe(value)}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise InvalidInputError(name, f"must be at most 1e9 in magnitude, got {describe(value)}")
+    return float(value)
+
+
+def positive(value: Any, name: str, unit: str = "") -> float:
+    """A finite number >= :data:`MIN_POSITIVE` (a quantity that must be > 0)."""
+    v = finite(value, name)
+    if v <= 0:
+        raise InvalidInputError(name, f"must be > 0{' ' + unit if unit else ''}, got {describe(value)}")
+    if v < MIN_POSITIVE:
+        raise InvalidInputError(name, f"must be > 0 and at least 1e-9{' ' + unit if unit else ''} "
+                                      f"(smaller values are rounding noise), got {describe(value)}")
+    return v
+
+
+def integer(value: Any, name: str, *, lo: int = 0, hi: int = MAX_COUNT) -> int:
+    """``value`` if it is an integer (not a bool) within ``[lo, hi]``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InvalidInputError(name, f"must be an integer, got {describe(value)}")
+    if value < lo:
+        raise InvalidInputError(name, f"must be an integer >= {lo}, got {describe(value)}")
+    if value > hi:
+        raise InvalidInputError(name, f"must be an integer <= {hi:_}, got {describe(value)}")
+    return value
+
+
+def check_nesting(data: Any, name: str) -> None:
+    """Refuse a parsed JSON/TOML document that nests deeper than :data:`MAX_NESTING` (walked without recursion)."""
+    stack: list[tuple[Any, int]] = [(data, 1)]
+    while stack:
+        obj, depth = stack.pop()
+        if isinstance(obj, dict):
+            children: Any = obj.values()
+        elif isinstance(obj, list):
+            children = obj
+        else:
+            continue
+        if depth > MAX_NESTING:
+            raise InvalidInputError(name, f"must nest at most {MAX_NESTING} levels deep")
+        stack.extend((c, depth + 1) for c in children if isinstance(c, dict | list))
+
 
 def number(value: Any, name: str, *, lo: float | None = None, hi: float | None = None, strict: bool = False,
            unit: str = "") -> float:
-    """``value`` as a float if it is a finite number within ``[lo, hi]`` (``(lo, hi]`` when ``strict``)."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InvalidInputError(name, f"must be a finite number, got {value!r}")
+    """``value`` as a float if it is a finite number within ``[lo, hi]`` (``(lo, hi]`` when ``strict``).
+
+    The bounds of the module docstring apply too: ``|value| <= MAX_MAGNITUDE`` always, and ``strict`` with
+    ``lo = 0`` (a quantity that must be > 0) means at least :data:`MIN_POSITIVE`.
+    """
     u = f" {unit}" if unit else ""
-    if lo is not None and (value <= lo if strict else value < lo):
-        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {value!r}")
-    if hi is not None and value > hi:
-        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {value!r}")
-    return float(value)
+    v = positive(value, name, unit) if strict and lo == 0 else finite(value, name)
+    if lo is not None and (v <= lo if strict else v < lo):
+        raise InvalidInputError(name, f"must be {'>' if strict else '>='} {lo:g}{u}, got {describe(value)}")
+    if hi is not None and v > hi:
+        raise InvalidInputError(name, f"must be <= {hi:g}{u}, got {describe(value)}")
+    return v
 
 
 def choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
     """``value`` if it is one of ``allowed``."""
     if value not in allowed:
-        raise InvalidInputError(name, f"must be one of {', '.join(allowed)}, got {value!r}")
+        raise InvalidInputError(name, f"must be one of {', '.join(allowed)}, got {describe(value)}")
     return value
 
 
@@ -41,22 +154,22 @@ def coerce_field(cls: type, section: str, key: str, value: Any) -> Any:
     where = f"{section}.{key}"
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise InvalidInputError(where, f"must be true or false, got {value!r}")
+            raise InvalidInputError(where, f"must be true or false, got {describe(value)}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise InvalidInputError(where, f"must be an integer, got {value!r}")
+            raise InvalidInputError(where, f"must be an integer, got {describe(value)}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InvalidInputError(where, f"must be a number, got {value!r}")
-        return float(value)
+            raise InvalidInputError(where, f"must be a number, got {describe(value)}")
+        return finite(value, where)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise InvalidInputError(where, f"must be a string, got {value!r}")
+            raise InvalidInputError(where, f"must be a string, got {describe(value)}")
         return value
     if isinstance(default, tuple):
         if not isinstance(value, list | tuple):
-            raise InvalidInputError(where, f"must be a list, got {value!r}")
+            raise InvalidInputError(where, f"must be a list, got {describe(value)}")
         return tuple(value)
     return value

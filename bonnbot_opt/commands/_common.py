@@ -1,15 +1,15 @@
-"""Helpers shared by CLI commands: output formats, JSON reading and writing."""
+"""Helpers shared by CLI commands: output formats (reading and writing files is :mod:`bonnbot_opt.io`)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.io import read_json, to_json_text, write_text_atomic
+
+__all__ = ["add_format_argument", "dump_json", "format_table", "plot_path", "read_json", "write_text_atomic"]
 
 
 def add_format_argument(parser: argparse.ArgumentParser, default: str = "table") -> None:
@@ -17,39 +17,16 @@ def add_format_argument(parser: argparse.ArgumentParser, default: str = "table")
     parser.add_argument("--format", choices=["table", "json"], default=default, help="output format")
 
 
-def read_json(path: str | os.PathLike[str], what: str = "file") -> Any:
-    """Read JSON from ``path`` (``-`` for stdin); a parse error is an ``InvalidInputError``."""
-    import sys
-
-    try:
-        text = sys.stdin.read() if str(path) == "-" else Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError(what, f"file not found: {path}") from None
-    except IsADirectoryError:
-        raise InvalidInputError(what, f"is a directory: {path}") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(what, f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and rename: a failure leaves the old file intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def plot_path(arg: str, default_name: str) -> Path:
+    """Where ``--plot ARG`` writes: ``ARG/default_name`` when ARG is a folder (or ends in ``/``), else ARG itself
+    (the format from its suffix, PNG when it has none; no suffix is ever added)."""
+    p = Path(arg)
+    return p / default_name if p.is_dir() or str(arg).endswith(("/", os.sep)) else p
 
 
 def dump_json(obj: Any) -> str:
-    return json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
+    """Strict JSON text (non-finite floats as ``null``, see :mod:`bonnbot_opt.io`)."""
+    return to_json_text(obj)
 
 
 def format_table(rows: list[dict[str, Any]], columns: list[str] | None = None) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table, read_json, write_text_atomic
@@ -105,7 +104,7 @@ def _verify(args: argparse.Namespace) -> int:
     plan = bonnbot_opt.load_plan(read_json(args.plan, "plan"))
     report = bonnbot_opt.verify(inst, plan)
     if args.format == "json":
-        print(json.dumps(report.to_dict(), indent=2))
+        print(dump_json(report.to_dict()), end="")
     else:
         if report.ok:
             print(f"ok: {report.sprayed} weeds sprayed, cost {report.cost:.6g} m², travel {report.travel:.4g} m")
@@ -119,20 +118,20 @@ def _solvers(args: argparse.Namespace) -> int:
 
     rows = [i.to_dict() for i in available_solvers()]
     if args.format == "json":
-        print(json.dumps(rows, indent=2))
+        print(dump_json(rows), end="")
     else:
         sys.stdout.write(format_table(rows, ["name", "exact", "route", "joint", "max_weeds", "limits", "complexity"]))
     return 0
 
 
 def _gen(args: argparse.Namespace) -> int:
-    from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.generate import random_instance
+    from bonnbot_opt.validation import MAX_COUNT, MAX_HEADS, integer, number
 
-    if args.heads < 1:
-        raise InvalidInputError("--heads", f"must be >= 1, got {args.heads}")
-    if not args.speed > 0:
-        raise InvalidInputError("--speed", f"must be > 0 m/s, got {args.speed}")
+    integer(args.weeds, "--weeds", lo=0, hi=MAX_COUNT)
+    integer(args.heads, "--heads", lo=1, hi=MAX_HEADS)
+    number(args.density, "--density", lo=0.0, strict=True, unit="weeds/m²")
+    number(args.speed, "--speed", lo=0.0, strict=True, unit="m/s")
     inst = random_instance(args.weeds, args.heads, args.density, args.model, args.seed, robot_speed=args.speed)
     text = inst.to_json()
     if args.output:

@@ -10,10 +10,9 @@ exact solver on one random instance, each plan checked by the independent verifi
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
-from bonnbot_opt.commands._common import add_format_argument, format_table
+from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -104,7 +103,7 @@ def _demo(args: argparse.Namespace) -> int:
         rows = solver_comparison(args.weeds, args.heads, args.seed)
         rows.sort(key=lambda r: (r["model"], r["assign"] != "joint", r["assign"]))
         if args.format == "json":
-            print(json.dumps({"results": rows}, indent=2))
+            print(dump_json({"results": rows}), end="")
         else:
             sys.stdout.write(format_table(rows, ["model", "assign", "solver", "sprayed", "weeds", "cost_m2",
                                                  "travel_m", "time_ms", "solve_ms", "verified"]))
@@ -115,7 +114,7 @@ def _demo(args: argparse.Namespace) -> int:
         raise InvalidInputError("--heads", f"must be >= 1, got {args.heads}")
     rows, info = lane_demo(args.density, args.heads, args.model, args.length, args.seed)
     if args.format == "json":
-        print(json.dumps({**info, "results": rows}, indent=2))
+        print(dump_json({**info, "results": rows}), end="")
     else:
         print(f"{info['lane']} lane, {info['weeds']} weeds (λ = {info['density']:g}/m²), {info['crops']} crops; "
               f"H = {info['heads']}, {info['model']} model, γ = 0.5 m/s, v_max = 5 m/s, seed {info['seed']}")

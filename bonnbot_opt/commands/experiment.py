@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from bonnbot_opt.commands._common import add_format_argument, format_table
+from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +32,7 @@ def _run(args: argparse.Namespace) -> int:
     reg = registry()
     if args.name == "list":
         rows = [{"experiment": e.name, "what": e.help} for e in sorted(reg.values(), key=lambda e: e.name)]
-        print(json.dumps(rows, indent=2) if args.format == "json" else format_table(rows), end="")
+        print(dump_json(rows) if args.format == "json" else format_table(rows), end="")
         return 0
     if args.name not in reg:
         raise InvalidInputError("experiment", f"unknown experiment {args.name!r}; known: {', '.join(sorted(reg))}")
@@ -49,7 +48,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     result = reg[args.name].fn(options)
     if args.format == "json":
-        print(json.dumps(result.to_dict(), indent=2))
+        print(dump_json(result.to_dict()), end="")
     else:
         print(format_table(result.rows, result.columns), end="")
         for f in result.files:

@@ -13,14 +13,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import sys
 from pathlib import Path
 from typing import Any
 
-from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table, read_json
+from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table, plot_path, read_json
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +94,7 @@ def _profile(args: argparse.Namespace) -> int:
                      "bang_peak_a": sb["peak_a"], "peak_v": sm["peak_v"], "solve_ms": prof.solve_time_s * 1e3,
                      "reason": prof.reason})
     if args.plot:
+        args.plot = str(plot_path(args.plot, "profile.png"))
         path = plot_profiles(inst, profs, args.plot, bang=bang)
         log.info("wrote %s", path)
     if args.format == "json":
@@ -155,11 +155,12 @@ def plot_profiles(instance: Any, profs: dict[Any, Any], path: str | Path, *,
         aa.set_xlabel("t (s, plan time)")
         pa.legend(loc="best", fontsize=7)
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    from bonnbot_opt.io import savefig_atomic
+
+    try:
+        return savefig_atomic(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 # --------------------------------------------------------------------------- run
@@ -174,7 +175,7 @@ def _run(args: argparse.Namespace) -> int:
                     speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
                     axis_mode=args.mode, footprint=args.footprint)
     if args.format == "json":
-        print(json.dumps(res.to_dict(), indent=2))
+        print(dump_json(res.to_dict()), end="")
     else:
         where = "4 emulated dryve D1 axes on 127.0.0.1" if args.emulate else "in-process kinematic axes"
         where = where.replace("4", str(args.heads), 1)

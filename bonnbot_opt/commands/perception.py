@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from bonnbot_opt.commands._common import add_format_argument, format_table
+from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -88,7 +87,7 @@ def _synth(args: argparse.Namespace) -> int:
     info = {"dataset": str(out), "frames": len(ds), "annotations": len(ds.coco["annotations"]),
             "plants": len(row.plants), "length_m": length, "crop": args.crop,
             "train/valid/eval": "/".join(str(len(ds.image_sets.get(k, []))) for k in ("train", "valid", "eval"))}
-    print(json.dumps(info, indent=2) if args.format == "json" else format_table([info]), end="")
+    print(dump_json(info) if args.format == "json" else format_table([info]), end="")
     return 0
 
 
@@ -101,7 +100,7 @@ def _train(args: argparse.Namespace) -> int:
     res = train_fcn(ds_path, out, iterations=it, batch=args.batch, crop=args.crop_size, lr=args.lr, seed=args.seed,
                     max_images=8 if args.quick else None)
     if args.format == "json":
-        print(json.dumps(res, indent=2))
+        print(dump_json(res), end="")
     else:
         flat = {k: v for k, v in res.items() if k != "valid_iou"}
         flat.update({f"iou_{k}": v for k, v in res["valid_iou"].items()})

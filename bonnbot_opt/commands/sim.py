@@ -4,12 +4,11 @@ resumable, local or Dask)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from bonnbot_opt.commands._common import add_format_argument, format_table
+from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -83,19 +82,6 @@ def _overrides(items: list[str]) -> dict[str, Any]:
         k, v = item.split("=", 1)
         out[k.strip()] = v.strip()
     return out
-
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN: non-finite floats become null."""
-    import math
-
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def build_config(args: argparse.Namespace):
@@ -189,7 +175,7 @@ def _simulate(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     out = simulate_once(cfg, args.plot) if spec is None else simulate_perception_once(cfg, spec, args.plot)
     if args.format == "json":
-        print(json.dumps(_finite(out), indent=2, allow_nan=False))
+        print(dump_json(out), end="")
         return 0
     keys = ["assign", "model", "heads", "weeds", "loss_pct", "bound_loss_pct", "gap_pct", "target_loss_pct",
             "bound_target_loss_pct", "sprays", "collateral_hits", "crop_hits", "travel_mean_m", "travel_std_m",
@@ -227,7 +213,7 @@ def _sweep(args: argparse.Namespace) -> int:
     rows = read_rows(spec.output)
     summary = summarise(rows, list(spec.grid))
     if args.format == "json":
-        print(json.dumps(_finite({**report.to_dict(), "summary": summary}), indent=2, allow_nan=False))
+        print(dump_json({**report.to_dict(), "summary": summary}), end="")
     else:
         sys.stdout.write(format_table(summary) if summary else "")
         print(f"{report.ran} run(s) done, {report.skipped} already in {report.output}, {report.total} in all "

@@ -122,10 +122,10 @@ def to_sentences(gnss: GnssLog, ltp: LocalTangentPlane = LocalTangentPlane(), *,
 def write_nmea(path: str | os.PathLike[str], gnss: GnssLog, ltp: LocalTangentPlane = LocalTangentPlane(),
                **kw: object) -> Path:
     """Write ``gnss`` as an NMEA log (one sentence a line, CRLF as receivers do)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\r\n".join(to_sentences(gnss, ltp, **kw)) + "\r\n", encoding="ascii")  # type: ignore[arg-type]
-    return path
+    from bonnbot_opt.io import write_text_atomic
+
+    text = "\r\n".join(to_sentences(gnss, ltp, **kw)) + "\r\n"  # type: ignore[arg-type]
+    return write_text_atomic(path, text, encoding="ascii")
 
 
 def parse_sentences(lines: Iterable[str], ltp: LocalTangentPlane = LocalTangentPlane(), *,

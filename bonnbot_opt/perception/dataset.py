@@ -39,6 +39,7 @@ import yaml
 from pycocotools import mask as mask_utils
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.io import write_bytes_atomic, write_csv_atomic, write_text_atomic
 from bonnbot_opt.localization.nmea import LocalTangentPlane, read_nmea, write_nmea
 from bonnbot_opt.localization.sensors import GnssLog, OdometryLog
 from bonnbot_opt.perception.camera import PinholeCamera
@@ -50,6 +51,14 @@ log = logging.getLogger(__name__)
 #: time stamp of a synthetic row's first frame (2020-06-01 10:00:00 UTC), s since the Unix epoch
 EPOCH0 = 1591005600.0
 POSE_COLUMNS = ("ts", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    """``image`` (OpenCV channel order) as a PNG at ``path``, atomically."""
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise OSError(f"could not encode {path} as PNG")
+    write_bytes_atomic(path, buf.tobytes())
 
 
 def _ts_name(ts: float) -> str:
@@ -84,10 +93,9 @@ def write_dataset(row: SyntheticRow, root: str | os.PathLike[str], name: str | N
         fr = row.render(k, depth=depth)
         ts = EPOCH0 + fr.t
         fname = f"{_ts_name(ts)}.png"
-        if not cv2.imwrite(str(out / fname), cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-            raise OSError(f"could not write {out / fname}")
+        _write_png(out / fname, cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR))
         if fr.depth is not None:
-            cv2.imwrite(str(out / "depth" / fname), fr.depth)
+            _write_png(out / "depth" / fname, fr.depth)
         f = fr.rgb.reshape(-1, 3).astype(np.float64) / 255.0
         sums += f.mean(0)
         sq += (f * f).mean(0)
@@ -112,33 +120,30 @@ def write_dataset(row: SyntheticRow, root: str | os.PathLike[str], name: str | N
     coco = {"info": {"description": f"bonnbot-opt synthetic row ({row.config.crop}, seed {row.config.seed})",
                      "version": "1.0"},
             "images": images, "annotations": anns, "categories": CATEGORIES, "licenses": []}
-    (out / f"{name}.json").write_text(json.dumps(coco), encoding="utf-8")
+    write_text_atomic(out / f"{name}.json", json.dumps(coco, allow_nan=False))
     names = [im["file_name"] for im in images]
     a, b = int(round(splits[0] * n)), int(round((splits[0] + splits[1]) * n))
     meta = {"image_sets": {"train": names[:a], "valid": names[a:b], "eval": names[b:]},
             "img_mu": [round(float(v), 6) for v in mu], "img_std": [round(float(v), 6) for v in std]}
-    (out / f"{name}.yaml").write_text(yaml.safe_dump(meta, sort_keys=False), encoding="utf-8")
+    write_text_atomic(out / f"{name}.yaml", yaml.safe_dump(meta, sort_keys=False))
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(POSE_COLUMNS)
     for r in pose_rows:
         w.writerow([f"{r[0]:.6f}"] + [f"{v:.6f}" for v in r[1:]])
-    (out / "poseDict.csv").write_text(buf.getvalue(), encoding="utf-8")
+    write_text_atomic(out / "poseDict.csv", buf.getvalue())
     params = cam.to_params()
     params["row"] = {"crop": row.config.crop, "crop_lines_y": [float(v) for v in row.crop_rows_y],
                      "seed": row.config.seed, "length_m": row.config.length_m, "speed": row.config.speed}
-    (out / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False), encoding="utf-8")
+    write_text_atomic(out / "params.yaml", yaml.safe_dump(params, sort_keys=False))
     g = row.gnss
     gl = GnssLog(t=g.t, x=g.x, y=g.y, heading=g.heading, quality=g.quality, hdop=g.hdop)
     import datetime as _dt
 
     write_nmea(out / "gnss.nmea", gl, LocalTangentPlane(),
                start=_dt.datetime.fromtimestamp(EPOCH0, tz=_dt.UTC).replace(tzinfo=None))
-    with (out / "plants.csv").open("w", newline="", encoding="utf-8") as fh:
-        pw = csv.writer(fh, lineterminator="\n")
-        pw.writerow(["plant_id", "category_id", "x", "y", "height_m"])
-        for p in row.plants:
-            pw.writerow([p.index, p.category_id, f"{p.x:.5f}", f"{p.y:.5f}", f"{p.height_m:.4f}"])
+    write_csv_atomic(out / "plants.csv", ([p.index, p.category_id, f"{p.x:.5f}", f"{p.y:.5f}", f"{p.height_m:.4f}"]
+                                          for p in row.plants), ["plant_id", "category_id", "x", "y", "height_m"])
     log.info("wrote %d frames, %d annotations to %s", n, len(anns), out)
     return out
 

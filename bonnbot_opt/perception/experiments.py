@@ -18,7 +18,6 @@ class), ``monitoring_tracks.png`` (one frame with DR tracks drawn and the row's 
 
 from __future__ import annotations
 
-import csv
 import logging
 import time
 from dataclasses import replace
@@ -29,6 +28,7 @@ import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.experiments import ExperimentOptions, ExperimentResult, experiment
+from bonnbot_opt.io import csv_text, savefig_atomic, write_text_atomic
 from bonnbot_opt.perception.metrics import nae, r2
 from bonnbot_opt.perception.pipeline import process_row
 from bonnbot_opt.perception.synth import RowConfig, SyntheticRow, generate_row
@@ -187,11 +187,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    return path
+    return write_text_atomic(path, csv_text(([r.get(k) for k in keys] for r in rows), keys, lineterminator="\r\n"))
 
 
 class _FigureHook:
@@ -258,6 +254,7 @@ def _draw(path: Path, data: dict[str, Any]) -> Path:
     ax1.legend(fontsize=7, ncol=3, loc="upper right")
     ax1.set_title("row 0: true plants and DR track positions (odometry vs EKF world poses)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    try:
+        return savefig_atomic(fig, path, dpi=110)
+    finally:
+        plt.close(fig)

@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.io import atomic_write
 from bonnbot_opt.perception.camera import PinholeCamera
 from bonnbot_opt.perception.detectors import Detection, check_image
 
@@ -220,8 +221,8 @@ def train_fcn(dataset: Any, out: str | os.PathLike[str], *, iterations: int = 40
     meta = {"width": width, "scale": scale, "img_mu": [float(v) for v in mu], "img_std": [float(v) for v in std],
             "classes": list(CLASS_NAMES), "iterations": iterations, "dataset": str(ds.root)}
     outp = Path(out)
-    outp.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": model.state_dict(), "meta": meta}, outp)
+    with atomic_write(outp) as fh:
+        torch.save({"state_dict": model.state_dict(), "meta": meta}, fh)
     return {"weights": str(outp), "iterations": iterations, "train_images": len(tr_idx), "valid_images": len(Xv),
             "final_loss": round(loss_v, 4), "valid_iou": iou, "seconds": round(time.perf_counter() - t0, 2),
             "parameters": int(sum(p.numel() for p in model.parameters()))}

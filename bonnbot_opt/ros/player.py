@@ -286,7 +286,7 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
             text = json.dumps(rep, indent=2, allow_nan=False, default=float)
             print(text, flush=True)
             if report:
-                from bonnbot_opt.commands._common import write_text_atomic
+                from bonnbot_opt.io import write_text_atomic
 
                 write_text_atomic(report, text + "\n")
     except KeyboardInterrupt:

@@ -19,8 +19,6 @@ default 5), ``workers`` (local processes, default all cores) and ``length`` (lan
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -30,6 +28,7 @@ import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.experiments import ExperimentOptions, ExperimentResult, experiment
+from bonnbot_opt.io import savefig_atomic, write_dict_rows_atomic
 from bonnbot_opt.sim.platform import SimConfig, load_config, parse_value
 from bonnbot_opt.sim.sweep import map_local, progress_bar
 
@@ -120,20 +119,7 @@ def _run_cells(tasks: list[dict[str, Any]], workers: int | None, progress: bool,
 
 
 def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cols = list(columns or [])
-    if not cols:
-        for r in rows:
-            for k in r:
-                if k not in cols:
-                    cols.append(k)
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(cols)
-        for r in rows:
-            w.writerow([json.dumps(v) if isinstance(v, list) else ("" if v is None else v) for v in
-                        (r.get(c) for c in cols)])
-    return path
+    return write_dict_rows_atomic(path, rows, columns)
 
 
 def _mean_std(vals: Sequence[float]) -> tuple[float, float]:
@@ -300,7 +286,7 @@ def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path) -> Path:
         ax.legend(fontsize=7)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    try:
+        return savefig_atomic(fig, path, dpi=120)
+    finally:
+        plt.close(fig)

@@ -25,7 +25,7 @@ cells (the paper uses it to show that real rows are not uniform).
 from __future__ import annotations
 
 import csv
-import json
+import io
 import logging
 import math
 from dataclasses import dataclass, field
@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.validation import number
+from bonnbot_opt.io import read_json, read_text, write_csv_atomic
+from bonnbot_opt.validation import integer, number
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +64,7 @@ class FieldSpec:
         if self.kind not in FIELD_KINDS:
             raise InvalidInputError("field.kind", f"must be one of {', '.join(FIELD_KINDS)}, got {self.kind!r}")
         number(self.density, "field.density", lo=0.0, strict=True, unit="weeds/m²")
-        if isinstance(self.rows, bool) or not isinstance(self.rows, int) or self.rows < 0:
-            raise InvalidInputError("field.rows", f"must be an integer >= 0, got {self.rows!r}")
+        integer(self.rows, "field.rows", lo=0)
         number(self.length, "field.length", lo=0.0, strict=True, unit="m")
         number(self.crop_spacing, "field.crop_spacing", lo=0.0, strict=True, unit="m")
         number(self.crop_jitter, "field.crop_jitter", lo=0.0, unit="m")
@@ -258,10 +258,7 @@ def load_map(path: str | Path, stroke: tuple[float, float] = (0.0, 1.3), rows: i
     weeds: list[tuple[float, float]] = []
     crops: list[tuple[float, float]] = []
     if p.suffix.lower() == ".json":
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise InvalidInputError("field.map", f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        data = read_json(p, "field.map")
         if not isinstance(data, dict):
             raise InvalidInputError("field.map", "must be a JSON object with 'weeds' (and optional 'crops', 'length')")
         unknown = set(data) - {"length", "weeds", "crops"}
@@ -280,7 +277,7 @@ def load_map(path: str | Path, stroke: tuple[float, float] = (0.0, 1.3), rows: i
                     raise InvalidInputError(f"field.map.{name}[{k}]", "must be [x, y] or {\"x\": .., \"y\": ..}")
                 out.append((number(it[0], f"field.map.{name}[{k}].x"), number(it[1], f"field.map.{name}[{k}].y")))
     else:
-        with p.open(newline="", encoding="utf-8") as fh:
+        with io.StringIO(read_text(p, "field.map"), newline="") as fh:
             reader = csv.DictReader(fh)
             cols = [c.strip() for c in (reader.fieldnames or [])]
             if "x" not in cols or "y" not in cols:
@@ -317,12 +314,5 @@ def load_map(path: str | Path, stroke: tuple[float, float] = (0.0, 1.3), rows: i
 
 def save_map(f: Field, path: str | Path) -> None:
     """Write ``f`` as a CSV map (``x,y,kind``) that :func:`load_map` reads back exactly (float repr)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["x", "y", "kind"])
-        for x, y in f.weeds:
-            w.writerow([repr(float(x)), repr(float(y)), "weed"])
-        for x, y in f.crops:
-            w.writerow([repr(float(x)), repr(float(y)), "crop"])
+    rows = [[float(x), float(y), "weed"] for x, y in f.weeds] + [[float(x), float(y), "crop"] for x, y in f.crops]
+    write_csv_atomic(path, rows, ["x", "y", "kind"], lineterminator="\r\n")

@@ -57,11 +57,22 @@ from typing import Any
 
 import numpy as np
 
+from bonnbot_opt import io as _io
 from bonnbot_opt.assignment import STRATEGIES
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.model import AxisLimits, Head
 from bonnbot_opt.sim.fields import FieldSpec
-from bonnbot_opt.validation import coerce_field, number
+from bonnbot_opt.validation import (
+    MAX_HEADS,
+    MAX_NESTING,
+    MAX_SEED,
+    MAX_SIM_FRAMES,
+    MAX_SIM_WEEDS,
+    OversizedInt,
+    coerce_field,
+    integer,
+    number,
+)
 
 MODELS = ("paper", "kinematic")
 
@@ -95,8 +106,7 @@ class Platform:
         hi = number(self.stroke[1], "platform.stroke[1]")
         if hi <= lo:
             raise InvalidInputError("platform.stroke", f"must be [lo, hi] with lo < hi, got [{lo}, {hi}]")
-        if isinstance(self.heads, bool) or not isinstance(self.heads, int) or self.heads < 1:
-            raise InvalidInputError("platform.heads", f"must be an integer >= 1, got {self.heads!r}")
+        integer(self.heads, "platform.heads", lo=1, hi=MAX_HEADS)
         number(self.workspace_depth, "platform.workspace_depth", lo=0.0, unit="m")
         number(self.min_axis_spacing, "platform.min_axis_spacing", lo=0.0, unit="m")
         number(self.footprint, "platform.footprint", lo=0.0, strict=True, unit="m")
@@ -173,8 +183,7 @@ class RunSpec:
     def validate(self) -> RunSpec:
         if self.assign not in STRATEGIES:
             raise InvalidInputError("run.assign", f"must be one of {', '.join(STRATEGIES)}, got {self.assign!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise InvalidInputError("run.seed", f"must be an integer >= 0, got {self.seed!r}")
+        integer(self.seed, "run.seed", lo=0, hi=MAX_SEED)
         for k in ("reuse_plans", "bound"):
             if not isinstance(getattr(self, k), bool):
                 raise InvalidInputError(f"run.{k}", f"must be true or false, got {getattr(self, k)!r}")
@@ -195,7 +204,31 @@ class SimConfig:
         self.camera.validate()
         self.field.validate()
         self.run.validate()
+        self._check_size()
         return self
+
+    def _check_size(self) -> None:
+        """A run must stay finite in time and memory (bounds of :mod:`bonnbot_opt.validation`)."""
+        p, c, f = self.platform, self.camera, self.field
+        travel = f.length + c.gap + c.length + p.workspace_depth  # m the robot drives in one run
+        frames = travel / p.robot_speed * c.frame_rate
+        if frames > MAX_SIM_FRAMES:
+            raise InvalidInputError(
+                "(field.length + camera.gap + camera.length + platform.workspace_depth) / platform.robot_speed "
+                "× camera.frame_rate",
+                f"a run may have at most {MAX_SIM_FRAMES:_} camera frames, got {frames:.3g} "
+                f"({travel:g} m at {p.robot_speed:g} m/s and {c.frame_rate:g} Hz)")
+        if f.kind == "map":
+            return
+        width = float(p.stroke[1]) - float(p.stroke[0])
+        weeds = f.density * f.length * width
+        if weeds > MAX_SIM_WEEDS:
+            raise InvalidInputError("field.density × field.length × platform.stroke width",
+                                    f"a field may hold at most {MAX_SIM_WEEDS:_} weeds on average, got {weeds:.3g}")
+        crops = f.rows * (f.length / f.crop_spacing + 1)
+        if crops > MAX_SIM_WEEDS:
+            raise InvalidInputError("field.rows × field.length / field.crop_spacing",
+                                    f"a field may hold at most {MAX_SIM_WEEDS:_} crop plants, got {crops:.3g}")
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """Plain nested dict (TOML/JSON friendly)."""
@@ -247,6 +280,10 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:  # an array nested thousands deep
+        raise InvalidInputError("--set", f"value must nest at most {MAX_NESTING} levels deep") from None
+    except ValueError:  # an integer over Python's 4300-digit conversion limit
+        return OversizedInt(len(text.strip().lstrip("+-")))
 
 
 def resolve_key(key: str) -> tuple[str, str]:
@@ -278,17 +315,8 @@ def overrides_to_dict(overrides: Mapping[str, Any]) -> dict[str, dict[str, Any]]
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError("config", f"file not found: {p}") from None
-    except IsADirectoryError:
-        raise InvalidInputError("config", f"is a directory: {p}") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InvalidInputError("config", f"{p}: not valid TOML ({exc})") from None
+    """The TOML file at ``path`` (UTF-8, nesting and integer bounds of :mod:`bonnbot_opt.io`); errors name it."""
+    return _io.read_toml(path, "config")
 
 
 def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None,

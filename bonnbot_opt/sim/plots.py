@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from bonnbot_opt.io import savefig_atomic
 from bonnbot_opt.sim.motion import head_positions
 from bonnbot_opt.sim.simulator import RunResult
 
@@ -59,11 +60,10 @@ def plot_run(result: RunResult, path: str | Path, *, x_range: tuple[float, float
                  f"{fld.n_weeds} weeds, {100.0 * (1 - hit.mean()) if fld.n_weeds else 0:.1f} % missed")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), fontsize=6, ncol=4 + result.n_heads, frameon=False)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    try:
+        return savefig_atomic(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def plot_figure(summary: Sequence[Mapping[str, Any]], path: str | Path, models: Sequence[str]) -> Path:
@@ -102,8 +102,7 @@ def plot_figure(summary: Sequence[Mapping[str, Any]], path: str | Path, models: 
         ax.grid(alpha=0.3)
         ax.legend(fontsize=5.5, ncol=4, loc="upper left")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    try:
+        return savefig_atomic(fig, path, dpi=120)
+    finally:
+        plt.close(fig)

@@ -33,6 +33,7 @@ import io
 import itertools
 import json
 import logging
+import math
 import multiprocessing
 import os
 import sys
@@ -44,6 +45,7 @@ from typing import Any
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.sim.platform import SECTIONS, _merge, from_dict, read_toml, resolve_key
+from bonnbot_opt.validation import MAX_SEED, MAX_SWEEP_RUNS, MAX_WORKERS, describe, integer
 
 log = logging.getLogger(__name__)
 
@@ -251,18 +253,18 @@ def load_sweep(path: str | os.PathLike[str], *, output: str | os.PathLike[str] |
     if isinstance(seeds_raw, bool) or not isinstance(seeds_raw, int | list):
         raise InvalidInputError("sweep.seeds", f"must be a count or a list of seeds, got {seeds_raw!r}")
     if isinstance(seeds_raw, int):
-        if seeds_raw < 1:
-            raise InvalidInputError("sweep.seeds", f"must be >= 1, got {seeds_raw}")
-        seeds = list(range(seeds_raw))
+        seeds = list(range(integer(seeds_raw, "sweep.seeds", lo=1, hi=MAX_SWEEP_RUNS)))
     else:
-        if not seeds_raw or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds_raw):
-            raise InvalidInputError("sweep.seeds", f"must be a non-empty list of integers >= 0, got {seeds_raw!r}")
+        if not seeds_raw or any(isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_SEED
+                                for s in seeds_raw):
+            raise InvalidInputError("sweep.seeds", f"must be a non-empty list of integers in 0..2**63-1, got "
+                                                   f"{describe(seeds_raw)}")
         if len(set(seeds_raw)) != len(seeds_raw):
             raise InvalidInputError("sweep.seeds", "must not repeat a seed")
         seeds = list(seeds_raw)
     workers = raw.get("workers")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise InvalidInputError("sweep.workers", f"must be an integer >= 1, got {workers!r}")
+    if workers is not None:
+        integer(workers, "sweep.workers", lo=1, hi=MAX_WORKERS)
     scheduler = raw.get("scheduler")
     if scheduler is not None:
         check_scheduler(scheduler, "sweep.scheduler")
@@ -270,6 +272,10 @@ def load_sweep(path: str | os.PathLike[str], *, output: str | os.PathLike[str] |
     check_output(out)
     spec = SweepSpec(base, grid, seeds, out, workers, scheduler)
     names = list(grid)
+    runs = len(seeds) * math.prod(len(v) for v in grid.values())
+    if runs > MAX_SWEEP_RUNS:
+        raise InvalidInputError("sweep.seeds × sweep.grid", f"a sweep may have at most {MAX_SWEEP_RUNS:_} runs, "
+                                                            f"got {runs:_}")
     for values in itertools.product(*(grid[n] for n in names)):
         params = dict(zip(names, values, strict=True))
         over: dict[str, dict[str, Any]] = {}
@@ -306,8 +312,13 @@ def _check_sections(data: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def check_scheduler(address: str, name: str = "--scheduler") -> str:
-    if not isinstance(address, str) or not address.startswith(("tcp://", "tls://")) or ":" not in address[6:]:
-        raise InvalidInputError(name, f"must be tcp://HOST:PORT (or tls://), got {address!r}")
+    """``address`` if it is ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` with a port in 1..65535."""
+    rule = "must be tcp://HOST:PORT (or tls://) with PORT an integer in 1..65535"
+    if not isinstance(address, str) or not address.startswith(("tcp://", "tls://")):
+        raise InvalidInputError(name, f"{rule}, got {describe(address)}")
+    host, sep, port = address[6:].rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise InvalidInputError(name, f"{rule}, got {describe(address)}")
     return address
 
 
@@ -467,8 +478,10 @@ def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | N
     """Run every task of ``spec`` whose row is not yet in the output; append each row as it finishes."""
     if scheduler is not None and dask_local is not None:
         raise InvalidInputError("--scheduler", "give either --scheduler or --dask-local, not both")
-    if dask_local is not None and (isinstance(dask_local, bool) or dask_local < 1):
-        raise InvalidInputError("--dask-local", f"must be >= 1 workers, got {dask_local}")
+    if dask_local is not None:
+        integer(dask_local, "--dask-local", lo=1, hi=MAX_WORKERS)
+    if workers is not None:
+        integer(workers, "--workers", lo=1, hi=MAX_WORKERS)
     scheduler = scheduler if scheduler is not None else (spec.scheduler if dask_local is None else None)
     if scheduler is not None:
         check_scheduler(scheduler)
