@@ -171,3 +171,28 @@ def test_cli_keeps_existing_output_when_input_is_bad(tmp_path: Path) -> None:
     bad.write_text(json.dumps(mutate("robot_speed", -1)))
     assert_one_line_error(run_cli("plan", str(bad), "-o", str(out)), "robot_speed")
     assert out.read_text() == "precious"
+
+
+@pytest.mark.parametrize("solver", ["flow", "milp-highs", "brute"])
+def test_values_at_the_stated_bounds_plan_and_verify_without_overflow(solver):
+    """The bounds (|x| <= 1e9, positive >= 1e-9; bonnbot_opt.validation) are safe: an instance that sits on them
+    plans, verifies and serialises without a numpy warning or a non-finite figure."""
+    import warnings
+
+    d = copy.deepcopy(GOOD)
+    d["axis"]["stroke"] = [-1e9, 1e9]
+    d["robot_speed"] = 1e-9
+    d["heads"][1]["offset"] = 1e9
+    d["weeds"][0]["x"] = 1e9
+    d["weeds"][1]["y"] = -1e9
+    inst = bonnbot_opt.load_instance(d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plan = bonnbot_opt.plan(inst, solver=solver)
+        rep = bonnbot_opt.verify(inst, plan)
+    assert rep.ok, rep.errors
+    assert all(math.isfinite(v) for v in (plan.cost, plan.travel, rep.cost, rep.travel))
+    json.loads(plan.to_json())
+    for bad, field in [(1e9 * (1 + 1e-15), "robot_speed"), (1e-9 * (1 - 1e-12), "robot_speed")]:
+        with pytest.raises(InvalidInputError, match=f"^{field}: "):
+            bonnbot_opt.load_instance({**d, "robot_speed": bad})
