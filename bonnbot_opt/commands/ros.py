@@ -1,4 +1,4 @@
-"""``ros controller|localization|play-sim``: the ROS 2 nodes (needs the ``[ros]`` extra).
+"""``ros controller|localization|play-sim|bringup``: the ROS 2 nodes (needs the ``[ros]`` extra).
 
 Everything after ``--ros-args`` goes to rclpy unchanged (``--params-file FILE.yaml``, ``-p name:=value``,
 ``-r from:=to``, ``__node:=name``). ``--config FILE.toml`` gives the defaults the ROS parameters start from.
@@ -13,7 +13,7 @@ from bonnbot_opt.errors import InvalidInputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    r = sub.add_parser("ros", help="ROS 2 nodes: controller, localization, play-sim",
+    r = sub.add_parser("ros", help="ROS 2 nodes: controller, localization, play-sim, bringup",
                        description="The intervention controller and the localisation EKF as ROS 2 nodes, and a "
                                    "simulation player. ROS arguments follow --ros-args.")
     rs = r.add_subparsers(dest="ros_command", metavar="NODE", parser_class=type(r))
@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "gpiozero: pip install 'bonnbot-opt[gpio]'); default: a simulated bank")
     c.set_defaults(func=_controller)
 
-    lo = rs.add_parser("localization", help="the EKF localisation node (robot_localization drop-in)",
+    lo = rs.add_parser("localization", help="the EKF localisation node (odometry/filtered like robot_localization)",
                        description="Subscribes gnss/fix (NavSatFix), gnss/heading (Imu orientation; Float64 yaw "
                                    "with -p gnss.heading_type:=float64) and wheel/odometry; publishes "
                                    "odometry/filtered with covariance.")
@@ -45,6 +45,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", default=None, help="also write the JSON report to this file")
     p.add_argument("--compare", action="store_true", help="also run the plain simulator on the same field")
     p.set_defaults(func=_play)
+    b = rs.add_parser("bringup", help="start the localization and controller nodes (and the player) together",
+                      description="Starts the localization and controller nodes as child processes with the same "
+                                  "--config and parameter files (each node reads its own section of the YAML and "
+                                  "/**), optionally the simulation player; Ctrl-C stops the controller first "
+                                  "(valves closed), then the others. Example YAMLs: examples/ros/.")
+    b.add_argument("--config", default=None, help="platform TOML file for every node")
+    b.add_argument("--params", action="append", default=[], metavar="FILE.yaml",
+                   help="ROS parameter file for every node (--params-file); repeatable")
+    b.add_argument("--player", action="store_true", help="also play a simulated field (ends when it is done)")
+    b.add_argument("--report", default=None, help="with --player: write its JSON report to this file")
+    b.add_argument("--drives", default=None, metavar="emulate|HOST:PORT,...", help="the controller's --drives")
+    b.add_argument("--valves", default=None, metavar="gpio:PIN,...[,active-low]", help="the controller's --valves")
+    b.add_argument("--grace", type=float, default=15.0, metavar="S",
+                   help="how long each node may take to stop before it is killed (s, default 15)")
+    b.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
+                   help="more ROS arguments for every node (e.g. -p name:=value, -r from:=to)")
+    b.set_defaults(func=_bringup)
     r.set_defaults(func=lambda _a: (r.print_help(), 2)[1])
 
 
@@ -152,3 +169,34 @@ def _play(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import player
 
     return player.main(base, args.ros_args, report=args.report, compare=args.compare)
+
+
+def _bringup(args: argparse.Namespace) -> int:
+    import logging
+    from pathlib import Path
+
+    from bonnbot_opt.ros import bringup
+    from bonnbot_opt.ros import config as rcfg
+
+    nodes = ["localization", "controller"] + (["player"] if args.player else [])
+    for name in nodes:  # every node's TOML view checked here, in one line, before anything starts
+        rcfg.load(name, args.config)
+    for p in args.params:
+        if not Path(p).is_file():
+            raise InvalidInputError("--params", f"no such file: {p}")
+    if args.report is not None and not args.player:
+        raise InvalidInputError("--report", "needs --player")
+    if not (args.grace > 0):
+        raise InvalidInputError("--grace", f"must be > 0 s, got {args.grace}")
+    _require_ros()
+    extra: dict[str, list[str]] = {"controller": [], "player": []}
+    if args.drives is not None:
+        extra["controller"] += ["--drives", args.drives]
+    if args.valves is not None:
+        extra["controller"] += ["--valves", args.valves]
+    if args.report is not None:
+        extra["player"] += ["--report", args.report]
+    logging.getLogger(bringup.__name__).setLevel(logging.INFO)
+    b = bringup.Bringup(nodes=nodes, config=args.config, params=list(args.params), extra=extra,
+                        ros_args=list(args.ros_args or []), grace_s=float(args.grace))
+    return bringup.run(b)

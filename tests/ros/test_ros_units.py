@@ -336,3 +336,26 @@ def test_the_simulator_through_a_pose_estimate() -> None:
     jump = [(x + (0.03 if tt > 0.0 else 0.0), y, yaw) for tt, (x, y, yaw) in zip(t.tolist(), truth, strict=True)]
     worse = run_metrics(simulate(c.sim, scn.field, det=S.localized_detections(scn, t, jump)))["hit"]
     assert worse < plain - 5, (worse, plain)
+
+
+@pytest.mark.parametrize("name", ["controller.yaml", "localization.yaml", "bringup.yaml"])
+def test_example_parameter_files_are_valid_for_their_nodes(name: str) -> None:
+    """Every example YAML (examples/ros/) resolves through the nodes' own rules: keys known, values valid."""
+    import yaml
+
+    from bonnbot_opt.ros import config as rcfg
+
+    data = yaml.safe_load((Path(__file__).resolve().parents[2] / "examples" / "ros" / name).read_text())
+    used = 0
+    for node in ("controller", "localization", "player"):
+        flat: dict[str, object] = {}
+        for section in ("/**", node):
+            flat.update(rcfg.flatten(data.get(section, {}).get("ros__parameters", {})))
+        owned = rcfg.NODE_SECTIONS[node]
+        mine = {k: v for k, v in flat.items() if k.split(".", 1)[0] in owned}
+        base = rcfg.load(node)
+        assert not rcfg.unknown_overrides(node, list(mine), set(base.flat())), mine
+        cfg = rcfg.from_parameters(node, base, mine)
+        assert all(cfg.flat()[k] == v for k, v in mine.items())
+        used += len(mine)
+    assert used > 5

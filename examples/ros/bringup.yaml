@@ -1,0 +1,32 @@
+# Both nodes (and the player) in one file: bonnbot-opt ros bringup --params examples/ros/bringup.yaml.
+# Each node reads /** and its own section; the keys are explained in controller.yaml and localization.yaml.
+/**:
+  ros__parameters:
+    platform:                   # one platform for every node (the player simulates the same one)
+      model: kinematic
+      heads: 4
+    run:
+      assign: joint
+    frames:
+      world: map
+      odom: odom
+      base: base_link
+controller:
+  ros__parameters:
+    tool:
+      x: 0.0
+      y: -0.65
+    safety:
+      odometry_timeout_s: 0.2
+      drive_auto_reset: false
+    controller:
+      min_speed: 0.05
+      diagnostics_rate: 1.0
+localization:
+  ros__parameters:
+    gnss:
+      antenna_x: 0.0
+      antenna_y: 0.0
+      heading_offset: 0.0
+    localization:
+      frequency: 0.0

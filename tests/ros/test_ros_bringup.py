@@ -1,0 +1,39 @@
+"""``ros bringup`` with the example YAML: both nodes come up, and SIGINT stops the controller first (valves closed,
+published) before the localisation node is stopped."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Odometry
+from ros_probe import StraightOdometry
+from trajectory_msgs.msg import JointTrajectory
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_bringup_starts_both_nodes_and_sigint_closes_the_valves_first(ros) -> None:  # noqa: ANN001
+    params = REPO / "examples" / "ros" / "bringup.yaml"
+    up = ros.start("bringup", "ros", "bringup", "--params", str(params),
+                   "--ros-args", "-p", "safety.odometry_timeout_s:=1.0")
+    pr = ros.probe
+    weeds = pr.publisher(PoseArray, "weeds")  # the controller's input
+    wheel = pr.publisher(Odometry, "wheel/odometry")  # the localisation node's
+    odom = StraightOdometry(pr)
+    valves = pr.record(JointTrajectory, "tool/valves")
+    assert pr.wait_matched(weeds, 60.0) and pr.wait_matched(wheel, 30.0), ros.logs()
+    odom.start()
+    assert pr.spin_until(lambda: len(valves) > 3, 20.0), ros.logs()
+    names = {n for n, _ns in pr.node.get_node_names_and_namespaces()}
+    assert {"controller", "localization"} <= names, names
+    up.signal(signal.SIGINT)
+    assert up.wait(40.0) == 130, ros.logs()
+    pr.spin_for(0.3)
+    last = valves.last()
+    assert len(last.points) == 1 and not any(last.points[0].positions)  # the closed state, published
+    err = up.stderr()
+    closed, stopping_loc = err.find("shutdown: valves closed"), err.find("stopping localization")
+    assert 0 <= closed < stopping_loc, err[-3000:]
+    assert err.find("controller exited (130)") < stopping_loc, err[-3000:]
