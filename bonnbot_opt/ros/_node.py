@@ -85,7 +85,12 @@ def declare_config(node: Node, kind: str, base: rcfg.NodeConfig) -> rcfg.NodeCon
         except (InvalidParameterTypeException, InvalidParameterValueException, TypeError) as exc:
             raise InvalidInputError(name, " ".join(str(exc).split())) from None
         values[name] = _plain_value(v)
-    overrides = list(getattr(node, "_parameter_overrides", {}).keys())
+    given = getattr(node, "_parameter_overrides", {})
+    for old, new in rcfg.RENAMED_PARAMETERS[kind].items():
+        if old in given and new not in given:
+            node.get_logger().warning(f"{old} is now {new} (the old name goes in the next release)")
+            values[new] = _plain_value(given[old].value)
+    overrides = list(given.keys())
     unknown = rcfg.unknown_overrides(kind, overrides, set(flat))
     if unknown:
         sec = unknown[0].split(".", 1)[0]

@@ -24,7 +24,6 @@ valve bank use; the node converts to ROS time.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -48,7 +47,7 @@ class ControllerAdapter:
     def __init__(self, cfg: Any, drives: None | str | Sequence[tuple[str, int]] = None, *,
                  clock: Callable[[], float] = time.monotonic, period_s: float | None = None,
                  valves: tuple[Sequence[int], bool] | None = None) -> None:
-        from bonnbot_opt.controller import ControllerConfig, InterventionController
+        from bonnbot_opt.controller import InterventionController
         from bonnbot_opt.hardware.valves import GpioValveBank, SimulatedValveBank
         from bonnbot_opt.kinematic_axis import KinematicAxis
 
@@ -62,11 +61,9 @@ class ControllerAdapter:
         if period_s is not None and c.commit_horizon_s <= period_s:
             raise InvalidInputError("controller.commit_horizon_s",
                                     f"must be longer than one cycle ({period_s:.4g} s), got {c.commit_horizon_s}")
-        same = {f.name: getattr(c, f.name) for f in dataclasses.fields(ControllerConfig) if hasattr(c, f.name)}
-        self.config = ControllerConfig(
+        self.config = c.controller_config(
             head_offsets=tuple(float(d) for d in self.offsets), axis=axis, spray_time=spray,
-            robot_speed=float(p.robot_speed), tool_x=self.mount_x, tool_y0=self.mount_y, assign=cfg.sim.run.assign,
-            merge_radius_m=c.merge_radius, **same)
+            robot_speed=float(p.robot_speed), tool_x=self.mount_x, tool_y0=self.mount_y, assign=cfg.sim.run.assign)
         self.home_speed = float(c.home_speed_mps)
         self.emulator: Any = None
         self.drives: list[Any] = []

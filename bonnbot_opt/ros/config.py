@@ -27,11 +27,12 @@ ignored so that one params file (``/**:``) can serve every node.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bonnbot_opt.controller import ControllerConfig
 from bonnbot_opt.errors import InvalidInputError
@@ -39,6 +40,11 @@ from bonnbot_opt.localization.ekf import EkfConfig
 from bonnbot_opt.localization.nmea import CKA_ALT, CKA_LAT, CKA_LON
 from bonnbot_opt.localization.sensors import GnssConfig, OdometryConfig
 from bonnbot_opt.validation import choice, coerce_field, number
+
+log = logging.getLogger(__name__)
+
+if TYPE_CHECKING:
+    from bonnbot_opt.sim.platform import SimConfig
 
 SIM_SECTIONS = ("platform", "camera", "field", "run")
 #: Event-driven diagnostics (a dropped message, a hold) come at most this often (s) on top of the periodic ones,
@@ -97,87 +103,103 @@ class Safety:
         return self
 
 
-@dataclass(frozen=True)
-class ControllerSettings:
-    """The controller node: the plug-in controller's options (:class:`~bonnbot_opt.controller.ControllerConfig`)
-    and the node's loop.
+#: :class:`~bonnbot_opt.controller.ControllerConfig` fields the platform sections set (``[platform]``, ``[tool]``,
+#: ``[run]``), so they are not ``[controller]`` keys; every other field of it is one, same name, same default.
+CONTROLLER_FROM_PLATFORM = frozenset({"head_offsets", "head_ids", "axis", "spray_time", "robot_speed", "tool_x",
+                                      "tool_y0", "assign"})
+#: ``[controller]`` keys of the node itself (not the plug-in controller's): name, default.
+CONTROLLER_NODE_KEYS: dict[str, Any] = {
+    "home_speed_mps": 0.5, "cycle_rate": 0.0, "min_speed": 0.05, "speed_filter_s": 0.3, "trajectory_dt": 0.02,
+    "trajectory_keepalive_s": 1.0, "max_weeds_per_message": 5000, "markers_rate": 5.0, "diagnostics_rate": 1.0,
+}
+#: Keys renamed in this release: old → new (the old name is still read from TOML and parameters, with a warning).
+CONTROLLER_RENAMED = {"merge_radius": "merge_radius_m"}
+#: The same as ROS parameter names, per node.
+RENAMED_PARAMETERS: dict[str, dict[str, str]] = {
+    "controller": {f"controller.{o}": f"controller.{n}" for o, n in CONTROLLER_RENAMED.items()},
+    "localization": {}, "player": {},
+}
 
-    Controller: ``profile_method`` (``qp`` | ``analytic``), ``profile_backend`` (``qpoases`` | ``osqp``),
-    ``tolerance`` (m, nozzle window of the profiles), ``commit_horizon_s`` (s; moves starting within it are
-    committed; must exceed one cycle), ``deadline_s`` (s, planning + profiles per cycle; an overrun cycle is
-    dropped), ``horizon_m`` (m, farthest target planned ahead of the first axis), ``merge_radius`` (m, a detection
-    this close to a known target is that target), ``axis_mode`` (``pp`` | ``csp``, what drives get),
-    ``min_pulse_s`` (s, shortest valve pulse), ``home_speed_mps`` (homing speed of drives), ``quick_lead_s`` (s;
-    the cycle a new weed triggers leaves the QPs of moves starting later than ``commit_horizon_s + quick_lead_s``
-    to the next timed cycle; a timed cycle spends at most ``refine_budget_s`` on such QPs and leaves the rest to the
-    next), ``retime_margin_s`` (s; each committed spray is re-timed to the latest pose and speed
-    within this much either way, and planned with a window that much longer on both sides), ``retime_late_s`` (s;
-    up to this much later still while the head waits over the weed anyway; both 0: never re-timed).
 
-    Node: ``cycle_rate`` (Hz; 0: ``camera.frame_rate``; a ``weeds`` message with a new weed also runs a cycle at
-    once); ``min_speed`` (m/s; slower counts as stopped: the node holds, since committed sprays assume motion);
-    ``speed_filter_s`` (s; time constant of the low-pass filter on the odometry's forward speed, 0: none);
-    ``trajectory_dt`` (s, sample period of ``tool/trajectory``; 20 ms: the points carry velocity and acceleration,
-    and linear interpolation between them is off by at most a_max·dt²/8 = 0.5 mm mid-move, 0 at rest over a weed;
-    half the points of 10 ms halve the message cost); ``trajectory_keepalive_s`` (s, republish an
-    unchanged trajectory at least this often); ``max_weeds_per_message`` (larger messages are dropped);
-    ``markers_rate`` and ``diagnostics_rate`` (Hz; diagnostics also on every event)."""
+def _controller_core_fields() -> list[dataclasses.Field[Any]]:
+    return [f for f in dataclasses.fields(ControllerConfig) if f.name not in CONTROLLER_FROM_PLATFORM]
 
-    # the plug-in controller's options take ControllerConfig's defaults (and names, but merge_radius), so that the
-    # two cannot drift apart; the adapter passes every same-named one on
-    profile_method: str = ControllerConfig.profile_method
-    profile_backend: str = "qpoases"
-    tolerance: float = ControllerConfig.tolerance
-    commit_horizon_s: float = ControllerConfig.commit_horizon_s
-    deadline_s: float = ControllerConfig.deadline_s
-    horizon_m: float = ControllerConfig.horizon_m
-    merge_radius: float = ControllerConfig.merge_radius_m
-    axis_mode: str = ControllerConfig.axis_mode
-    min_pulse_s: float = ControllerConfig.min_pulse_s
-    quick_lead_s: float = ControllerConfig.quick_lead_s
-    refine_budget_s: float = ControllerConfig.refine_budget_s
-    retime_margin_s: float = ControllerConfig.retime_margin_s
-    retime_late_s: float = ControllerConfig.retime_late_s
-    home_speed_mps: float = 0.5
-    cycle_rate: float = 0.0
-    min_speed: float = 0.05
-    speed_filter_s: float = 0.3
-    trajectory_dt: float = 0.02
-    trajectory_keepalive_s: float = 1.0
-    max_weeds_per_message: int = 5000
-    markers_rate: float = 5.0
-    diagnostics_rate: float = 1.0
 
-    def validate(self) -> ControllerSettings:
-        choice(self.profile_method, "controller.profile_method", ("qp", "analytic"))
-        choice(self.profile_backend, "controller.profile_backend", ("qpoases", "osqp"))
-        number(self.tolerance, "controller.tolerance", lo=0.0, strict=True, unit="m")
-        number(self.commit_horizon_s, "controller.commit_horizon_s", lo=0.0, strict=True, unit="s")
-        number(self.deadline_s, "controller.deadline_s", lo=0.0, strict=True, unit="s")
-        if self.deadline_s >= self.commit_horizon_s:
-            raise InvalidInputError("controller.deadline_s", f"must be shorter than commit_horizon_s "
-                                                             f"({self.commit_horizon_s}), got {self.deadline_s}")
-        number(self.horizon_m, "controller.horizon_m", lo=0.0, strict=True, unit="m")
-        number(self.merge_radius, "controller.merge_radius", lo=0.0, unit="m")
-        choice(self.axis_mode, "controller.axis_mode", ("pp", "csp"))
-        number(self.min_pulse_s, "controller.min_pulse_s", lo=0.0, unit="s")
-        number(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
-        number(self.quick_lead_s, "controller.quick_lead_s", lo=0.0, unit="s")
-        number(self.refine_budget_s, "controller.refine_budget_s", lo=0.0, unit="s")
-        number(self.retime_margin_s, "controller.retime_margin_s", lo=0.0, hi=0.5, unit="s")
-        number(self.retime_late_s, "controller.retime_late_s", lo=0.0, hi=0.5, unit="s")
-        number(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
-        number(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
-        number(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
-        number(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
-        number(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
-        if isinstance(self.max_weeds_per_message, bool) or not isinstance(self.max_weeds_per_message, int) \
-                or self.max_weeds_per_message < 1:
-            raise InvalidInputError("controller.max_weeds_per_message",
-                                    f"must be an integer >= 1, got {self.max_weeds_per_message!r}")
-        number(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
-        number(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
-        return self
+def _controller_field(f: dataclasses.Field[Any]) -> tuple[str, Any, Any]:
+    default = f.default
+    if f.name == "solver":  # None (the registry's default for the assignment) cannot be a ROS parameter: ""
+        return f.name, str, dataclasses.field(default="")
+    return f.name, f.type, dataclasses.field(default=default)
+
+
+def _controller_validate(self: Any) -> Any:
+    """The plug-in controller's keys by :class:`~bonnbot_opt.controller.ControllerConfig`'s own rules (its error
+    names the key, here as ``controller.key``); the node's keys by the rules below."""
+    core = self.controller_config()
+    del core
+    number(self.home_speed_mps, "controller.home_speed_mps", lo=0.0, strict=True, unit="m/s")
+    number(self.cycle_rate, "controller.cycle_rate", lo=0.0, hi=1000.0, unit="Hz")
+    number(self.min_speed, "controller.min_speed", lo=0.0, strict=True, unit="m/s")
+    number(self.speed_filter_s, "controller.speed_filter_s", lo=0.0, hi=10.0, unit="s")
+    number(self.trajectory_dt, "controller.trajectory_dt", lo=0.001, hi=1.0, unit="s")
+    number(self.trajectory_keepalive_s, "controller.trajectory_keepalive_s", lo=0.0, strict=True, unit="s")
+    if isinstance(self.max_weeds_per_message, bool) or not isinstance(self.max_weeds_per_message, int) \
+            or self.max_weeds_per_message < 1:
+        raise InvalidInputError("controller.max_weeds_per_message",
+                                f"must be an integer >= 1, got {self.max_weeds_per_message!r}")
+    number(self.markers_rate, "controller.markers_rate", lo=0.0, unit="Hz")
+    number(self.diagnostics_rate, "controller.diagnostics_rate", lo=0.0, unit="Hz")
+    return self
+
+
+def _controller_config(self: Any, **platform: Any) -> ControllerConfig:
+    """A :class:`~bonnbot_opt.controller.ControllerConfig` with these ``[controller]`` options and ``platform``'s
+    fields (:data:`CONTROLLER_FROM_PLATFORM`; defaults when not given); its errors come as ``controller.key``."""
+    kw = {f.name: getattr(self, f.name) for f in _controller_core_fields()}
+    kw["solver"] = kw["solver"] or None
+    for k, v in kw.items():  # what the core takes for granted: numbers, >= 0 (forget_behind_m may be inf)
+        if isinstance(v, float | int) and not isinstance(v, bool):
+            if not (k == "forget_behind_m" and v == math.inf):
+                number(v, f"controller.{k}", lo=0.0, strict=k == "tolerance")
+    if kw["solver"] is not None:
+        from bonnbot_opt.solvers.base import get_solver
+
+        try:
+            get_solver(kw["solver"])
+        except InvalidInputError as exc:
+            raise InvalidInputError("controller.solver", exc.rule) from None
+    choice(kw["profile_backend"], "controller.profile_backend", ("osqp", "qpoases"))
+    try:
+        return ControllerConfig(**kw, **platform)
+    except InvalidInputError as exc:
+        if exc.field in kw:
+            raise InvalidInputError(f"controller.{exc.field}", exc.rule) from None
+        raise
+
+
+#: The controller node's ``[controller]`` section: every :class:`~bonnbot_opt.controller.ControllerConfig` field
+#: but the platform's (:data:`CONTROLLER_FROM_PLATFORM`), derived from ``dataclasses.fields(ControllerConfig)``
+#: with its names and defaults (``solver``: ``""`` for the registry's default), checked by its own rules
+#: (``validate`` builds one), then the node's own keys (:data:`CONTROLLER_NODE_KEYS`): ``home_speed_mps``
+#: (homing speed of drives); ``cycle_rate`` (Hz; 0: ``camera.frame_rate``; a ``weeds`` message with a new weed
+#: also runs a cycle at once); ``min_speed`` (m/s; slower counts as stopped: the node holds, since committed sprays
+#: assume motion); ``speed_filter_s`` (s; time constant of the low-pass filter on the odometry's forward speed, 0:
+#: none); ``trajectory_dt`` (s, sample period of ``tool/trajectory``; 20 ms: the points carry velocity and
+#: acceleration, and linear interpolation between them is off by at most a_max·dt²/8 = 0.5 mm mid-move, 0 at rest
+#: over a weed; half the points of 10 ms halve the message cost); ``trajectory_keepalive_s`` (s, republish an
+#: unchanged trajectory at least this often); ``max_weeds_per_message`` (larger messages are dropped);
+#: ``markers_rate`` and ``diagnostics_rate`` (Hz). ``profile_backend`` defaults to the core's OSQP: on the
+#: profile-QP benchmark case (10 targets, new problem) OSQP took 34 ms median against qpOASES' 61 ms here.
+ControllerSettings: type = dataclasses.make_dataclass(
+    "ControllerSettings",
+    [_controller_field(f) for f in _controller_core_fields()]
+    + [(k, type(v), dataclasses.field(default=v)) for k, v in CONTROLLER_NODE_KEYS.items()],
+    frozen=True,
+    namespace={"validate": _controller_validate, "controller_config": _controller_config,
+               "__doc__": "The ``[controller]`` section (see :data:`ControllerSettings` in "
+                          ":mod:`bonnbot_opt.ros.config`)."},
+)
+ControllerSettings.__module__ = __name__
 
 
 @dataclass(frozen=True)
@@ -350,17 +372,58 @@ LIVE_PARAMETERS: dict[str, frozenset[str]] = {
 @dataclass(frozen=True)
 class NodeConfig:
     """A node's resolved configuration: the simulator's sections (``sim``, a
-    :class:`~bonnbot_opt.sim.platform.SimConfig`, or ``None`` for the localisation node) and its own."""
+    :class:`~bonnbot_opt.sim.platform.SimConfig`, or ``None`` for the localisation node) and its own, each as a
+    typed property (an ``AttributeError`` for a section the node does not own)."""
 
     node: str
-    sim: Any
+    sim: SimConfig | None
     sections: dict[str, Any]
 
-    def __getattr__(self, name: str) -> Any:  # cfg.tool, cfg.safety, ...
-        sections = self.__dict__.get("sections", {})
-        if name in sections:
-            return sections[name]
-        raise AttributeError(name)
+    def _get(self, name: str) -> Any:  # typed by the properties below
+        if name not in self.sections:
+            raise AttributeError(f"the {self.node} node has no [{name}] section")
+        return self.sections[name]
+
+    @property
+    def tool(self) -> ToolMount:
+        return self._get("tool")
+
+    @property
+    def frames(self) -> Frames:
+        return self._get("frames")
+
+    @property
+    def safety(self) -> Safety:
+        return self._get("safety")
+
+    @property
+    def controller(self) -> Any:
+        """:data:`ControllerSettings` (made from ``ControllerConfig``'s fields, so its attributes are not static)."""
+        return self._get("controller")
+
+    @property
+    def ekf(self) -> EkfSettings:
+        return self._get("ekf")
+
+    @property
+    def gnss(self) -> GnssSettings:
+        return self._get("gnss")
+
+    @property
+    def localization(self) -> LocalizationSettings:
+        return self._get("localization")
+
+    @property
+    def player(self) -> PlayerSettings:
+        return self._get("player")
+
+    @property
+    def odometry_model(self) -> OdometryConfig:
+        return self._get("odometry_model")
+
+    @property
+    def gnss_model(self) -> GnssConfig:
+        return self._get("gnss_model")
 
     def flat(self) -> dict[str, Any]:
         """Every parameter as ``section.key`` → value (lists for tuples)."""
@@ -413,12 +476,25 @@ def _section(name: str, values: Mapping[str, Any]) -> Any:
     cls = ROS_SECTIONS[name]
     allowed = [f.name for f in dataclasses.fields(cls)]
     kw = {}
+    if name == "controller":
+        values = _renamed(values)
     for k, v in values.items():
         if k not in allowed:
             raise InvalidInputError(f"{name}.{k}", f"unknown key (allowed: {', '.join(allowed)})")
         kw[k] = _coerce(cls, name, k, v)
     obj = cls(**kw)
     return obj.validate() if hasattr(obj, "validate") else _validate_plain(obj, name)
+
+
+def _renamed(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``[controller]`` values with the keys of :data:`CONTROLLER_RENAMED` under their new names (a warning each)."""
+    out = dict(values)
+    for old, new in CONTROLLER_RENAMED.items():
+        if old in out:
+            log.warning("controller.%s is now controller.%s (the old name goes in the next release)", old, new)
+            v = out.pop(old)
+            out.setdefault(new, v)
+    return out
 
 
 def _check_node(node: str) -> tuple[str, ...]:
@@ -477,7 +553,9 @@ def from_parameters(node: str, base: NodeConfig, values: Mapping[str, Any]) -> N
 def unknown_overrides(node: str, override_names: list[str], declared: set[str]) -> list[str]:
     """Parameter overrides in a section ``node`` owns that it did not declare (typos)."""
     owned = set(_check_node(node))
-    return sorted(n for n in override_names if "." in n and n.split(".", 1)[0] in owned and n not in declared)
+    renamed = RENAMED_PARAMETERS[node]
+    return sorted(n for n in override_names
+                  if "." in n and n.split(".", 1)[0] in owned and n not in declared and n not in renamed)
 
 
 def with_overrides(node: str, base: NodeConfig, items: list[str]) -> NodeConfig:
@@ -498,6 +576,8 @@ def with_overrides(node: str, base: NodeConfig, items: list[str]) -> NodeConfig:
             sec, k = key.split(".", 1)
             if sec not in owned:
                 raise InvalidInputError(key, f"unknown section {sec!r} (allowed: {', '.join(owned)})")
+            if sec == "controller":
+                k = next(iter(_renamed({k: None})))
             if k not in fields[sec]:
                 raise InvalidInputError(key, f"unknown key (allowed: {', '.join(sorted(fields[sec]))})")
         else:

@@ -4,7 +4,7 @@ Topics (relative names; remap with ``--ros-args -r``):
 
 =====================  =====================================  ===============================================
 ``weeds``              ``geometry_msgs/PoseArray`` in          weed positions in ``frames.world`` (``header.frame_id``);
-                                                               a weed within ``controller.merge_radius`` of a known
+                                                               a weed within ``controller.merge_radius_m`` of a known
                                                                one is the same weed, so a camera may repeat them
 ``odometry/filtered``  ``nav_msgs/Odometry`` in                the robot's pose in ``frames.world`` and forward speed
 ``~/reset``            ``std_srvs/Trigger`` service            after a drive fault: the controller's reset (fault reset,
@@ -36,7 +36,7 @@ reliable. Both trajectories follow the ``JointTrajectory`` convention: a new mes
 Each cycle (``controller.cycle_rate``, default the camera rate, and at once after a ``weeds`` message with a
 new weed) is one :meth:`~bonnbot_opt.controller.InterventionController.step` of the plug-in controller (through
 :class:`~bonnbot_opt.ros.adapter.ControllerAdapter`) with the new detections and the latest pose extrapolated to
-now at the low-pass filtered speed. The controller merges a detection within ``controller.merge_radius`` of a
+now at the low-pass filtered speed. The controller merges a detection within ``controller.merge_radius_m`` of a
 known target into it (a pending one takes the newer position), so a camera may report a weed in every frame
 without it being sprayed twice. The cycle a new weed triggers is *quick*: it publishes the trajectory first, with
 analytic placeholders for far moves whose QP is not solved yet, which the next timed cycle replaces with the QP's
@@ -111,7 +111,7 @@ class ControllerNode(Node):
         self.safety = cfg.safety
         self.settings = s
         self.footprint = float(p.footprint)
-        self.merge_r2 = float(s.merge_radius) ** 2
+        self.merge_r2 = float(s.merge_radius_m) ** 2
         if p.model == "paper":
             self.get_logger().warning("platform.model is 'paper': unlimited acceleration, the head profiles have "
                                       "velocity steps; use platform.model:=kinematic on a robot")

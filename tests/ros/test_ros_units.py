@@ -359,3 +359,33 @@ def test_example_parameter_files_are_valid_for_their_nodes(name: str) -> None:
         assert all(cfg.flat()[k] == v for k, v in mine.items())
         used += len(mine)
     assert used > 5
+
+
+def test_controller_section_is_derived_from_controller_config_and_checked_by_its_rules() -> None:
+    """[controller] = ControllerConfig's fields (names, defaults) but the platform's, plus the node's own keys; a
+    bad value fails with the core's rule under ``controller.key``; the adapter's ControllerConfig carries each."""
+    import dataclasses
+
+    from bonnbot_opt.controller import ControllerConfig
+    from bonnbot_opt.ros import config as rcfg
+    from bonnbot_opt.ros.adapter import ControllerAdapter
+
+    core = {f.name: f.default for f in dataclasses.fields(ControllerConfig) if f.name not in
+            rcfg.CONTROLLER_FROM_PLATFORM}
+    settings = {f.name: f.default for f in dataclasses.fields(rcfg.ControllerSettings)}
+    assert set(settings) == set(core) | set(rcfg.CONTROLLER_NODE_KEYS)
+    assert all(settings[k] == (v if k != "solver" else "") for k, v in core.items())
+    with pytest.raises(InvalidInputError, match=r"^controller\.retime_margin_s: must be in \[0, 0\.5\] s"):
+        rcfg.resolve("controller", {"controller": {"retime_margin_s": 0.7}})
+    with pytest.raises(InvalidInputError, match=r"^controller\.deadline_s: must be shorter than commit_horizon_s"):
+        rcfg.resolve("controller", {"controller": {"deadline_s": 0.2}})
+    cfg = rcfg.resolve("controller", {"controller": {"merge_radius": 0.03, "csp_start_tolerance_m": 0.02,
+                                                     "solver": "flow"}})  # the old name still read
+    ad = ControllerAdapter(cfg)
+    try:
+        for k in core:
+            want = getattr(cfg.controller, k)
+            assert getattr(ad.config, k) == (want or None if k == "solver" else want), k
+        assert ad.config.merge_radius_m == 0.03 and ad.config.solver == "flow"
+    finally:
+        ad.shutdown()
