@@ -26,6 +26,9 @@ from bonnbot_opt.validation import describe, finite, positive
 
 INSTANCE_SCHEMA = "bonnbot-opt/instance/v1"
 PLAN_SCHEMA = "bonnbot-opt/plan/v1"
+#: What a plan maximises first: ``targets`` (weeds aimed at, one spray each) or ``hits`` (distinct weeds within
+#: a spray's footprint, then fewest sprays); DESIGN §1 and "Cover-aware planning".
+OBJECTIVES = ("targets", "hits")
 
 WeedId = str | int
 HeadId = str | int
@@ -151,13 +154,19 @@ class Weed:
 
 @dataclass(frozen=True)
 class Instance:
-    """One planning instance (DESIGN §1): robot speed γ (m/s), axis limits, spray time s (s), heads, weeds."""
+    """One planning instance (DESIGN §1): robot speed γ (m/s), axis limits, spray time s (s), heads, weeds.
+
+    ``footprint`` (m, optional): diameter of the disc a spray wets on the ground; a spray at ``(x, y)`` hits
+    every weed within ``footprint / 2`` of it (DESIGN "Cover-aware planning"). ``None``: not given (the
+    ``targets`` objective needs none; ``objective="hits"`` does).
+    """
 
     robot_speed: float
     axis: AxisLimits
     spray_time: float
     heads: tuple[Head, ...]
     weeds: tuple[Weed, ...]
+    footprint: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "heads", tuple(self.heads))
@@ -208,29 +217,35 @@ class Instance:
         return (y >= self.axis.stroke_lo) & (y <= self.axis.stroke_hi)
 
     def with_weeds(self, weeds: Sequence[Weed]) -> Instance:
-        return Instance(self.robot_speed, self.axis, self.spray_time, self.heads, tuple(weeds))
+        return Instance(self.robot_speed, self.axis, self.spray_time, self.heads, tuple(weeds), self.footprint)
 
     def with_heads(self, heads: Sequence[Head]) -> Instance:
-        return Instance(self.robot_speed, self.axis, self.spray_time, tuple(heads), self.weeds)
+        return Instance(self.robot_speed, self.axis, self.spray_time, tuple(heads), self.weeds, self.footprint)
+
+    def with_footprint(self, footprint: float | None) -> Instance:
+        return Instance(self.robot_speed, self.axis, self.spray_time, self.heads, self.weeds, footprint)
 
     # ---- JSON
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "schema": INSTANCE_SCHEMA,
             "robot_speed": self.robot_speed,
             "axis": self.axis.to_dict(),
             "spray_time": self.spray_time,
-            "heads": [h.to_dict() for h in self.heads],
-            "weeds": [w.to_dict() for w in self.weeds],
         }
+        if self.footprint is not None:
+            d["footprint"] = self.footprint
+        d["heads"] = [h.to_dict() for h in self.heads]
+        d["weeds"] = [w.to_dict() for w in self.weeds]
+        return d
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
 
     @classmethod
     def from_dict(cls, d: Any) -> Instance:
-        keys = ["schema", "robot_speed", "axis", "spray_time", "heads", "weeds"]
-        d = _mapping(d, "", keys, keys[1:])
+        keys = ["schema", "robot_speed", "axis", "spray_time", "heads", "weeds", "footprint"]
+        d = _mapping(d, "", keys, keys[1:-1])
         if "schema" in d and d["schema"] != INSTANCE_SCHEMA:
             raise InvalidInputError("schema", f"must be {INSTANCE_SCHEMA!r}, got {d['schema']!r}")
         axis = AxisLimits.from_dict(d["axis"])
@@ -257,6 +272,7 @@ class Instance:
             _non_negative(d["spray_time"], "spray_time"),
             tuple(heads),
             tuple(weeds),
+            None if d.get("footprint") is None else _positive(d["footprint"], "footprint"),
         )
 
 
@@ -264,6 +280,8 @@ def _validate(inst: Instance) -> None:
     """Rules that hold for an instance however it was built (from JSON or in Python)."""
     _positive(inst.robot_speed, "robot_speed")
     _non_negative(inst.spray_time, "spray_time")
+    if inst.footprint is not None:
+        _positive(inst.footprint, "footprint")
     if not isinstance(inst.axis, AxisLimits):
         raise InvalidInputError("axis", "must be an AxisLimits")
     if len(inst.heads) == 0:
@@ -301,10 +319,28 @@ def load_instance(source: str | os.PathLike[str] | Mapping[str, Any]) -> Instanc
 
 # --------------------------------------------------------------------------- plans
 @dataclass(frozen=True)
+class Spray:
+    """One spray: the nozzle's ground point ``(x, y)`` (m, robot frame at plan time), when it happens
+    ``time = (x + d_i)/γ`` (s), and the weeds within ``footprint / 2`` of the point (``covers``)."""
+
+    x: float
+    y: float
+    time: float
+    covers: tuple[WeedId, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"x": self.x, "y": self.y, "time": self.time, "covers": list(self.covers)}
+
+
+@dataclass(frozen=True)
 class Route:
     """The weeds one head sprays, in order, with their passing times ``t_ij`` (s).
 
     ``cost`` is ``Σ (Δy)²`` (m²) and ``travel`` ``Σ |Δy|`` (m), first move from the head's ``y`` included.
+
+    ``sprays`` (only when the instance has a ``footprint``): the route's spray points in order, each with the
+    weeds it hits. Under ``objective="hits"`` the route is its sprays (``weeds`` and ``times`` are empty); under
+    ``"targets"`` there is one spray per weed, at the weed.
     """
 
     head: HeadId
@@ -312,15 +348,19 @@ class Route:
     times: tuple[float, ...] = ()
     cost: float = 0.0
     travel: float = 0.0
+    sprays: tuple[Spray, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "head": self.head,
             "weeds": list(self.weeds),
             "times": list(self.times),
             "cost": self.cost,
             "travel": self.travel,
         }
+        if self.sprays:
+            d["sprays"] = [s.to_dict() for s in self.sprays]
+        return d
 
 
 @dataclass(frozen=True)
@@ -336,6 +376,9 @@ class Plan:
     into ``build_s`` (formulation: route DAG, MILP matrices, flow arcs), ``setup_s`` (solver start-up:
     loading the model into the back-end, plus one-time process start-up on a solver's first call, when
     ``stats["cold"]`` is true) and ``solve_s`` (the back-end's run); ``solve_time_s`` is their sum.
+    ``objective_name`` is ``"targets"`` (one spray per weed) or ``"hits"`` (spray points that may hit several
+    weeds; ``sprayed`` then counts sprays). ``hits`` counts the distinct weeds within a spray's footprint
+    (= ``sprayed`` for a plan without footprint data).
     """
 
     routes: tuple[Route, ...]
@@ -351,6 +394,21 @@ class Plan:
     build_s: float = field(default=0.0, compare=False)
     setup_s: float = field(default=0.0, compare=False)
     solve_s: float = field(default=0.0, compare=False)
+    hits: int | None = None
+    objective_name: str = "targets"
+
+    def __post_init__(self) -> None:
+        if self.hits is None:
+            object.__setattr__(self, "hits", self.sprayed)
+
+    @property
+    def has_sprays(self) -> bool:
+        return self.objective_name == "hits" or any(r.sprays for r in self.routes)
+
+    @property
+    def n_sprays(self) -> int:
+        """Number of sprays (valve openings) of the plan."""
+        return sum(len(r.sprays) if r.sprays else len(r.weeds) for r in self.routes)
 
     def route_of(self, head: HeadId) -> Route:
         for r in self.routes:
@@ -379,6 +437,9 @@ class Plan:
             "setup_s": self.setup_s,
             "solve_s": self.solve_s,
         }
+        if self.has_sprays:
+            d["objective"] = self.objective_name
+            d["hits"] = self.hits
         if self.stats:
             d["stats"] = self.stats
         return d
@@ -389,14 +450,14 @@ class Plan:
     @classmethod
     def from_dict(cls, d: Any) -> Plan:
         keys = ["schema", "routes", "sprayed", "cost", "travel", "assign", "solver", "solve_time_s",
-                "unreachable", "stats", "status", "build_s", "setup_s", "solve_s"]
+                "unreachable", "stats", "status", "build_s", "setup_s", "solve_s", "objective", "hits"]
         d = _mapping(d, "", keys, ["routes"])
         if "schema" in d and d["schema"] != PLAN_SCHEMA:
             raise InvalidInputError("schema", f"must be {PLAN_SCHEMA!r}, got {d['schema']!r}")
         routes = []
         for i, r in enumerate(_list(d["routes"], "routes")):
             f = f"routes[{i}]"
-            r = _mapping(r, f, ["head", "weeds", "times", "cost", "travel"], ["head", "weeds"])
+            r = _mapping(r, f, ["head", "weeds", "times", "cost", "travel", "sprays"], ["head", "weeds"])
             weeds = tuple(_ident(w, f"{f}.weeds[{k}]") for k, w in enumerate(_list(r["weeds"], f"{f}.weeds")))
             times = tuple(
                 _finite(t, f"{f}.times[{k}]") for k, t in enumerate(_list(r.get("times", []), f"{f}.times"))
@@ -410,9 +471,10 @@ class Plan:
                     times,
                     _non_negative(r.get("cost", 0.0), f"{f}.cost"),
                     _non_negative(r.get("travel", 0.0), f"{f}.travel"),
+                    _sprays_from(r.get("sprays", []), f"{f}.sprays"),
                 )
             )
-        sprayed = d.get("sprayed", sum(len(r.weeds) for r in routes))
+        sprayed = d.get("sprayed", sum(len(r.sprays) or len(r.weeds) for r in routes))
         if isinstance(sprayed, bool) or not isinstance(sprayed, int) or sprayed < 0:
             raise InvalidInputError("sprayed", f"must be a non-negative integer, got {sprayed!r}")
         unreachable = tuple(
@@ -424,6 +486,12 @@ class Plan:
         status = d.get("status", "optimal")
         if not isinstance(status, str) or not status:
             raise InvalidInputError("status", f"must be a non-empty string, got {status!r}")
+        objective = d.get("objective", "targets")
+        if objective not in OBJECTIVES:
+            raise InvalidInputError("objective", f"must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+        hits = d.get("hits", sprayed)
+        if isinstance(hits, bool) or not isinstance(hits, int) or hits < 0:
+            raise InvalidInputError("hits", f"must be a non-negative integer, got {hits!r}")
         return cls(
             tuple(routes),
             sprayed,
@@ -436,7 +504,20 @@ class Plan:
             dict(stats),
             status,
             *(_non_negative(d.get(k, 0.0), k) for k in ("build_s", "setup_s", "solve_s")),
+            hits,
+            objective,
         )
+
+
+def _sprays_from(value: Any, field_: str) -> tuple[Spray, ...]:
+    out = []
+    for k, sp in enumerate(_list(value, field_)):
+        f = f"{field_}[{k}]"
+        sp = _mapping(sp, f, ["x", "y", "time", "covers"], ["x", "y", "time"])
+        covers = tuple(_ident(w, f"{f}.covers[{i}]") for i, w in enumerate(_list(sp.get("covers", []), f"{f}.covers")))
+        out.append(Spray(_finite(sp["x"], f"{f}.x"), _finite(sp["y"], f"{f}.y"), _finite(sp["time"], f"{f}.time"),
+                         covers))
+    return tuple(out)
 
 
 def load_plan(source: str | os.PathLike[str] | Mapping[str, Any]) -> Plan:

@@ -11,6 +11,12 @@ dividing strategies' per-head solves share it). A solver stopped by a limit does
 its ``status`` and the best routes found. Timings: ``build_s`` (route DAGs and the solver's own formulation),
 ``setup_s`` (solver start-up; on a solver's first call in a process also its one-time ``prepare()``, and
 ``stats["cold"]`` is true), ``solve_s`` (the rest of the solver call).
+
+``objective="hits"`` (DESIGN "Cover-aware planning") plans spray points instead of one spray per weed: most
+distinct weeds within a spray's footprint, then fewest sprays, then least ``Σ Δy²``, with a coverage solver
+(default ``cover-lanes``; exact: ``cover-milp``, ``cover-dp``). For the dividing strategies the candidate spray
+points are divided (a point belongs to the head whose share holds it) and each head maximises the weeds its own
+sprays hit; the plan's ``hits`` counts distinct weeds over all heads.
 """
 
 from __future__ import annotations
@@ -22,16 +28,36 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt import assignment, kinematics
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.cover import CoverProblem, candidate_points, covered_by, footprint_radius
 from bonnbot_opt.formulations.route_graph import RoutingGraph
-from bonnbot_opt.model import Instance, Plan, Route
-from bonnbot_opt.solvers.base import OPTIMAL, GraphSolution, SolveOptions, Solver, get_solver, prepare, worst_status
+from bonnbot_opt.model import OBJECTIVES, Instance, Plan, Route, Spray, Weed
+from bonnbot_opt.solvers.base import (
+    OPTIMAL,
+    GraphSolution,
+    SolveOptions,
+    Solver,
+    available_solvers,
+    get_solver,
+    prepare,
+    worst_status,
+)
 
 DEFAULT_ROUTE_SOLVER = "dag-dp"
 DEFAULT_JOINT_SOLVER = "flow"
+DEFAULT_COVER_SOLVER = "cover-lanes"
 
 
-def default_solver(assign: str) -> str:
+def default_solver(assign: str, objective: str = "targets") -> str:
+    if objective == "hits":
+        return DEFAULT_COVER_SOLVER
     return DEFAULT_JOINT_SOLVER if assign == "joint" else DEFAULT_ROUTE_SOLVER
+
+
+def check_objective(objective: str) -> str:
+    if objective not in OBJECTIVES:
+        raise InvalidInputError("objective", f"must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    return objective
 
 
 def plan(
@@ -42,6 +68,7 @@ def plan(
     time_limit_s: float | None = None,
     mip_gap: float = 0.0,
     solver_options: Mapping[str, Any] | None = None,
+    objective: str = "targets",
 ) -> Plan:
     """An optimal plan for ``instance`` under assignment strategy ``assign`` with ``solver``.
 
@@ -49,10 +76,18 @@ def plan(
     strategies, optimal per head given the division. ``time_limit_s`` (s, whole call), ``mip_gap``
     (relative) and ``solver_options`` (back-end option names) bound solvers that can stop early
     (``SolverInfo.limits``); a plan stopped by one has ``status`` other than ``optimal``.
+    ``objective="hits"``: see the module docstring (the coverage solvers take no limits or options).
     """
     assignment.check_strategy(assign)
-    solver = solver or default_solver(assign)
+    check_objective(objective)
+    solver = solver or default_solver(assign, objective)
     s = get_solver(solver)
+    if s.info.objective != objective:
+        names = ", ".join(i.name for i in available_solvers() if i.objective == objective)
+        raise InvalidInputError("solver", f"{solver} solves objective {s.info.objective!r}; for {objective!r} use "
+                                f"one of: {names}")
+    if objective == "hits":
+        return _plan_hits(instance, assign, solver)
     t0 = time.perf_counter()
     options = SolveOptions(time_limit_s, mip_gap, dict(solver_options or {}),
                            deadline=None if time_limit_s is None else t0 + time_limit_s)
@@ -114,6 +149,94 @@ def _timed_solve(s: Solver, graph: RoutingGraph, options: SolveOptions) -> tuple
     return sol, {"build_s": b, "setup_s": u, "solve_s": max(0.0, total - b - u)}
 
 
+def _plan_hits(instance: Instance, assign: str, solver: str) -> Plan:
+    footprint_radius(instance)  # one-line error without a footprint
+    s = get_solver(solver)
+    t0 = time.perf_counter()
+    reach = kinematics.start_feasibility(instance).any(axis=0)
+    sprays: dict[int, list[tuple[float, float]]] = {}
+    stats: dict[str, object] = {}
+    build_s = solve_s = 0.0
+    problems = []
+    if assign == "joint":
+        problems.append((None, CoverProblem.build(instance)))
+    else:
+        pts = candidate_points(instance)
+        cand = Instance(instance.robot_speed, instance.axis, instance.spray_time, instance.heads,
+                        tuple(Weed(k, float(x), float(y)) for k, (x, y) in enumerate(pts.tolist())))
+        ok = kinematics.start_feasibility(cand).any(axis=0)
+        for i, group in enumerate(assignment.divide(cand, assign, np.nonzero(ok)[0])):
+            problems.append((i, CoverProblem.build(instance, heads=[i], points=pts[group])))
+    build_s = time.perf_counter() - t0
+    candidates = 0
+    for _, problem in problems:
+        ts = time.perf_counter()
+        sol = s.solve(problem)  # type: ignore[arg-type]
+        solve_s += time.perf_counter() - ts
+        xy = problem.node_xy()
+        candidates += problem.n
+        for h, path in enumerate(sol.paths):
+            sprays[int(problem.graph.heads[h])] = [(float(x), float(y)) for x, y in xy[path].tolist()]
+        if assign == "joint":
+            stats.update(sol.stats)
+    stats["candidates"] = candidates
+    elapsed = time.perf_counter() - t0
+    return build_spray_plan(instance, sprays, assign=assign, solver=solver, solve_time_s=elapsed,
+                            unreachable=np.nonzero(~reach)[0].tolist(), stats=stats, build_s=build_s,
+                            solve_s=solve_s)
+
+
+def _spray_list(instance: Instance, head: int, pts: list[tuple[float, float]]) -> tuple[Spray, ...]:
+    if not pts or instance.footprint is None:
+        return ()
+    arr = np.asarray(pts, dtype=float)
+    wxy = np.column_stack((instance.weed_x, instance.weed_y)) if instance.weeds else np.zeros((0, 2))
+    covers = covered_by(arr, wxy, instance.footprint / 2)
+    d, g = instance.heads[head].offset, instance.robot_speed
+    return tuple(Spray(float(x), float(y), float((x + d) / g), tuple(instance.weeds[j].id for j in c.tolist()))
+                 for (x, y), c in zip(arr.tolist(), covers, strict=True))
+
+
+def build_spray_plan(
+    instance: Instance,
+    sprays: dict[int, list[tuple[float, float]]],
+    *,
+    assign: str,
+    solver: str,
+    solve_time_s: float = 0.0,
+    unreachable: list[int] | None = None,
+    stats: dict | None = None,
+    build_s: float = 0.0,
+    solve_s: float = 0.0,
+) -> Plan:
+    """A ``hits`` :class:`Plan` from spray points ``(x, y)`` (m, time order) per head index."""
+    routes = []
+    hit: set[object] = set()
+    for i, head in enumerate(instance.heads):
+        sp = _spray_list(instance, i, sprays.get(i, []))
+        for s in sp:
+            hit.update(s.covers)
+        cost, travel = kinematics.route_cost(head.y, np.array([s.y for s in sp]))
+        routes.append(Route(head.id, (), (), cost, travel, sp))
+    if unreachable is None:
+        unreachable = np.nonzero(~kinematics.start_feasibility(instance).any(axis=0))[0].tolist()
+    return Plan(
+        routes=tuple(routes),
+        sprayed=sum(len(r.sprays) for r in routes),
+        cost=float(sum(r.cost for r in routes)),
+        travel=float(sum(r.travel for r in routes)),
+        assign=assign,
+        solver=solver,
+        solve_time_s=solve_time_s,
+        unreachable=tuple(instance.weeds[j].id for j in unreachable),
+        stats=dict(stats or {}),
+        build_s=build_s,
+        solve_s=solve_s,
+        hits=len(hit),
+        objective_name="hits",
+    )
+
+
 def build_plan(
     instance: Instance,
     paths: dict[int, list[int]],
@@ -135,7 +258,8 @@ def build_plan(
         ys = instance.weed_y[idx] if idx else np.zeros(0)
         cost, travel = kinematics.route_cost(head.y, ys)
         times = tuple(float((instance.weed_x[j] + head.offset) / instance.robot_speed) for j in idx)
-        routes.append(Route(head.id, tuple(instance.weeds[j].id for j in idx), times, cost, travel))
+        sprays = _spray_list(instance, i, [(float(instance.weed_x[j]), float(instance.weed_y[j])) for j in idx])
+        routes.append(Route(head.id, tuple(instance.weeds[j].id for j in idx), times, cost, travel, sprays))
     if unreachable is None:
         unreachable = np.nonzero(~kinematics.start_feasibility(instance).any(axis=0))[0].tolist()
     return Plan(
@@ -152,4 +276,5 @@ def build_plan(
         build_s=build_s,
         setup_s=setup_s,
         solve_s=solve_s,
+        hits=len({w for r in routes for s in r.sprays for w in s.covers}) if instance.footprint is not None else None,
     )

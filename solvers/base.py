@@ -35,6 +35,8 @@ class SolverInfo:
     ``limits``: it honours ``time_limit_s`` and ``mip_gap`` (it can stop early with an incumbent; the others
     always run to a proven optimum, which meets any gap, and ignore the time limit); ``options``: the
     ``solver_options`` keys it accepts (``("*",)``: its back-end's own options, checked by the back-end).
+    ``objective``: ``"targets"`` (solves a :class:`RoutingGraph`) or ``"hits"`` (solves a
+    :class:`~bonnbot_opt.formulations.cover.CoverProblem`; ``max_weeds`` then counts the weeds it can hit).
     """
 
     name: str
@@ -46,6 +48,7 @@ class SolverInfo:
     description: str
     limits: bool = False
     options: tuple[str, ...] = ()
+    objective: str = "targets"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -57,6 +60,7 @@ class SolverInfo:
             "complexity": self.complexity,
             "description": self.description,
             "limits": self.limits,
+            "objective": self.objective,
         }
 
 
@@ -212,6 +216,6 @@ def _load_builtin() -> None:
     with _builtin_lock:
         if _builtin_loaded:
             return
-        for module in ("brute", "subset_dp", "dag_dp", "milp", "flow"):  # import order = display order
+        for module in ("brute", "subset_dp", "dag_dp", "milp", "flow", "cover"):  # import order = display order
             importlib.import_module(f"bonnbot_opt.solvers.{module}")
         _builtin_loaded = True

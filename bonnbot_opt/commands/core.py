@@ -14,12 +14,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("instance", help="instance JSON (bonnbot-opt/instance/v1); - for stdin")
     p.add_argument("--assign", default="joint", choices=["distance", "static", "dynamic", "joint"],
                    help="target assignment strategy (default: joint)")
-    p.add_argument("--solver", default=None, help="solver (default: flow for joint, dag-dp otherwise); see `solvers`")
     p.add_argument("--time-limit", type=float, default=None, metavar="S",
                    help="stop a MILP solver after S seconds with its best plan (status time_limit)")
     p.add_argument("--mip-gap", type=float, default=0.0, metavar="G", help="relative MIP gap (default 0: proven)")
     p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
                    help="back-end option (HiGHS/SCIP name), repeatable")
+    p.add_argument("--solver", default=None, help="solver (default: flow for joint, dag-dp otherwise; cover-lanes for "
+                   "--objective hits); see `solvers`")
+    p.add_argument("--objective", default="targets", choices=["targets", "hits"],
+                   help="targets: one spray per weed (default); hits: spray points that hit the most weeds within the "
+                   "instance's footprint, then the fewest sprays")
     p.add_argument("-o", "--output", default=None, help="also write the plan JSON to this file")
     p.add_argument("--no-verify", action="store_true", help="skip the independent check of the plan")
     add_format_argument(p, default="json")
@@ -44,6 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--model", choices=["paper", "kinematic"], default="paper", help="axis model (default paper)")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--speed", type=float, default=0.5, help="robot speed γ in m/s (default 0.5)")
+    g.add_argument("--footprint", type=float, default=None,
+                   help="diameter (m) of a spray's wetted disc, for --objective hits (default: none)")
     g.add_argument("-o", "--output", default=None, help="file to write (default: stdout)")
     g.set_defaults(func=_gen)
 
@@ -53,7 +59,8 @@ def _plan(args: argparse.Namespace) -> int:
 
     inst = bonnbot_opt.load_instance(read_json(args.instance, "instance"))
     result = bonnbot_opt.plan(inst, assign=args.assign, solver=args.solver, time_limit_s=args.time_limit,
-                              mip_gap=args.mip_gap, solver_options=parse_solver_options(args.solver_option))
+                              mip_gap=args.mip_gap, solver_options=parse_solver_options(args.solver_option),
+                              objective=args.objective)
     if not args.no_verify:
         bonnbot_opt.verify(inst, result).raise_if_invalid()
     text = dump_json(result.to_dict())
@@ -64,10 +71,14 @@ def _plan(args: argparse.Namespace) -> int:
     else:
         rows = [
             {"head": r.head, "weeds": len(r.weeds), "cost_m2": r.cost, "travel_m": r.travel,
-             "route": " ".join(map(str, r.weeds))}
+             "route": " ".join(map(str, r.weeds))} if result.objective_name == "targets" else
+            {"head": r.head, "sprays": len(r.sprays), "hits": sum(len(s.covers) for s in r.sprays), "cost_m2": r.cost,
+             "travel_m": r.travel, "route": " ".join("+".join(map(str, s.covers)) or "-" for s in r.sprays)}
             for r in result.routes
         ]
         sys.stdout.write(format_table(rows))
+        if result.has_sprays:
+            print(f"hits {result.hits} of {len(inst.weeds)} weeds with {result.n_sprays} sprays")
         print(f"sprayed {result.sprayed} of {len(inst.weeds)} ({len(result.unreachable)} unreachable), "
               f"cost {result.cost:.6g} m², travel {result.travel:.4g} m, {result.assign}/{result.solver} "
               f"in {result.solve_time_s * 1e3:.3f} ms (solve {result.solve_s * 1e3:.3f} ms), {result.status}")
@@ -107,7 +118,8 @@ def _verify(args: argparse.Namespace) -> int:
         print(dump_json(report.to_dict()), end="")
     else:
         if report.ok:
-            print(f"ok: {report.sprayed} weeds sprayed, cost {report.cost:.6g} m², travel {report.travel:.4g} m")
+            print(f"ok: {report.sprayed} {'sprays' if plan.objective_name == 'hits' else 'weeds sprayed'}, "
+                  f"{report.hits} weeds hit, cost {report.cost:.6g} m², travel {report.travel:.4g} m")
         for e in report.errors:
             print(f"error: {e}")
     return 0 if report.ok else 1
@@ -120,7 +132,8 @@ def _solvers(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(dump_json(rows), end="")
     else:
-        sys.stdout.write(format_table(rows, ["name", "exact", "route", "joint", "max_weeds", "limits", "complexity"]))
+        cols = ["name", "objective", "exact", "route", "joint", "max_weeds", "limits", "complexity"]
+        sys.stdout.write(format_table(rows, cols))
     return 0
 
 
@@ -133,6 +146,10 @@ def _gen(args: argparse.Namespace) -> int:
     number(args.density, "--density", lo=0.0, strict=True, unit="weeds/m²")
     number(args.speed, "--speed", lo=0.0, strict=True, unit="m/s")
     inst = random_instance(args.weeds, args.heads, args.density, args.model, args.seed, robot_speed=args.speed)
+    if args.footprint is not None:
+        if not args.footprint > 0:
+            raise InvalidInputError("--footprint", f"must be > 0 m, got {args.footprint}")
+        inst = inst.with_footprint(args.footprint)
     text = inst.to_json()
     if args.output:
         write_text_atomic(args.output, text)

@@ -1,0 +1,215 @@
+"""The coverage problem as data (DESIGN "Cover-aware planning"): candidate spray points, what each hits,
+their route DAG, and the coverage MILP.
+
+A spray at ground point ``p`` (robot frame, m) hits every weed ``w`` with ``|p - w| ≤ r``, ``r = footprint/2``
+(with :data:`COVER_TOL_M` of slack, evaluated as ``dx·dx + dy·dy ≤ (r + tol)²`` in float64, exactly as the
+verifier does). Routes are sequences of spray points under DESIGN §1's feasibility rules. Objective,
+lexicographic: most distinct weeds hit, then fewest sprays, then least ``Σ Δy²``.
+
+**Candidate set.** Every weed, and the (one or two) points at distance ``r`` from both weeds of every pair at
+most ``2r`` apart; candidates outside the stroke are dropped, coincident ones merged.
+
+*Covering property*: if a set ``S`` of weeds can be hit by one spray (``F = ∩_{w∈S} D(w, r) ≠ ∅``), some
+candidate lies in ``F``. ``F`` is a non-empty compact convex set bounded by arcs of the circles ``∂D(w, r)``.
+If all weeds of ``S`` coincide, ``F = D(w, r)`` contains the weed ``w``, a candidate. Otherwise two discs of
+equal radius with distinct centres never contain one another, so the boundary of ``F`` uses arcs of at least
+two distinct circles; where an arc of ``∂D(a, r)`` meets an arc of ``∂D(b, r)`` lies a point of ``F`` at
+distance exactly ``r`` from ``a`` and ``b`` (so ``|a − b| ≤ 2r``): a pair candidate. (``|a − b| = 2r``: the
+circles touch at the midpoint, which is then ``F``.) Hence the candidate set hits every hittable subset and
+restricting spray points to it loses nothing — up to the stroke: a subset hittable only from a point whose
+candidates all lie outside the stroke is lost (optimal means optimal over this set). ``tests/core`` checks the
+property on random sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.milp import RoutingMILP, StandardFormMILP
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.model import Instance, Weed
+
+#: Slack (m) of the coverage test; the verifier repeats it.
+COVER_TOL_M = 1e-9
+
+
+def footprint_radius(instance: Instance) -> float:
+    """``footprint / 2`` (m); the hit objective needs a footprint."""
+    if instance.footprint is None:
+        raise InvalidInputError("footprint", "is required for objective 'hits' (diameter of the sprayed disc, m)")
+    return float(instance.footprint) / 2
+
+
+def covered_by(points: np.ndarray, weed_xy: np.ndarray, radius: float) -> list[np.ndarray]:
+    """For each point ``(x, y)`` (m) the sorted indices of the weeds within ``radius`` (+ tolerance) of it."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(weed_xy) == 0:
+        return [np.zeros(0, dtype=np.int64) for _ in range(len(points))]
+    tree = cKDTree(weed_xy)
+    lim = (radius + COVER_TOL_M) ** 2
+    out = []
+    for p, near in zip(points, tree.query_ball_point(points, radius + 1e-6), strict=True):
+        idx = np.asarray(sorted(near), dtype=np.int64)
+        if idx.size:
+            dx = p[0] - weed_xy[idx, 0]
+            dy = p[1] - weed_xy[idx, 1]
+            idx = idx[dx * dx + dy * dy <= lim]
+        out.append(idx)
+    return out
+
+
+def candidate_points(instance: Instance, weeds: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+    """The candidate spray points (m, shape (m, 2)) of ``weeds`` (instance indices, default all): every weed
+    first, then each close pair's points at distance ``r`` from both; inside the stroke, duplicates merged."""
+    r = footprint_radius(instance)
+    idx = np.arange(len(instance.weeds)) if weeds is None else np.asarray(weeds, dtype=np.int64)
+    xy = np.column_stack((instance.weed_x[idx], instance.weed_y[idx])) if idx.size else np.zeros((0, 2))
+    pts = [xy]
+    if len(xy) >= 2:
+        pairs = cKDTree(xy).query_pairs(2 * r + COVER_TOL_M, output_type="ndarray")
+        if len(pairs):
+            a, b = xy[pairs[:, 0]], xy[pairs[:, 1]]
+            d = b - a
+            dist = np.hypot(d[:, 0], d[:, 1])
+            ok = dist > 0  # coincident weeds: the weed itself is the candidate
+            a, d, dist = a[ok], d[ok], dist[ok]
+            mid = a + d / 2
+            h = np.sqrt(np.maximum(r * r - (dist / 2) ** 2, 0.0))
+            perp = np.column_stack((-d[:, 1], d[:, 0])) / dist[:, None]
+            pts += [mid + h[:, None] * perp, mid - h[:, None] * perp]
+    allp = np.concatenate(pts) if pts else np.zeros((0, 2))
+    lo, hi = instance.axis.stroke_lo, instance.axis.stroke_hi
+    allp = allp[(allp[:, 1] >= lo) & (allp[:, 1] <= hi)]
+    # merge coincident points, keeping the first (weeds come first)
+    _, first = np.unique(np.round(allp, 12), axis=0, return_index=True)
+    return allp[np.sort(first)]
+
+
+@dataclass(frozen=True, eq=False)
+class CoverProblem:
+    """Candidate spray points of one or more heads as a route DAG, with what each hits.
+
+    ``graph`` is the :class:`RoutingGraph` of a derived instance whose "weeds" are the candidate points (so
+    every route solver's rules apply unchanged); node ``k`` is point ``points[graph.weeds[k]]``.
+    ``covers[k]``: instance weed indices hit by node ``k``; ``cover_matrix``: the same as a sparse 0/1 matrix
+    (nodes × instance weeds).
+    """
+
+    instance: Instance
+    radius: float
+    points: np.ndarray
+    graph: RoutingGraph
+    covers: list[np.ndarray]
+    cover_matrix: sp.csr_matrix
+
+    @property
+    def n(self) -> int:
+        """Number of nodes (candidate points reachable by the heads)."""
+        return self.graph.n
+
+    def node_xy(self) -> np.ndarray:
+        return self.points[self.graph.weeds]
+
+    @classmethod
+    def build(cls, instance: Instance, heads: Sequence[int] | None = None, points: np.ndarray | None = None
+              ) -> CoverProblem:
+        """The problem over ``points`` (default :func:`candidate_points` of every weed) for ``heads``
+        (instance indices, default all). Points no head can reach (or outside the stroke) are left out."""
+        r = footprint_radius(instance)
+        pts = candidate_points(instance) if points is None else np.asarray(points, dtype=float).reshape(-1, 2)
+        cand = Instance(instance.robot_speed, instance.axis, instance.spray_time, instance.heads,
+                        tuple(Weed(k, float(x), float(y)) for k, (x, y) in enumerate(pts.tolist())))
+        graph = RoutingGraph.build(cand, heads=heads)
+        weed_xy = np.column_stack((instance.weed_x, instance.weed_y)) if instance.weeds else np.zeros((0, 2))
+        covers = covered_by(pts[graph.weeds], weed_xy, r)
+        rows = np.repeat(np.arange(graph.n), [len(c) for c in covers])
+        cols = np.concatenate(covers) if covers else np.zeros(0, dtype=np.int64)
+        mat = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(graph.n, len(instance.weeds)))
+        return cls(instance, r, pts, graph, covers, mat)
+
+    def value(self, paths: Sequence[Sequence[int]]) -> tuple[int, int, float]:
+        """``(hits, sprays, cost)`` of node paths per head (head order of the graph)."""
+        hit: set[int] = set()
+        sprays, cost = 0, 0.0
+        for h, path in enumerate(paths):
+            for k in path:
+                hit.update(self.covers[k].tolist())
+            sprays += len(path)
+            cost += self.graph.path_value(h, list(path))[1]
+        return len(hit), sprays, cost
+
+
+@dataclass(frozen=True)
+class CoverMILP:
+    """The coverage MILP: the routing network flow of :class:`RoutingMILP` over the candidate points (``v_k``:
+    point ``k`` is sprayed) plus ``u_j ∈ [0, 1]`` per hittable weed with ``u_j ≤ Σ_{k hits j} v_k``.
+
+    Three phases, each exact (``u`` needs no integrality: with ``v`` binary the optimum has ``u_j = 1`` exactly
+    where some sprayed point hits ``j``): (1) max ``Σ u``; (2) ``Σ u ≥ hits``, min ``Σ v``; (3) also
+    ``Σ v ≤ sprays``, min ``Σ Δy²`` (scaled so that a full-stroke move costs 1000).
+    Variables: the routing model's, then ``u``.
+    """
+
+    routing: RoutingMILP
+    weeds: np.ndarray  # instance indices of the hittable weeds (one u each)
+    A_cover: sp.csr_matrix  # rows: u_j - Σ v_k ≤ 0
+
+    @classmethod
+    def build(cls, problem: CoverProblem) -> CoverMILP:
+        routing = RoutingMILP.build(problem.graph)
+        mat = problem.cover_matrix.tocsc()
+        weeds = np.nonzero(np.diff(mat.indptr) > 0)[0]
+        nv, nu = routing.n_vars, len(weeds)
+        hits_vt = mat[:, weeds].T.tocsr()  # (nu, n nodes)
+        v = routing.visit_slice
+        left = sp.csr_matrix((nu, v.start))
+        right = sp.csr_matrix((nu, nv - v.stop))
+        A = sp.hstack([left, -hits_vt, right, sp.identity(nu, format="csr")]).tocsr()
+        return cls(routing, weeds, A)
+
+    @property
+    def n_vars(self) -> int:
+        return self.routing.n_vars + len(self.weeds)
+
+    def _ones(self, sel: slice) -> np.ndarray:
+        row = np.zeros(self.n_vars)
+        row[sel] = 1.0
+        return row
+
+    def _model(self, c: np.ndarray, extra: list[tuple[np.ndarray, float]]) -> StandardFormMILP:
+        nr = self.routing.n_vars
+        A_eq = sp.hstack([self.routing.A_eq, sp.csr_matrix((self.routing.A_eq.shape[0], len(self.weeds)))]).tocsr()
+        ub_rows = [self.A_cover] + [sp.csr_matrix(r[None, :]) for r, _ in extra]
+        b_ub = np.concatenate((np.zeros(self.A_cover.shape[0]), [b for _, b in extra]))
+        integrality = np.concatenate((np.ones(nr, dtype=bool), np.zeros(len(self.weeds), dtype=bool)))
+        return StandardFormMILP(c, A_eq, self.routing.b_eq, sp.vstack(ub_rows).tocsr(), b_ub,
+                                np.zeros(self.n_vars), np.ones(self.n_vars), integrality)
+
+    @property
+    def u_slice(self) -> slice:
+        return slice(self.routing.n_vars, self.n_vars)
+
+    def phase1(self) -> StandardFormMILP:
+        """Maximise the weeds hit (``min -Σ u``)."""
+        c = np.zeros(self.n_vars)
+        c[self.u_slice] = -1.0
+        return self._model(c, [])
+
+    def phase2(self, hits: int) -> StandardFormMILP:
+        """Fewest sprays among plans hitting ``hits`` weeds."""
+        c = np.zeros(self.n_vars)
+        c[self.routing.visit_slice] = 1.0
+        return self._model(c, [(-self._ones(self.u_slice), -(hits - 0.5))])
+
+    def phase3(self, hits: int, sprays: int) -> StandardFormMILP:
+        """Least ``Σ Δy²`` among plans hitting ``hits`` weeds with ``sprays`` sprays."""
+        c = np.zeros(self.n_vars)
+        c[: self.routing.n_vars] = self.routing.cost * (1e3 / self.routing.graph.instance.axis.width ** 2)
+        return self._model(c, [(-self._ones(self.u_slice), -(hits - 0.5)),
+                               (self._ones(self.routing.visit_slice), sprays + 0.5)])
