@@ -147,9 +147,7 @@ def _gen(args: argparse.Namespace) -> int:
     number(args.speed, "--speed", lo=0.0, strict=True, unit="m/s")
     inst = random_instance(args.weeds, args.heads, args.density, args.model, args.seed, robot_speed=args.speed)
     if args.footprint is not None:
-        if not args.footprint > 0:
-            raise InvalidInputError("--footprint", f"must be > 0 m, got {args.footprint}")
-        inst = inst.with_footprint(args.footprint)
+        inst = inst.with_footprint(number(args.footprint, "--footprint", lo=0.0, strict=True, unit="m"))
     text = inst.to_json()
     if args.output:
         write_text_atomic(args.output, text)
