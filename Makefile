@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 EXTRAS ?= test,ros
 
-.PHONY: demo test bench lint venv clean
+.PHONY: demo test bench lint typecheck venv clean
 
 venv: $(STAMP)
 
@@ -20,7 +20,18 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(MAKE) --no-print-directory typecheck
 	$(PY) -m pytest -q -p no:cacheprovider
+
+# mypy cannot follow setuptools' package-dir mapping (formulations/, solvers/, hardware/ install as
+# bonnbot_opt.*), so it checks a tree of symlinks laid out as installed. Settings: [tool.mypy] in pyproject.
+MYPY_TREE := build/mypy-tree
+typecheck: $(STAMP)
+	rm -rf $(MYPY_TREE) && mkdir -p $(MYPY_TREE)/bonnbot_opt
+	ln -s $(CURDIR)/bonnbot_opt/*.py $(CURDIR)/bonnbot_opt/*/ $(MYPY_TREE)/bonnbot_opt/
+	ln -s $(CURDIR)/formulations $(CURDIR)/solvers $(CURDIR)/hardware $(MYPY_TREE)/bonnbot_opt/
+	cd $(MYPY_TREE) && $(CURDIR)/$(VENV)/bin/mypy --config-file $(CURDIR)/pyproject.toml \
+		--cache-dir $(CURDIR)/build/mypy-cache -p bonnbot_opt
 
 bench: $(STAMP)
 	$(PY) -m benchmarks
@@ -29,4 +40,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache
+	rm -rf $(VENV) build dist .mypy_cache *.egg-info .pytest_cache .ruff_cache

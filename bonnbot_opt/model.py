@@ -209,7 +209,8 @@ class Instance:
 
     def passing_times(self) -> np.ndarray:
         """``t[i, j] = (x_j + d_i) / γ``: when weed ``j`` passes head ``i`` (s), shape (H, n)."""
-        return (self.weed_x[None, :] + self.head_offset[:, None]) / self.robot_speed
+        t: np.ndarray = (self.weed_x[None, :] + self.head_offset[:, None]) / self.robot_speed
+        return t
 
     def in_stroke(self) -> np.ndarray:
         """Boolean mask of weeds inside the stroke (only those can be sprayed)."""

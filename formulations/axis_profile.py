@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -442,7 +443,7 @@ class AxisQP:
         opti.minimize(self.objective)
 
     @property
-    def parameters(self) -> list:
+    def parameters(self) -> list[Any]:
         """The parameters, in the order of :meth:`values`."""
         out = [self.h, self.LP, self.LV, self.P_off, self.V_off, self.p_lo, self.p_hi, self.v_lo, self.v_hi,
                self.a_lo, self.a_hi]

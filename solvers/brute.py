@@ -33,6 +33,7 @@ from bonnbot_opt.solvers.base import (
 MAX_ROUTE_WEEDS = 10
 MAX_JOINT_WEEDS = 8
 MAX_ASSIGNMENTS = 1 << 21
+_PrefixTable = dict[int, tuple[float, tuple[int, ...]]]  # visited set (bit mask) → (least cost, its route)
 
 
 @lru_cache(maxsize=4)
@@ -45,13 +46,13 @@ def _permutations(m: int) -> np.ndarray:
     return flat.reshape(-1, m)
 
 
-def _prefix_table(graph: RoutingGraph, head: int) -> dict[int, tuple[float, tuple[int, ...]]]:
+def _prefix_table(graph: RoutingGraph, head: int) -> _PrefixTable:
     """For every set ``S`` that some feasible route visits exactly: least cost and that route."""
     n = graph.n
     feas, cost = graph.pair_matrices()
     start_ok = graph.start_ok[head]
     start_cost = graph.start_cost[head]
-    table: dict[int, tuple[float, tuple[int, ...]]] = {0: (0.0, ())}
+    table: _PrefixTable = {0: (0.0, ())}
     if n == 0:
         return table
     rest = _permutations(n - 1)
@@ -75,7 +76,7 @@ def _prefix_table(graph: RoutingGraph, head: int) -> dict[int, tuple[float, tupl
     return table
 
 
-def _record(table: dict, masks: np.ndarray, costs: np.ndarray, perms: np.ndarray, length: int) -> None:
+def _record(table: _PrefixTable, masks: np.ndarray, costs: np.ndarray, perms: np.ndarray, length: int) -> None:
     order = np.lexsort((costs, masks))
     masks, costs, perms = masks[order], costs[order], perms[order]
     first = np.ones(len(masks), dtype=bool)
@@ -92,7 +93,7 @@ def best_route_brute(graph: RoutingGraph, head: int = 0) -> list[int]:
     return list(best[1][1])
 
 
-def _best_over_subsets(graph: RoutingGraph, head: int) -> tuple[np.ndarray, np.ndarray, list]:
+def _best_over_subsets(graph: RoutingGraph, head: int) -> tuple[np.ndarray, np.ndarray, list[tuple[int, ...]]]:
     """For every set ``S``: (count, cost, route) of the best route visiting a subset of ``S``."""
     n = graph.n
     size = 1 << n

@@ -65,6 +65,7 @@ from bonnbot_opt.model import HeadId
 log = logging.getLogger(__name__)
 
 BACKENDS = ("qpoases", "osqp")
+_Rows = tuple[tuple[int, ...], tuple[int, ...]]  # a relaxation: (p_rows, v_rows), see window_rows
 DEFAULT_BACKEND = "osqp"
 #: Default time budget (s) for one axis profile; past it the solver falls back.
 DEFAULT_BUDGET_S = 0.1
@@ -326,7 +327,8 @@ def _exact_end(grid: Grid, c: np.ndarray) -> np.ndarray:
     if not np.all(np.abs(r) < 1e-6):  # not round-off: leave it to the check
         return c
     try:
-        return c - A.T @ np.linalg.solve(A @ A.T, r)
+        corrected: np.ndarray = c - A.T @ np.linalg.solve(A @ A.T, r)
+        return corrected
     except np.linalg.LinAlgError:
         return c
 
@@ -383,9 +385,9 @@ class ProfileSolver:
         #: the backend asked when this one gives up on a move (OSQP's infeasibility test can misfire on a
         #: feasible but nearly degenerate move; qpOASES, an active-set method, settles it)
         self._rescue = ProfileSolver(rescue, budget_s=None, cache_size=0, rescue=None) if rescue else None
-        self._qps: dict[tuple, tuple[AxisQP, Any]] = {}
-        self._warm: dict[tuple, np.ndarray] = {}
-        self._called: set[tuple] = set()
+        self._qps: dict[tuple[Any, ...], tuple[AxisQP, Any]] = {}
+        self._warm: dict[tuple[Any, ...], np.ndarray] = {}
+        self._called: set[tuple[Any, ...]] = set()
         self._solutions: OrderedDict[bytes, np.ndarray] = OrderedDict()
         self._lock = threading.RLock()
         #: Counters: QP solves, cache hits, fallbacks, problems built.
@@ -403,12 +405,12 @@ class ProfileSolver:
         opts.update(self.backend_options)
         return opts
 
-    def qp(self, n: int, control: str, a_ref: float, rows: tuple | None = None) -> AxisQP:
+    def qp(self, n: int, control: str, a_ref: float, rows: _Rows | None = None) -> AxisQP:
         """The kept :class:`AxisQP` for ``n`` steps (built, with its plugin, on first use); ``rows``:
         ``(p_rows, v_rows)`` of a relaxation, ``None`` for the full problem."""
         return self._entry(n, control, a_ref, rows)[0]
 
-    def _entry(self, n: int, control: str, a_ref: float, rows: tuple | None = None) -> tuple[AxisQP, Any]:
+    def _entry(self, n: int, control: str, a_ref: float, rows: _Rows | None = None) -> tuple[AxisQP, Any]:
         key = (n, control, a_ref, rows)
         entry = self._qps.get(key)
         if entry is None:
@@ -433,7 +435,7 @@ class ProfileSolver:
                 rows = (tuple(range(n - w - 1, n)), (n - 1,))
                 self._entry(n, control, a_ref, rows)
 
-    def _solve_grid(self, grid: Grid, a_ref: float, rows: tuple | None = None) -> tuple[np.ndarray | None, str]:
+    def _solve_grid(self, grid: Grid, a_ref: float, rows: _Rows | None = None) -> tuple[np.ndarray | None, str]:
         """Control values per step (m/s² or m/s³) of the grid's QP (or of its relaxation ``rows``), or
         ``None`` and why not."""
         qp, fn = self._entry(grid.n, grid.control, a_ref, rows)
@@ -454,7 +456,7 @@ class ProfileSolver:
             return None, f"{self.backend} returned a non-finite solution"
         return u * qp.u_ref, ""
 
-    def _checked(self, grid: Grid, a_ref: float, rows: tuple | None, axis: Any
+    def _checked(self, grid: Grid, a_ref: float, rows: _Rows | None, axis: Any
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | str:
         """Solve, make the end state exact, integrate and check; the controls and ``(p, v, a)``, or why not.
         Only a solution that passes becomes the next warm start of its problem size."""
@@ -584,7 +586,10 @@ class ProfileSolver:
     def _assemble(problem: ProfileProblem, mv_list: list[Move],
                   parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
         """Concatenate the moves' samples, with rest samples every ``dt`` where the axis waits."""
-        ts, ps, vs, as_ = [], [], [], []
+        ts: list[np.ndarray] = []
+        ps: list[np.ndarray] = []
+        vs: list[np.ndarray] = []
+        as_: list[np.ndarray] = []
         t_prev = problem.t0
         y_prev = problem.p0
         for mv, (t, p, v, a) in zip(mv_list, parts, strict=True):

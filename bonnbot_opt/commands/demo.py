@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
@@ -36,7 +37,7 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
     from bonnbot_opt.generate import random_instance
     from bonnbot_opt.solvers import available_solvers
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for model in ("paper", "kinematic"):
         inst = random_instance(n_weeds, n_heads, 40.0, model, seed)
         for info in available_solvers():
@@ -70,7 +71,7 @@ def lane_demo(density: float, heads: int, model: str, length: float, seed: int) 
     fld = make_field(cfg.field, tuple(cfg.platform.stroke), seed)
     bound = offline_bound(cfg, fld)
     names = {"distance": "distance (D)", "static": "static (SD)", "dynamic": "dynamic (DD)", "joint": "joint"}
-    rows = []
+    rows: list[dict[str, Any]] = []
     for a in ("distance", "static", "dynamic", "joint"):
         result = simulate(cfg, fld, assign=a)
         m = run_metrics(result, bound)

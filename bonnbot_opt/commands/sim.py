@@ -138,7 +138,7 @@ def perception_spec(args: argparse.Namespace):
     ``--perception``; a perception flag without it is an error)."""
     from bonnbot_opt.errors import InvalidInputError
 
-    given = {k: getattr(args, k, None) for k in PERCEPTION_FLAGS if getattr(args, k, None) is not None}
+    given: dict[str, Any] = {k: getattr(args, k, None) for k in PERCEPTION_FLAGS if getattr(args, k, None) is not None}
     if not getattr(args, "perception", False):
         if given:
             k = next(iter(given))

@@ -53,7 +53,7 @@ class LocalTangentPlane:
                          [-math.sin(la) * math.cos(lo), -math.sin(la) * math.sin(lo), math.cos(la)],
                          [math.cos(la) * math.cos(lo), math.cos(la) * math.sin(lo), math.sin(la)]])
 
-    def to_enu(self, lat: np.ndarray | float, lon: np.ndarray | float, alt: np.ndarray | float = None
+    def to_enu(self, lat: np.ndarray | float, lon: np.ndarray | float, alt: np.ndarray | float | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Geodetic (deg, deg, m) → ENU (m)."""
         lat = np.asarray(lat, float)

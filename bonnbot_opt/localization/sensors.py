@@ -17,10 +17,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import overload
 
 import numpy as np
 
 
+@overload
+def wrap_angle(a: float) -> float: ...
+@overload
+def wrap_angle(a: np.ndarray) -> np.ndarray: ...
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """Wrap angle(s) to ``[-pi, pi)`` (radians); a scalar in gives a float out."""
     r = (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi

@@ -138,11 +138,11 @@ class PinholeCamera:
         """Read :meth:`to_params`'s layout; also accepts ``K`` as a 3×3 list and ``image_width/height``."""
         if not isinstance(params, dict):
             raise InvalidInputError(source, "expected a mapping")
-        cam = params.get("camera", params.get("intrinsics", params))
+        cam: Any = params.get("camera", params.get("intrinsics", params))
         ext = params.get("extrinsics", {}) or {}
         try:
             if "K" in cam:
-                K = np.asarray(cam["K"], float).reshape(3, 3)
+                K = np.asarray(cam["K"], dtype=np.float64).reshape(3, 3)
                 fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
             else:
                 fx, fy, cx, cy = (float(cam[k]) for k in ("fx", "fy", "cx", "cy"))

@@ -30,6 +30,12 @@ from bonnbot_opt.perception.camera import PinholeCamera
 log = logging.getLogger(__name__)
 
 
+def _box(values: Any) -> tuple[float, float, float, float]:
+    """Four numbers ``(x0, y0, x1, y1)`` (pixels) as floats."""
+    x0, y0, x1, y1 = (float(v) for v in values)
+    return x0, y0, x1, y1
+
+
 @dataclass
 class Detection:
     """One detected plant: ``box`` (x0, y0, x1, y1) in pixels, ``label`` ``"crop"``/``"weed"``, a
@@ -123,8 +129,8 @@ class ExgDetector:
         lo, hi = ((self.otsu_clamp[0] + 0.5) * 170.0, (self.otsu_clamp[1] + 0.5) * 170.0)
         thr = min(max(thr, lo), hi)
         mask = (e8 > thr).astype(np.uint8)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._k3)
-        return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._k5)
+        opened = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._k3)
+        return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, self._k5)
 
     def crop_lines(self, mask: np.ndarray) -> np.ndarray:
         """Columns (px) of the crop lines in this frame (updates the running phase estimate)."""
@@ -279,7 +285,7 @@ class MaskRcnnDetector:
         dets = []
         for box, lab, sc in zip(out["boxes"].numpy(), out["labels"].numpy(), out["scores"].numpy(), strict=True):
             if sc >= self.score_min and lab in (1, 2):
-                dets.append(Detection(tuple(float(v) for v in box), "crop" if lab == 1 else "weed", float(sc)))
+                dets.append(Detection(_box(box), "crop" if lab == 1 else "weed", float(sc)))
         return dets
 
 
@@ -333,5 +339,5 @@ class SimulatedDetector:
 
 def oracle_detections(objects: list[Any], min_area_px: int = 30) -> list[Detection]:
     """Perfect detections from ground-truth :class:`~bonnbot_opt.perception.synth.FrameObject` s."""
-    return [Detection(tuple(float(v) for v in o.box), o.cls, 1.0, float(o.area)) for o in objects
+    return [Detection(_box(o.box), o.cls, 1.0, float(o.area)) for o in objects
             if o.area >= min_area_px]

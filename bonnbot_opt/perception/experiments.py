@@ -117,7 +117,7 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
         n_weed = [nae(e, t) for t, e in zip(a[:, 2], a[:, 3], strict=True)]
         truths = np.concatenate([a[:, 0], a[:, 2]])
         ests = np.concatenate([a[:, 1], a[:, 3]])
-        rec = {"detector": det, "tracker": trk, "localization": loc,
+        rec: dict[str, Any] = {"detector": det, "tracker": trk, "localization": loc,
                "nae_pct": round(100 * float(np.mean(n_crop + n_weed)), 2),
                "nae_crop_pct": round(100 * float(np.mean(n_crop)), 2),
                "nae_weed_pct": round(100 * float(np.mean(n_weed)), 2),

@@ -17,7 +17,7 @@ def nae(estimate: float, truth: float) -> float:
     return abs(float(estimate) - float(truth)) / float(truth) if truth else float("nan")
 
 
-def r2(estimates: Sequence[float], truths: Sequence[float]) -> float:
+def r2(estimates: Sequence[float] | np.ndarray, truths: Sequence[float] | np.ndarray) -> float:
     """Coefficient of determination of ``estimates`` against ``truths`` (1 − SS_res / SS_tot)."""
     e, t = np.asarray(estimates, float), np.asarray(truths, float)
     ss_tot = float(np.sum((t - t.mean()) ** 2))

@@ -150,8 +150,8 @@ class LocalizationNode(Node):
     def _on_fix(self, msg: NavSatFix) -> None:
         try:
             t, lat, lon, alt, sigma = M.fix_from_msg(msg, self.min_status, self.use_cov)
-            e, n, _ = self.ltp.to_enu(lat, lon, alt if math.isfinite(alt) else None)
-            e, n = float(e), float(n)
+            e_arr, n_arr, _ = self.ltp.to_enu(lat, lon, alt if math.isfinite(alt) else None)
+            e, n = float(e_arr), float(n_arr)
             if not (math.isfinite(e) and math.isfinite(n)):
                 raise M.MalformedMessage("nan", "fix does not map to the tangent plane")
         except M.MalformedMessage as exc:

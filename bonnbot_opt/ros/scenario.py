@@ -169,7 +169,7 @@ def localized_detections(scn: Scenario, est_t: Sequence[float], est_pose: Sequen
     det = scn.detections
     cam = scn.sim.camera
     ts = [float(t) for t in est_t]
-    poses = [tuple(map(float, p)) for p in est_pose]
+    poses = [(float(p[0]), float(p[1]), float(p[2])) for p in est_pose]
     xy = det.xy.copy()
     lo, hi = scn.sim.platform.stroke
     for j in np.nonzero(det.detected)[0].tolist():

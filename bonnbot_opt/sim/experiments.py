@@ -51,7 +51,8 @@ TABLE_FIELDS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 
 def _split_options(options: ExperimentOptions) -> tuple[dict[str, Any], dict[str, Any]]:
     """(experiment keys, config overrides) from ``--set``."""
-    exp, over = {}, {}
+    exp: dict[str, Any] = {}
+    over: dict[str, Any] = {}
     for k, v in options.overrides.items():
         (exp if k in EXPERIMENT_KEYS else over)[k] = v
     out: dict[str, Any] = {}

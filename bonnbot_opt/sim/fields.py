@@ -28,6 +28,7 @@ import csv
 import io
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -219,12 +220,12 @@ def _row_correlated(spec: FieldSpec, rows_y: np.ndarray, y_lo: float, y_hi: floa
     return pts
 
 
-def make_field(spec: FieldSpec, stroke: tuple[float, float] = (0.0, 1.3), seed: int | None = 0) -> Field:
+def make_field(spec: FieldSpec, stroke: Sequence[float] = (0.0, 1.3), seed: int | None = 0) -> Field:
     """A field from ``spec`` over a lane as wide as ``stroke`` (m); the same ``seed`` gives the same field."""
     spec.validate()
     y_lo, y_hi = float(stroke[0]), float(stroke[1])
     if spec.kind == "map":
-        return load_map(spec.map, stroke, rows=spec.rows)
+        return load_map(spec.map, (y_lo, y_hi), rows=spec.rows)
     rng = np.random.default_rng(np.random.SeedSequence([0 if seed is None else int(seed), 0x5EED]))
     rows_y = crop_rows(spec.rows, y_lo, y_hi)
     crops = _crops(spec, rows_y, y_lo, y_hi, rng)

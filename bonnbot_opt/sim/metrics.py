@@ -109,7 +109,7 @@ def executed_plan(result: RunResult) -> tuple[Instance, Plan]:
     """The run's sprays as a :class:`~bonnbot_opt.model.Plan` of :func:`full_instance`, for the verifier."""
     inst = full_instance(result.config, result.field)
     paths: dict[int, list[int]] = {i: [] for i in range(result.n_heads)}
-    order = np.lexsort((result.sprays[:, 1], result.sprays[:, 2])) if len(result.sprays) else []
+    order: Any = np.lexsort((result.sprays[:, 1], result.sprays[:, 2])) if len(result.sprays) else []
     for k in order:
         paths[int(result.sprays[k, 0])].append(int(result.sprays[k, 1]))
     return inst, build_plan(inst, paths, assign=result.assign, solver="online", unreachable=None)

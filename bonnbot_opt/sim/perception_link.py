@@ -76,6 +76,7 @@ pose's position error over the row's frames. The lane's misses split into ``miss
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -455,9 +456,9 @@ class PerceptionRun:
     truth_weeds: np.ndarray
     truth_crops: np.ndarray
     lane_weed_of: np.ndarray
-    match: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    effective_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    seen_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    match: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    effective_xy: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    seen_xy: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     frames: int = 0
     wall_s: float = 0.0
 

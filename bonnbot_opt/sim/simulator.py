@@ -52,10 +52,12 @@ Set ``run.reuse_plans = false`` to replan every frame.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -120,7 +122,7 @@ class Detections:
         return self.xy[target]
 
 
-def detections(fld: Field, camera: Camera, stroke: tuple[float, float], robot_speed: float, seed: int) -> Detections:
+def detections(fld: Field, camera: Camera, stroke: Sequence[float], robot_speed: float, seed: int) -> Detections:
     """The detector stand-in's output for ``fld`` (see the module docstring, step 2)."""
     n = fld.n_weeds
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xDE7EC7]))
@@ -154,7 +156,7 @@ class RunResult:
     frames: int
     wall_s: float
     x0: float
-    stats: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = dataclasses.field(default_factory=dict)  # the class has a `field` attribute
 
     @property
     def n_heads(self) -> int:
@@ -364,7 +366,7 @@ class Simulator:
     def _plan_joint(self, pending: np.ndarray) -> None:
         inst = self.instance(pending)
         p = core_plan(inst, assign="joint", solver=self._joint_solver)
-        self.routes = [list(r.weeds) for r in p.routes]
+        self.routes = [[int(w) for w in r.weeds] for r in p.routes]  # the instance's ids are weed indices
         if p.unreachable:  # reachability only shrinks as committed states advance: these are lost for good
             self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
 
@@ -385,7 +387,7 @@ class Simulator:
                 continue
             inst = self.instance(mine, [i])
             p = core_plan(inst, assign="joint", solver="dag-dp")
-            self.routes[i] = list(p.routes[0].weeds)
+            self.routes[i] = [int(w) for w in p.routes[0].weeds]
             if p.unreachable:
                 self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
 

@@ -474,8 +474,12 @@ class Axis:
                     time.sleep(self.poll_s)
                     continue
                 self._write_cw(cmd)
+
+                def left(s: int, st: State = st) -> bool:
+                    return cia402.decode_state(s) is not st
+
                 self._poll(
-                    lambda s, st=st: cia402.decode_state(s) is not st,
+                    left,
                     max(0.0, deadline - time.monotonic()),
                     f"transition from '{st}'",
                     check=self._raise_if_fault,

@@ -44,13 +44,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import socket
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 from . import protocol
 from .drive_model import ERROR_CODE_GENERIC, AxisConfig, DriveModel
@@ -132,7 +133,7 @@ class DryveEmulator:
             for k in range(self.axes):
                 port = self.base_port + k if self.base_port else 0
                 server = await asyncio.start_server(
-                    lambda r, w, k=k: self._serve(k, r, w),
+                    functools.partial(self._serve, k),
                     self.host,
                     port,
                     reuse_address=True,
@@ -431,7 +432,7 @@ class EmulatorThread:
             raise TimeoutError("emulator loop did not respond")
         if "error" in box:
             raise box["error"]
-        return box["value"]
+        return cast(T, box["value"])
 
     def drop_connections(self, axis: int, *, refuse_s: float = 0.0, at_next_request: bool = False) -> None:
         self.call(self.emulator.drop_connections, axis, refuse_s=refuse_s, at_next_request=at_next_request)

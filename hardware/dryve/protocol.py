@@ -202,7 +202,7 @@ def frame_length(mbap: bytes) -> int:
         raise ValueError(f"protocol id {proto} is not Modbus (0)")
     if not 2 <= length <= MAX_ADU_LEN - MBAP_LEN:
         raise ValueError(f"length field {length} outside 2..{MAX_ADU_LEN - MBAP_LEN}")
-    return MBAP_LEN + length
+    return MBAP_LEN + int(length)
 
 
 # -- decoding -------------------------------------------------------------------------------------
