@@ -80,7 +80,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -408,13 +408,14 @@ class InterventionController:
             time.sleep(poll_s)
             moving = False
             for i, axis in enumerate(self.axes):
-                if last[i] is None:
+                prev = last[i]
+                if prev is None:
                     continue
                 try:
                     p = float(axis.position())
                 except Exception:
                     continue
-                moving |= abs(p - last[i]) > 1e-6
+                moving |= abs(p - prev) > 1e-6
                 last[i] = p
             if not moving:
                 return
@@ -634,7 +635,7 @@ class InterventionController:
             if mv.t_start >= horizon:
                 break
             tg = prof.targets[k]
-            tid = ids[int(tg.id)]
+            tid = ids[int(cast(int, tg.id))]  # the cycle's instance names its weeds 0..n-1
             rec = self.targets[tid]
             t_spray = tg.t + self.config.retime_margin_s  # the window's middle
             t_end = tg.t + self.config.plan_spray_time

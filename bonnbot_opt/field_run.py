@@ -133,9 +133,9 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         late = valves.late_commands
     else:
         clock = _SimClock()
-        drives = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
+        stand_ins = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
         valves = SimulatedValveBank(heads, clock=clock, threaded=False)
-        ctl = InterventionController(drives, valves, cfg, clock=clock)
+        ctl = InterventionController(stand_ins, valves, cfg, clock=clock)
         ctl.start(home=True)
         tick = 0.001
         n_ticks = int(t_total / tick) + 1
@@ -154,8 +154,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                 if on_cycle is not None:
                     on_cycle(ctl, clock.t, None)
             valves.run_pending(clock.t)
-            for i, d in enumerate(drives):
-                pos[i, k] = d.position_at(clock.t)
+            for i, stand_in in enumerate(stand_ins):
+                pos[i, k] = stand_in.position_at(clock.t)
         ctl.shutdown()
 
         def head_y(i: int, t: Any) -> Any:
