@@ -27,6 +27,7 @@ scheduler (``scheduler = "tcp://HOST:PORT"``: its workers need ``bonnbot-opt`` i
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -36,6 +37,7 @@ import logging
 import math
 import multiprocessing
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -44,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.io import atomic_write
 from bonnbot_opt.sim.platform import SECTIONS, _merge, from_dict, read_toml, resolve_key
 from bonnbot_opt.validation import MAX_SEED, MAX_SWEEP_RUNS, MAX_WORKERS, describe, integer
 
@@ -97,7 +100,45 @@ def _pool(workers: int) -> Any:
         ctx.set_forkserver_preload(["bonnbot_opt.sim.sweep", "bonnbot_opt.sim.metrics"])
     except (ValueError, RuntimeError):  # pragma: no cover - already started
         pass
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
+
+
+def _worker_init(owner_pid: int) -> None:
+    """Make a pool worker die with the process that owns the pool, however that one ends (SIGKILL included).
+
+    A worker's parent is the forkserver, which lives as long as any worker holds its "alive" pipe, and the
+    resource tracker lives as long as any of them holds its pipe: so once every worker is gone, both exit by
+    themselves. Two guards: a thread waits on a pidfd of the owner (readable when it exits) and ends the
+    worker; ``PR_SET_PDEATHSIG`` kills the worker should the forkserver die first.
+    """
+    import ctypes
+    import select
+    import signal
+    import threading
+
+    with contextlib.suppress(OSError, AttributeError):  # Linux only; elsewhere the pidfd thread is the guard
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    try:
+        fd = os.pidfd_open(owner_pid)
+    except ProcessLookupError:  # the owner is already gone
+        os._exit(1)
+    except (AttributeError, OSError):  # pragma: no cover - no pidfd (old kernel): poll the pid instead
+        fd = -1
+
+    def watch() -> None:
+        if fd >= 0:
+            select.select([fd], [], [])
+        else:  # pragma: no cover
+            while True:
+                try:
+                    os.kill(owner_pid, 0)
+                except ProcessLookupError:
+                    break
+                time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="bonnbot-sweep-owner-watch", daemon=True).start()
 
 
 def map_local(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | None = None) -> Iterator[tuple[int, Any]]:
@@ -329,30 +370,87 @@ def check_output(path: Path) -> Path:
 
 
 # --------------------------------------------------------------------------- row stores
+_KEY = re.compile(r"^[0-9a-f]{16}$")
+_PART_TMP = re.compile(r"^\.[0-9a-f]{16}\.parquet\.[^/]+\.tmp$")  # bonnbot_opt.io.atomic_write's temporaries
+QUARANTINE = "_quarantine"
+
+
+def _locked_by_other(path: Path) -> InvalidInputError:
+    return InvalidInputError("sweep.output", f"{path} is being written by another sweep (it holds the lock); "
+                                             "wait for that one to finish or choose another output")
+
+
+class _Locked:
+    """An exclusive ``flock`` on an open file or folder; a second holder is refused at once (no waiting)."""
+
+    def __init__(self, path: Path, fd: int) -> None:
+        import fcntl
+
+        self.path, self.fd = path, fd
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise _locked_by_other(path) from None
+
+    def release(self) -> None:
+        os.close(self.fd)  # closing the descriptor releases the lock
+
+
 class CsvStore:
-    """Rows appended to one CSV file; a complete line per row, flushed and fsynced."""
+    """Rows appended to one CSV file; a complete line per row, flushed and fsynced.
+
+    Only this store's own damage is repaired, never a user's content: a file whose header is not this sweep's
+    columns is refused untouched; a last line without its newline is kept (a newline is added) when it parses
+    into exactly one row of the header's width with a valid key — what an editor that strips the final newline
+    leaves — and cut off otherwise (a write stopped by a kill; each row is one ``write`` of a whole line, so a
+    torn row is short of fields), with a warning that gives the bytes.
+    """
 
     def __init__(self, path: Path, columns: list[str]) -> None:
         self.path, self.columns = path, columns
+
+    def lock(self) -> _Locked:
+        """Hold the output exclusively (``flock`` on the file itself; created empty if missing)."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        return _Locked(self.path, os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o666))
+
+    def _parse(self, line: bytes) -> list[str] | None:
+        try:
+            rows = list(csv.reader(io.StringIO(line.decode("utf-8"), newline="")))
+        except (UnicodeDecodeError, csv.Error):
+            return None
+        return rows[0] if len(rows) == 1 else None
 
     def existing_keys(self) -> set[str]:
         if not self.path.exists():
             return set()
         raw = self.path.read_bytes()
-        if raw and not raw.endswith(b"\n"):  # a write cut short by a kill: drop the partial line
-            cut = raw.rfind(b"\n") + 1
-            log.warning("%s: dropping an incomplete last line (%d bytes) left by an interrupted run",
-                        self.path, len(raw) - cut)
-            with self.path.open("r+b") as fh:
-                fh.truncate(cut)
-            raw = raw[:cut]
         if not raw:
             return set()
-        reader = csv.reader(io.StringIO(raw.decode("utf-8")))
-        header = next(reader, None)
-        if header != self.columns:
+        first = raw.split(b"\n", 1)[0]
+        if self._parse(first) != self.columns:
             raise InvalidInputError("sweep.output", f"{self.path} holds other columns than this sweep; "
                                     "use another output file")
+        if not raw.endswith(b"\n"):
+            cut = raw.rfind(b"\n") + 1
+            last = self._parse(raw[cut:])
+            if cut == 0 or (last is not None and len(last) == len(self.columns) and _KEY.match(last[0])):
+                log.warning("%s: the last row lacks its newline; kept, newline added", self.path)
+                with self.path.open("ab") as fh:
+                    fh.write(b"\n")
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                raw += b"\n"
+            else:
+                log.warning("%s: cutting off an incomplete last line (%d bytes: %r) left by an interrupted run; "
+                            "its run is done again", self.path, len(raw) - cut, raw[cut:cut + 60])
+                with self.path.open("r+b") as fh:
+                    fh.truncate(cut)
+                    os.fsync(fh.fileno())
+                raw = raw[:cut]
+        reader = csv.reader(io.StringIO(raw.decode("utf-8")))
+        next(reader, None)
         keys = [r[0] for r in reader if r]
         if len(keys) != len(set(keys)):
             raise InvalidInputError("sweep.output", f"{self.path} holds a key twice (edited by hand?)")
@@ -381,31 +479,69 @@ def _cell(v: Any) -> str:
 
 
 class ParquetStore:
-    """Rows as a Parquet dataset: a folder with one file ``<key>.parquet`` per row (atomic rename)."""
+    """Rows as a Parquet dataset: a folder with one file ``<key>.parquet`` per row (atomic rename).
+
+    Its own files are ``<16 hex digits>.parquet`` and, while being written, ``.<key>.parquet.*.tmp``;
+    nothing else in the folder is read, moved or deleted. On resume, leftover temporaries of this store are
+    removed, and a part whose Parquet footer cannot be read (or that has no ``key`` column or no row) is moved
+    to ``_quarantine/`` (a name pyarrow's dataset discovery skips) with a warning, and its run is done again.
+    """
 
     def __init__(self, path: Path, columns: list[str]) -> None:
         self.path, self.columns = path, columns
 
+    def lock(self) -> _Locked:
+        """Hold the output exclusively (``flock`` on the folder; created if missing)."""
+        if self.path.exists() and not self.path.is_dir():
+            raise InvalidInputError("sweep.output", f"{self.path} exists and is not a Parquet folder")
+        self.path.mkdir(parents=True, exist_ok=True)
+        return _Locked(self.path, os.open(self.path, os.O_RDONLY | os.O_DIRECTORY))
+
     def existing_keys(self) -> set[str]:
+        import pyarrow.parquet as pq
+
         if not self.path.exists():
             return set()
         if not self.path.is_dir():
             raise InvalidInputError("sweep.output", f"{self.path} exists and is not a Parquet folder")
-        for tmp in self.path.glob(".*.tmp"):
-            tmp.unlink()
-        return {p.stem for p in self.path.glob("*.parquet")}
+        for tmp in self.path.iterdir():
+            if _PART_TMP.match(tmp.name):
+                tmp.unlink()
+        keys = set()
+        for part in sorted(self.path.glob("*.parquet")):
+            if not _KEY.match(part.stem):
+                continue  # not one of ours
+            try:
+                meta = pq.read_metadata(part)
+                problem = ("it has no key column" if "key" not in meta.schema.names else
+                           "it holds no row" if meta.num_rows < 1 else None)
+            except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ... for a damaged file
+                problem = f"unreadable: {' '.join(str(exc).split())[:120]}"
+            if problem is None:
+                keys.add(part.stem)
+                continue
+            dest = self._quarantine(part)
+            log.warning("%s: a corrupt part (%s); moved to %s, its run is done again", part, problem, dest)
+        return keys
+
+    def _quarantine(self, part: Path) -> Path:
+        folder = self.path / QUARANTINE
+        folder.mkdir(exist_ok=True)
+        dest = folder / part.name
+        k = 1
+        while dest.exists():
+            dest = folder / f"{part.name}.{k}"
+            k += 1
+        os.replace(part, dest)
+        return dest
 
     def append(self, row: Mapping[str, Any]) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        self.path.mkdir(parents=True, exist_ok=True)
         table = pa.Table.from_pylist([{c: row.get(c) for c in self.columns}])
-        tmp = self.path / f".{row['key']}.tmp"
-        pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, self.path / f"{row['key']}.parquet")
+        with atomic_write(self.path / f"{row['key']}.parquet") as fh:  # temporary .<key>.parquet.*.tmp
+            pq.write_table(table, fh)
 
 
 def store_for(path: Path, columns: list[str]) -> CsvStore | ParquetStore:
@@ -486,6 +622,16 @@ def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | N
     if scheduler is not None:
         check_scheduler(scheduler)
     store = store_for(spec.output, spec.columns)
+    lock = store.lock()  # a second sweep on the same output is refused here, before anything is read or written
+    try:
+        return _run_locked(spec, store, workers, scheduler, dask_local, dask_processes, progress, on_row)
+    finally:
+        lock.release()
+
+
+def _run_locked(spec: SweepSpec, store: CsvStore | ParquetStore, workers: int | None, scheduler: str | None,
+                dask_local: int | None, dask_processes: bool, progress: bool,
+                on_row: Callable[[dict[str, Any]], None] | None) -> SweepReport:
     done = store.existing_keys()
     foreign = done - {t.key for t in spec.tasks}
     if foreign:

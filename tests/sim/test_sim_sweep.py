@@ -133,13 +133,15 @@ def test_parquet_store_is_resumable_and_typed(tmp_path, reference):
     spec_half = load_sweep(_write(tmp_path), output=out)
     spec_half.tasks = spec_half.tasks[:3]
     assert run_sweep(spec_half, workers=1, progress=False).ran == 3
-    (out / ".stale.tmp").write_bytes(b"half a file")  # what a kill during a write leaves
+    leftover = out / f".{spec.tasks[4].key}.parquet.x1y2z3.tmp"  # what a kill during a write leaves
+    leftover.write_bytes(b"half a file")
+    (out / ".stale.tmp").write_bytes(b"a user's file")  # not the store's: kept
     rep = run_sweep(spec, workers=1, progress=False)
     assert (rep.ran, rep.skipped) == (5, 3)
     rows = read_rows(out)
     assert isinstance(rows[0]["loss_pct"], float) and isinstance(rows[0]["weeds"], int)
     assert _untimed(rows) == _untimed(reference)
-    assert not list(out.glob(".*.tmp"))
+    assert [p.name for p in out.glob(".*.tmp")] == [".stale.tmp"]
 
 
 def test_dask_local_cluster_threads_over_tcp_gives_the_same_rows(tmp_path, reference):
