@@ -504,7 +504,9 @@ class Plan:
             unreachable,
             dict(stats),
             status,
-            *(_non_negative(d.get(k, 0.0), k) for k in ("build_s", "setup_s", "solve_s")),
+            _non_negative(d.get("build_s", 0.0), "build_s"),
+            _non_negative(d.get("setup_s", 0.0), "setup_s"),
+            _non_negative(d.get("solve_s", 0.0), "solve_s"),
             hits,
             objective,
         )

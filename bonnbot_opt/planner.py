@@ -157,7 +157,7 @@ def _plan_hits(instance: Instance, assign: str, solver: str) -> Plan:
     sprays: dict[int, list[tuple[float, float]]] = {}
     stats: dict[str, object] = {}
     build_s = solve_s = 0.0
-    problems = []
+    problems: list[tuple[int | None, CoverProblem]] = []
     if assign == "joint":
         problems.append((None, CoverProblem.build(instance)))
     else:

@@ -114,7 +114,8 @@ class CoverProblem:
         return self.graph.n
 
     def node_xy(self) -> np.ndarray:
-        return self.points[self.graph.weeds]
+        xy: np.ndarray = self.points[self.graph.weeds]
+        return xy
 
     @classmethod
     def build(cls, instance: Instance, heads: Sequence[int] | None = None, points: np.ndarray | None = None

@@ -121,10 +121,10 @@ def solve_cover_dp(problem: CoverProblem) -> CoverSolution:
         for m1, (s1, c1, p1) in total.items():
             for m2, (s2, c2, p2) in best.items():
                 m = m1 | m2
-                cand = (s1 + s2, c1 + c2, p1 + (p2,))
+                joined = (s1 + s2, c1 + c2, p1 + (p2,))
                 old = nxt_total.get(m)
-                if old is None or (cand[0], cand[1]) < (old[0], old[1]):
-                    nxt_total[m] = cand
+                if old is None or (joined[0], joined[1]) < (old[0], old[1]):
+                    nxt_total[m] = joined
         total = nxt_total
     m_best = max(total, key=lambda m: (bin(m).count("1"), -total[m][0], -total[m][1]))
     return CoverSolution([list(p) for p in total[m_best][2]], {"masks": len(total)})
@@ -360,15 +360,15 @@ class _CoverSolver:
         return self._fn(problem)  # type: ignore[no-any-return]
 
 
-register(_CoverSolver(SolverInfo(
+register(_CoverSolver(SolverInfo(  # type: ignore[arg-type]  # the registry's Solver protocol is the route solvers'
     "cover-milp", True, True, True, None, "MILP (branch and bound), three phases",
     "coverage MILP: spray-point selection + network-flow routing + coverage rows, HiGHS via scipy", objective="hits"),
     solve_cover_milp))
-register(_CoverSolver(SolverInfo(
+register(_CoverSolver(SolverInfo(  # type: ignore[arg-type]  # the registry's Solver protocol is the route solvers'
     "cover-dp", True, True, True, 10, "O(H·m²·2ⁿ + H·4ⁿ) for m candidate points, n hittable weeds",
     "exact DP per head over (last spray point, weeds hit), then a subset-union over heads", objective="hits"),
     solve_cover_dp))
-register(_CoverSolver(SolverInfo(
+register(_CoverSolver(SolverInfo(  # type: ignore[arg-type]  # the registry's Solver protocol is the route solvers'
     "cover-lanes", False, True, True, None, "a few min-cost flows on O(m·w) arcs",
     "greedy disc cover + weighted min-cost flow, improved by regrouping unhit weeds (≥ its first round)",
     objective="hits"), solve_cover_lanes))

@@ -137,6 +137,7 @@ def _controller(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import config as rcfg
 
     base = rcfg.load("controller", args.config)
+    assert base.sim is not None  # the controller's config always has the platform sections
     drives = parse_drives(args.drives, int(base.sim.platform.heads))
     valves = parse_valves(args.valves, int(base.sim.platform.heads))
     lo = float(base.sim.platform.stroke[0])

@@ -141,4 +141,4 @@ def run(b: Bringup, *, poll_s: float = 0.05) -> int:
     if got and got[0] == signal.SIGINT:
         return 130
     bad = [c for c in b.children if c.name == "player" and c.exit_code not in (0, None)]
-    return int(bad[0].exit_code) if bad else 0
+    return int(bad[0].exit_code or 0) if bad else 0

@@ -103,7 +103,9 @@ class ControllerNode(Node):
         super().__init__(name)
         self.cfg = _node.declare_config(self, "controller", base)
         cfg = self.cfg
-        p, cam, s = cfg.sim.platform, cfg.sim.camera, cfg.controller
+        sim = cfg.sim
+        assert sim is not None  # the controller's config always has the platform sections (config.load)
+        p, cam, s = sim.platform, sim.camera, cfg.controller
         self.frames = cfg.frames
         self.rate = float(s.cycle_rate) or float(cam.frame_rate)
         self.period = 1.0 / self.rate
@@ -169,7 +171,7 @@ class ControllerNode(Node):
         # see odometry that is waiting in the queue as stale. Guard conditions come after subscriptions.
         self._recheck = self.create_guard_condition(lambda: self._cycle("recheck"))
         self.get_logger().info(
-            f"controller: {self.n} heads, {cfg.sim.run.assign}/{p.model}, profiles {s.profile_method}, "
+            f"controller: {self.n} heads, {sim.run.assign}/{p.model}, profiles {s.profile_method}, "
             f"{self.rate:g} Hz, odometry timeout {self.timeout:g} s, world frame {self.frames.world!r}"
             + (f", drives {drives if isinstance(drives, str) else len(drives)}" if drives else ""))
 
