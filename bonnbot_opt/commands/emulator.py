@@ -36,6 +36,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="stop after this many seconds (default: run until Ctrl-C)",
     )
+    c = p.add_argument_group("connection hygiene and choices the igus manual leaves open (DESIGN §10.4)")
+    c.add_argument("--max-connections", type=int, default=16,
+                   help="connections per axis; one more is closed at once (default 16)")
+    c.add_argument("--frame-timeout", type=float, default=2.0,
+                   help="a telegram, header included, must arrive within this many s of its first byte (default 2)")
+    c.add_argument("--idle-timeout", type=float, default=None,
+                   help="close a connection idle this many s between telegrams (default: never)")
+    c.add_argument("--homing-bit4-fall", choices=["stop", "continue"], default="stop",
+                   help="controlword bit 4 falling during homing: stop it (CiA 402, default) or let it finish")
+    c.add_argument("--homing-status-size", type=int, choices=[1, 2, 4], default=4,
+                   help="byte count of 2014h (homing status; default 4)")
+    c.add_argument("--voltage-enabled-bit", action="store_true",
+                   help="set statusword bit 4 from 'ready to switch on' on (default: never, as the manual's "
+                        "examples show)")
     p.set_defaults(func=_run)
 
 
@@ -53,6 +67,12 @@ def _check(args: argparse.Namespace) -> None:
         raise InvalidInputError("--start-position", f"must lie in [0, stroke], got {args.start_position}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InvalidInputError("--duration", f"must be > 0, got {args.duration}")
+    from bonnbot_opt.validation import integer, number
+
+    integer(args.max_connections, "--max-connections", lo=1, hi=10_000)
+    number(args.frame_timeout, "--frame-timeout", lo=0.0, strict=True, unit="s")
+    if args.idle_timeout is not None:
+        number(args.idle_timeout, "--idle-timeout", lo=0.0, strict=True, unit="s")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -70,8 +90,13 @@ def _run(args: argparse.Namespace) -> int:
         a_max_mps2=args.a_max,
         initial_position_m=args.start_position,
         remote=not args.no_remote,
+        homing_bit4_fall=args.homing_bit4_fall,
+        homing_status_size=args.homing_status_size,
+        voltage_enabled_bit=args.voltage_enabled_bit,
     )
-    emu = DryveEmulator(args.axes, host=args.host, port=args.port, config=config)
+    emu = DryveEmulator(args.axes, host=args.host, port=args.port, config=config,
+                        max_connections=args.max_connections, frame_timeout_s=args.frame_timeout,
+                        idle_timeout_s=args.idle_timeout)
 
     async def main() -> None:
         ports = await emu.start()

@@ -23,10 +23,25 @@ Modelling choices (where the manual leaves room):
 * an injected following error displaces the actual position from the demand; it decays with
   ``disturbance_tau_s`` (the servo pulling back) and faults with 8611h and statusword bit 13 if it
   exceeds the following-error window 6065h.
+
+Three points the igus manual does not settle; each is an :class:`AxisConfig` field so that an integrator can
+test a master against the other reading too (DESIGN §10.4):
+
+* ``homing_bit4_fall`` — controlword bit 4 falling while homing runs: ``"stop"`` (default) interrupts homing
+  and decelerates with 609Ah, as CiA 402 (IEC 61800-7-201, homing-mode controlword bits: "1 → 0 interrupt
+  homing") specifies; ``"continue"`` lets homing finish (a drive that only looks at the rising edge);
+* ``homing_status_size`` — the byte count of 2014h (homing status): 4 (default, UNSIGNED32 like the drive's
+  other manufacturer status objects; the driver reads 4), or 1 or 2; a read of another size is refused with
+  exception 03 as for every object;
+* ``voltage_enabled_bit`` — statusword bit 4 ("voltage enabled" in CiA 402): ``False`` (default) never sets
+  it, as the manual's example answers for *operation enabled* show (6041h = 0x0627: bits 0, 1, 2, 5, 9, 10);
+  ``True`` sets it in every state from *ready to switch on* on (CiA 402's reading: power stage supplied).
+  State decoding masks bit 4 out either way (0x4F / 0x6F).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -41,6 +56,8 @@ ERROR_CODE_FOLLOWING = 0x8611
 ERROR_CODE_GENERIC = 0x1000
 SUPPORTED_MODES = (o.MODE_PROFILE_POSITION, o.MODE_HOMING, o.MODE_CYCLIC_SYNC_POSITION)
 SUPPORTED_HOMING_METHODS = (17, 18, 35, 37)
+HOMING_BIT4_FALL = ("stop", "continue")
+_VOLTAGE_OFF = (State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED)
 
 _POSITIVE = {
     o.PROFILE_VELOCITY.key,
@@ -72,6 +89,9 @@ class AxisConfig:
     position_window_m: float = 1e-4
     disturbance_tau_s: float = 0.05
     trace_maxlen: int = 300_000
+    homing_bit4_fall: str = "stop"
+    homing_status_size: int = 4
+    voltage_enabled_bit: bool = False
 
     def validate(self) -> None:
         for name in (
@@ -86,6 +106,11 @@ class AxisConfig:
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0):
                 raise ValueError(f"{name} must be > 0, got {val}")
+        if self.homing_bit4_fall not in HOMING_BIT4_FALL:
+            raise ValueError(f"homing_bit4_fall must be one of {', '.join(HOMING_BIT4_FALL)}, "
+                             f"got {self.homing_bit4_fall!r}")
+        if self.homing_status_size not in (1, 2, 4):
+            raise ValueError(f"homing_status_size must be 1, 2 or 4 bytes, got {self.homing_status_size!r}")
         if not 0 <= self.initial_position_m <= self.stroke_m:
             raise ValueError(f"initial_position_m must lie in [0, stroke_m], got {self.initial_position_m}")
 
@@ -299,6 +324,8 @@ class DriveModel:
 
     def statusword(self, now: float) -> int:
         sw = cia402.STATE_BITS[self.state]
+        if self.cfg.voltage_enabled_bit and self.state not in _VOLTAGE_OFF:
+            sw |= cia402.SW_VOLTAGE_ENABLED
         if self.remote:
             sw |= cia402.SW_REMOTE
         moving = self.traj.moving(now)
@@ -366,6 +393,8 @@ class DriveModel:
         obj = o.OBJECTS.get((index, subindex))
         if obj is None:
             raise TelegramError(ExceptionCode.ILLEGAL_DATA_ADDRESS, f"no object {index:04X}h sub {subindex}")
+        if obj.key == o.HOMING_STATUS.key and self.cfg.homing_status_size != obj.size:
+            obj = dataclasses.replace(obj, size=self.cfg.homing_status_size)  # configured (module docstring)
         if size != obj.size:
             raise TelegramError(ExceptionCode.ILLEGAL_DATA_VALUE, f"{obj} is {obj.size} bytes, {size} asked")
         self.update(now)
@@ -478,7 +507,7 @@ class DriveModel:
         if falling & cia402.CW_NEW_SETPOINT:
             if mode == o.MODE_PROFILE_POSITION and self.buffer is None:
                 self.ack = False
-            elif mode == o.MODE_HOMING and self.homing_active:
+            elif mode == o.MODE_HOMING and self.homing_active and self.cfg.homing_bit4_fall == "stop":
                 self._stop(now, float(self._v(o.HOMING_ACCELERATION)))
                 self.homing_active = False
         if halt and not self.halted:

@@ -19,7 +19,13 @@ What a connection gets:
   unknown object or a node id other than 0; 03 illegal data value for wrong lengths or values;
   04 server device failure should the model itself fail);
 * anything that cannot be framed (protocol id not 0, length field out of range, a frame not
-  completed within ``frame_timeout_s``) closes that connection; the listener carries on.
+  completed within ``frame_timeout_s`` of its first byte — the MBAP header included) closes that
+  connection; the listener carries on;
+* at most ``max_connections`` connections per axis (default 16): one more is accepted and closed at
+  once (counted in ``stats()["refused"]``), so clients that connect and never finish a telegram cannot
+  exhaust the emulator (200 clients holding 5 header bytes each stayed connected for ever before);
+* an idle connection (no byte of a next telegram) is kept open unless ``idle_timeout_s`` is given: a
+  real master keeps its connection between cycles, and a dryve D1's own idle behaviour is not documented.
 
 Fault injection (call from the loop thread, or through :class:`EmulatorThread`, which marshals):
 :meth:`DryveEmulator.drop_connections` (optionally refusing new ones for a while, or dropping at the
@@ -74,6 +80,8 @@ class _AxisIO:
     delay_count: int | None = None
     requests: int = 0
     exceptions: int = 0
+    refused: int = 0
+    timeouts: int = 0
 
 
 class DryveEmulator:
@@ -92,6 +100,8 @@ class DryveEmulator:
         config: AxisConfig | Sequence[AxisConfig] | None = None,
         tick_s: float = 0.001,
         frame_timeout_s: float = 2.0,
+        max_connections: int = 16,
+        idle_timeout_s: float | None = None,
     ) -> None:
         if axes < 1:
             raise ValueError(f"axes must be >= 1, got {axes}")
@@ -109,7 +119,15 @@ class DryveEmulator:
         self.host = host
         self.base_port = port
         self.tick_s = tick_s
+        if not frame_timeout_s > 0:
+            raise ValueError(f"frame_timeout_s must be > 0, got {frame_timeout_s}")
+        if max_connections < 1:
+            raise ValueError(f"max_connections must be >= 1, got {max_connections}")
+        if idle_timeout_s is not None and not idle_timeout_s > 0:
+            raise ValueError(f"idle_timeout_s must be > 0 or None, got {idle_timeout_s}")
         self.frame_timeout_s = frame_timeout_s
+        self.max_connections = max_connections
+        self.idle_timeout_s = idle_timeout_s
         self.configs = configs
         self.models: list[DriveModel] = []
         self.io = [_AxisIO() for _ in range(axes)]
@@ -200,6 +218,11 @@ class DryveEmulator:
         if self.now() < io.refuse_until:
             writer.close()
             return
+        if len(io.writers) >= self.max_connections:
+            io.refused += 1
+            log.info("axis %d: refusing a connection: %d open (max_connections)", k, len(io.writers))
+            writer.close()
+            return
         sock = writer.get_extra_info("socket")
         if sock is not None:
             with contextlib.suppress(OSError):
@@ -210,15 +233,21 @@ class DryveEmulator:
             io.tasks.add(task)
         try:
             while True:
-                head = await reader.readexactly(protocol.MBAP_LEN)
-                try:
-                    total = protocol.frame_length(head)
-                except ValueError as exc:
-                    log.info("axis %d: closing connection: %s", k, exc)
+                first = await asyncio.wait_for(reader.readexactly(1), self.idle_timeout_s)
+                try:  # the rest of the telegram, MBAP header included, within frame_timeout_s
+                    async with asyncio.timeout(self.frame_timeout_s):
+                        head = first + await reader.readexactly(protocol.MBAP_LEN - 1)
+                        try:
+                            total = protocol.frame_length(head)
+                        except ValueError as exc:
+                            log.info("axis %d: closing connection: %s", k, exc)
+                            break
+                        body = await reader.readexactly(total - protocol.MBAP_LEN)
+                except TimeoutError:
+                    io.timeouts += 1
+                    log.info("axis %d: closing connection: telegram not completed within %g s", k,
+                             self.frame_timeout_s)
                     break
-                body = await asyncio.wait_for(
-                    reader.readexactly(total - protocol.MBAP_LEN), self.frame_timeout_s
-                )
                 io.requests += 1
                 if io.drop_next > 0:
                     io.drop_next -= 1
@@ -467,6 +496,8 @@ class EmulatorThread:
                 "requests": io.requests,
                 "exceptions": io.exceptions,
                 "connections": len(io.writers),
+                "refused": io.refused,
+                "timeouts": io.timeouts,
                 **self.emulator.models[axis].counters,
             }
 
