@@ -44,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override a config key (section.key or a bare key unique to one section); repeatable")
     p.add_argument("--report", default=None, help="also write the JSON report to this file")
     p.add_argument("--compare", action="store_true", help="also run the plain simulator on the same field")
+    p.add_argument("--record", default=None, metavar="BAG",
+                   help="record the run (inputs and the nodes' outputs) as a rosbag2 folder with MCAP storage")
+    p.add_argument("--replay", default=None, metavar="BAG",
+                   help="play a bag recorded with --record into the nodes (its field and config) instead of a new run")
     p.set_defaults(func=_play)
     b = rs.add_parser("bringup", help="start the localization and controller nodes (and the player) together",
                       description="Starts the localization and controller nodes as child processes with the same "
@@ -163,13 +167,30 @@ def _localization(args: argparse.Namespace) -> int:
 def _play(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import config as rcfg
 
-    base = rcfg.load("player", args.config)
-    if args.set:
-        base = rcfg.with_overrides("player", base, args.set)
+    replay = None
+    if args.record is not None:
+        from bonnbot_opt.ros.recording import check_new_bag
+
+        check_new_bag(args.record)
+    if args.replay is not None:
+        if args.config is not None or args.set:
+            raise InvalidInputError("--replay", "takes the field and config from the bag: drop --config and --set")
+        from bonnbot_opt.ros.recording import read_bag
+
+        replay = read_bag(args.replay)
+        base = rcfg.resolve("player", {k: v for k, v in replay.node_config().items()
+                                        if k in rcfg.NODE_SECTIONS["player"]})
+        if "bonnbot.t0_clock" not in replay.custom:
+            raise InvalidInputError("--replay", f"{args.replay} has no bonnbot.t0_clock (recording cut short?)")
+    else:
+        base = rcfg.load("player", args.config)
+        if args.set:
+            base = rcfg.with_overrides("player", base, args.set)
     _require_ros()
     from bonnbot_opt.ros import player
 
-    return player.main(base, args.ros_args, report=args.report, compare=args.compare)
+    return player.main(base, args.ros_args, report=args.report, compare=args.compare, record=args.record,
+                       replay=replay)
 
 
 def _bringup(args: argparse.Namespace) -> int:

@@ -21,6 +21,12 @@ with the true pose, ``simulator_localized`` on the ``odometry/filtered`` estimat
 :func:`~bonnbot_opt.ros.scenario.localized_detections`), the localisation RMSE against the wheel odometry's, and
 message counts.
 
+Recording and replay (:mod:`bonnbot_opt.ros.recording`): ``--record BAG`` writes every topic above but the field
+markers, and ``odometry/filtered``, ``tool/trajectory``, ``tool/valves``, as a rosbag2 (MCAP) with the player's
+configuration and clock origin; ``--replay BAG`` rebuilds the same field from that configuration and plays the
+bag's input messages (``weeds``, ``wheel/odometry``, ``gnss/*``, ``sim/ground_truth``) at their recorded times,
+stamps moved to this run's clock, into whatever nodes run now, and scores their sprays the same way.
+
 It waits (``player.wait_s``) until something subscribes to ``weeds`` (and to ``wheel/odometry`` unless
 ``player.wait_localization`` is false), then drives ``player.lead_in_s`` towards the lane before the first weed
 is seen, so that the EKF has started and the measured speed settled.
@@ -60,7 +66,8 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 class PlayerNode(Node):
     """See the module docstring."""
 
-    def __init__(self, base: rcfg.NodeConfig, name: str = "player") -> None:
+    def __init__(self, base: rcfg.NodeConfig, name: str = "player", *, record: str | None = None,
+                 replay: Any = None) -> None:
         super().__init__(name)
         self.cfg = _node.declare_config(self, "player", base)
         c = self.cfg
@@ -91,6 +98,25 @@ class PlayerNode(Node):
         self._events: list[tuple[float, int, int]] = []
         self.finished = False
         self.report: dict[str, Any] = {}
+        #: a :class:`~bonnbot_opt.ros.recording.Bag` whose input messages are played instead of the scenario's
+        self.replay = replay
+        self._replayed: list[Any] = []
+        self._replay_pubs = {self.resolve_topic_name(t): (pub, cls) for t, pub, cls in (
+            ("weeds", self.pub_weeds, M.PoseArray), ("wheel/odometry", self.pub_odom, Odometry),
+            ("gnss/fix", self.pub_fix, NavSatFix), ("gnss/heading", self.pub_heading, Float64 if self.heading_float
+                                                    else Imu), ("sim/ground_truth", self.pub_truth, Odometry))}
+        self.recorder = None
+        if record is not None:
+            from bonnbot_opt.ros.recording import BagRecorder
+
+            topics = {t: cls for t, (_pub, cls) in self._replay_pubs.items()}
+            topics.update({"odometry/filtered": Odometry, "tool/trajectory": JointTrajectory,
+                           "tool/valves": JointTrajectory})
+            self.recorder = BagRecorder(self, record, topics, QOS)
+            self.recorder.set_metadata("bonnbot.node_config", json.dumps(rcfg.unflatten(c.flat()), sort_keys=True))
+            from bonnbot_opt import __version__
+
+            self.recorder.set_metadata("bonnbot.version", str(__version__))
 
     # ------------------------------------------------------------------ listening
     def _sim_t(self, clock: float) -> float:
@@ -138,9 +164,17 @@ class PlayerNode(Node):
         scn = self.scn
         self.t0_clock = _node.now_s(self) - scn.t_start + 0.05
         ev: list[tuple[float, int, int]] = []
-        ev += [(float(t), 0, k) for k, t in enumerate(scn.odometry.t.tolist())]
-        ev += [(float(t), 1, k) for k, t in enumerate(scn.gnss.t.tolist())]
-        ev += [(float(t), 2, k) for k, t in enumerate(scn.frame_times.tolist()) if len(scn.batches[k])]
+        if self.replay is not None:  # the bag's input messages at their recorded times (simulation time)
+            t0_old = float(self.replay.custom["bonnbot.t0_clock"])
+            self._shift = self.t0_clock - t0_old
+            self._replayed = [m for m in self.replay.messages if m.topic in self._replay_pubs]
+            ev += [(m.log_ns * 1e-9 - t0_old, 3, k) for k, m in enumerate(self._replayed)]
+        else:
+            ev += [(float(t), 0, k) for k, t in enumerate(scn.odometry.t.tolist())]
+            ev += [(float(t), 1, k) for k, t in enumerate(scn.gnss.t.tolist())]
+            ev += [(float(t), 2, k) for k, t in enumerate(scn.frame_times.tolist()) if len(scn.batches[k])]
+        if self.recorder is not None:
+            self.recorder.set_metadata("bonnbot.t0_clock", repr(self.t0_clock))
         ev.sort()
         self._events = ev
         self._next = 0
@@ -166,7 +200,9 @@ class PlayerNode(Node):
     def _publish(self, kind: int, k: int, t: float) -> None:
         scn = self.scn
         stamp = self.t0_clock + t
-        if kind == 0:
+        if kind == 3:
+            self._publish_recorded(self._replayed[k])
+        elif kind == 0:
             o = scn.odometry
             dt = 1.0 / float(self.settings.odometry_rate)
             v = float(o.ds[k]) / dt if k > 0 else 0.0
@@ -205,6 +241,21 @@ class PlayerNode(Node):
             self.pub_weeds.publish(M.pose_array(xy, self.frames.world, stamp))
             self.counts["weeds_msgs"] += 1
             self.counts["weeds"] += len(weeds)
+
+    def _publish_recorded(self, m: Any) -> None:
+        """A recorded input message, its stamp moved by as much as this run's clock is from the recording's."""
+        from rclpy.serialization import deserialize_message
+
+        pub, cls = self._replay_pubs[m.topic]
+        msg = deserialize_message(m.raw, cls)
+        header = getattr(msg, "header", None)
+        if header is not None:
+            old = header.stamp.sec + header.stamp.nanosec * 1e-9
+            header.stamp = M.time_msg(old + self._shift)
+        pub.publish(msg)
+        if cls is M.PoseArray:
+            self.counts["weeds_msgs"] += 1
+            self.counts["weeds"] += len(msg.poses)
 
     def _field_markers(self) -> MarkerArray:
         out = MarkerArray()
@@ -250,19 +301,23 @@ class PlayerNode(Node):
                 det = S.localized_detections(scn, self.est_t, self.est_pose)
                 m = run_metrics(simulate(scn.sim, scn.field, det=det))  # type: ignore[arg-type]
                 rep["simulator_localized"] = {k: m[k] for k in keys}
+        if self.replay is not None:
+            rep["replayed_messages"] = len(self._replayed)
+        if self.recorder is not None:
+            rep["recorded"] = {"bag": str(self.recorder.path), "messages": dict(self.recorder.counts)}
         self.report = rep
         return rep
 
 
 def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | None = None,
-         compare: bool = False) -> int:
+         compare: bool = False, record: str | None = None, replay: Any = None) -> int:
     """Play the run, print the report (the ``bonnbot-opt ros play-sim`` command). Exit 1 when no controller
     subscribed within ``player.wait_s``."""
     import rclpy
 
     _node.init(ros_args)
     try:
-        node = PlayerNode(base)
+        node = PlayerNode(base, record=record, replay=replay)
     except BaseException:
         if rclpy.ok():
             rclpy.try_shutdown()
@@ -292,6 +347,8 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
     except KeyboardInterrupt:
         rc = 130
     finally:
+        if node.recorder is not None:
+            node.recorder.close()
         node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()

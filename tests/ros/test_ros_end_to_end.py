@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import json
 
+from bonnbot_opt.ros.recording import iter_topic, read_bag
+
 TOML = """
 [platform]
 model = "kinematic"
@@ -49,12 +51,12 @@ slip_std = 0.005
 STARVED_OVERRUNS = 5
 
 
-def _play(ros, cfg, attempt: int) -> dict:  # noqa: ANN001
+def _play(ros, cfg, attempt: int, *player_args: str) -> dict:  # noqa: ANN001
     report = ros.folder / f"report{attempt}.json"
     ctl = ros.start(f"controller{attempt}", "ros", "controller", "--config", str(cfg))
     loc = ros.start(f"localization{attempt}", "ros", "localization", "--config", str(cfg))
-    player = ros.start(f"player{attempt}", "ros", "play-sim", "--config", str(cfg), "--compare", "--report",
-                       str(report))
+    source = player_args or ("--config", str(cfg), "--compare", "--record", str(ros.folder / f"run{attempt}.bag"))
+    player = ros.start(f"player{attempt}", "ros", "play-sim", *source, "--report", str(report))
     rc = player.wait(150.0)
     assert rc == 0, ros.logs()
     assert ctl.alive() and loc.alive(), ros.logs()
@@ -81,3 +83,16 @@ def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noq
     assert rep["localization_rmse_m"] < rep["odometry_rmse_m"], rep
     assert rep["messages"]["projected_with_truth"] == 0  # every detection went through the estimated pose
     assert int(planner["targets_sprayed"]) > 0
+    # the run's rosbag2 (MCAP) reads back with rosbags: every input and output topic, decodable
+    bag_path = ros.folder / f"run{attempt}.bag"
+    bag = read_bag(bag_path)
+    counts = bag.topics()
+    assert list(bag_path.glob("*.mcap")) and counts["/weeds"] == rep["messages"]["weeds_msgs"], counts
+    assert all(counts.get(t, 0) > 0 for t in ("/wheel/odometry", "/gnss/fix", "/gnss/heading", "/odometry/filtered",
+                                               "/tool/trajectory", "/tool/valves")), counts
+    first = bag.decode(next(iter_topic(bag, "/weeds")))
+    assert first.header.frame_id == "map" and len(first.poses) > 0
+    # replayed into fresh nodes: the same field, the same detections, the same hits (within the tolerance above)
+    again = _play(ros, cfg, 9, "--replay", str(bag_path))
+    assert again["weeds"] == rep["weeds"] and again["messages"]["weeds"] == rep["messages"]["weeds"], again
+    assert abs(again["hit"] - rep["hit"]) <= tol, (again["hit"], rep["hit"], json.dumps(again["diagnostics"]))
