@@ -376,8 +376,15 @@ class NodeConfig:
     typed property (an ``AttributeError`` for a section the node does not own)."""
 
     node: str
-    sim: SimConfig | None
+    sim_config: SimConfig | None
     sections: dict[str, Any]
+
+    @property
+    def sim(self) -> SimConfig:
+        """The simulator's sections (``AttributeError`` for the localisation node, which has none)."""
+        if self.sim_config is None:
+            raise AttributeError(f"the {self.node} node has no simulator sections")
+        return self.sim_config
 
     def _get(self, name: str) -> Any:  # typed by the properties below
         if name not in self.sections:
@@ -428,7 +435,7 @@ class NodeConfig:
     def flat(self) -> dict[str, Any]:
         """Every parameter as ``section.key`` → value (lists for tuples)."""
         nested: dict[str, dict[str, Any]] = {}
-        if self.sim is not None:
+        if self.sim_config is not None:
             nested.update({k: v for k, v in self.sim.to_dict().items() if k in NODE_SECTIONS[self.node]})
         for name, obj in self.sections.items():
             nested[name] = {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
