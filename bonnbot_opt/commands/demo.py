@@ -43,15 +43,20 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
         for info in available_solvers():
             cases = [("joint", None)] if info.joint or n_heads == 1 else []
             cases += [(a, None) for a in ("distance", "static", "dynamic")] if info.route else []
+            # coverage solvers (objective hits) plan spray points on the same weeds with a 5 cm footprint
+            obj = info.objective
+            case_inst = inst.with_footprint(0.05) if obj == "hits" else inst
             for assign, _ in cases:
                 try:
-                    bonnbot_opt.plan(inst, assign=assign, solver=info.name)  # warm-up: start-up is not timed
-                    plan = bonnbot_opt.plan(inst, assign=assign, solver=info.name)
+                    # warm-up: start-up is not timed
+                    bonnbot_opt.plan(case_inst, assign=assign, solver=info.name, objective=obj)
+                    plan = bonnbot_opt.plan(case_inst, assign=assign, solver=info.name, objective=obj)
                 except bonnbot_opt.SolverLimitError as exc:
                     rows.append({"model": model, "assign": assign, "solver": info.name, "note": str(exc)})
                     continue
-                ok = bonnbot_opt.verify(inst, plan).ok
-                rows.append({"model": model, "assign": assign, "solver": info.name, "sprayed": plan.sprayed,
+                ok = bonnbot_opt.verify(case_inst, plan).ok
+                rows.append({"model": model, "assign": assign, "solver": info.name, "objective": obj,
+                             "hits": plan.hits, "sprayed": plan.sprayed,
                              "weeds": n_weeds, "cost_m2": round(plan.cost, 9), "travel_m": round(plan.travel, 6),
                              "time_ms": plan.solve_time_s * 1e3, "solve_ms": plan.solve_s * 1e3,
                              "verified": ok})

@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--assign", default=None, choices=["distance", "static", "dynamic", "joint"],
                    help="assignment strategy (default joint)")
     s.add_argument("--model", default=None, choices=["paper", "kinematic"], help="planning model (default paper)")
+    s.add_argument("--objective", default=None, choices=["targets", "hits"],
+                   help="targets: one spray per weed (default); hits: spray points that hit the most weeds within "
+                   "the platform's footprint, then the fewest sprays (planner cover-lanes)")
     s.add_argument("--rows", type=int, default=None, help="crop rows in the lane (default 3)")
     s.add_argument("--length", type=float, default=None, help="lane length in m (default 20)")
     s.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
@@ -92,7 +95,7 @@ def build_config(args: argparse.Namespace):
     over: dict[str, Any] = _overrides(args.set)
     flags = {"field.density": args.density, "platform.heads": args.heads, "run.assign": args.assign,
              "platform.model": args.model, "field.rows": args.rows, "field.length": args.length,
-             "run.seed": args.seed, "field.kind": args.field_kind}
+             "run.seed": args.seed, "field.kind": args.field_kind, "run.objective": args.objective}
     for k, v in flags.items():
         if v is not None:
             over[k] = v
@@ -177,8 +180,9 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(dump_json(out), end="")
         return 0
-    keys = ["assign", "model", "heads", "weeds", "loss_pct", "bound_loss_pct", "gap_pct", "target_loss_pct",
-            "bound_target_loss_pct", "sprays", "collateral_hits", "crop_hits", "travel_mean_m", "travel_std_m",
+    keys = ["assign", "objective", "model", "heads", "weeds", "loss_pct", "bound_loss_pct", "gap_pct",
+            "target_loss_pct", "bound_target_loss_pct", "sprays", "sprays_per_hit", "bound_sprays_per_hit",
+            "collateral_hits", "crop_hits", "travel_mean_m", "travel_std_m",
             "bound_travel_mean_m", "frames", "plan_frames", "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s",
             "wall_s", "bound_solve_s", "density_observed", "chi2_p", "uniform_5pct"]
     rows = [{"metric": k, "value": out.get(k)} for k in keys if k in out]

@@ -13,6 +13,11 @@ move from the previous one), so ``target_loss_pct ≥ bound_target_loss_pct`` ho
 check it. For the hit-based loss the bound's plan is put through the same hit test (``bound_loss_pct``); that
 comparison is not a theorem (collateral hits differ between plans) and is reported as measured.
 
+Under ``run.objective = "hits"`` the bound is the joint ``hits`` plan of the same instance (with the platform's
+footprint) by ``cover-lanes``, a fast solver that is not exact, so "bound" is the offline reference under the same
+objective, not a proven bound; ``target_loss_pct`` then counts weeds that no spray planned to hit (at their
+detected positions). ``sprays_per_hit`` is sprays per weed hit (the herbicide per weed).
+
 Travel is ``Σ |Δy|`` per head over the run (m); ``travel_mean_m`` and ``travel_std_m`` are the mean and the
 population standard deviation over the heads (the paper's table reports them so).
 
@@ -32,7 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bonnbot_opt.model import Instance, Plan, Weed
-from bonnbot_opt.planner import build_plan
+from bonnbot_opt.planner import build_plan, build_spray_plan
 from bonnbot_opt.planner import plan as core_plan
 from bonnbot_opt.sim.fields import Field
 from bonnbot_opt.sim.platform import SimConfig
@@ -43,14 +48,16 @@ TIMING_KEYS = ("plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "plan_ti
                "bound_solve_s")
 
 
-def full_instance(config: SimConfig, fld: Field) -> Instance:
-    """Every weed of ``fld`` at its detected position, robot-frame at ``t = 0`` (ids = field indices)."""
+def full_instance(config: SimConfig, fld: Field, objective: str = "targets") -> Instance:
+    """Every weed of ``fld`` at its detected position, robot-frame at ``t = 0`` (ids = field indices); with the
+    platform's footprint for objective ``hits``."""
     p = config.platform
     axis, spray = p.axis()
     det = detections(fld, config.camera, tuple(p.stroke), float(p.robot_speed), config.run.seed)
     x0 = -float(config.camera.gap)
     weeds = tuple(Weed(j, float(x - x0), float(y)) for j, (x, y) in enumerate(det.xy.tolist()))
-    return Instance(float(p.robot_speed), axis, spray, tuple(p.initial_heads()), weeds)
+    footprint = p.planning_footprint() if objective == "hits" else None
+    return Instance(float(p.robot_speed), axis, spray, tuple(p.initial_heads()), weeds, footprint)
 
 
 def hits(fld: Field, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -79,25 +86,37 @@ class Bound:
     solve_s: float
 
     def to_dict(self) -> dict[str, Any]:
+        hit = self.weeds * (1 - self.loss_pct / 100)
         return {"bound_sprays": self.plan.sprayed, "bound_loss_pct": self.loss_pct,
+                "bound_sprays_per_hit": self.plan.sprayed / hit if hit > 0 else 0.0,
                 "bound_target_loss_pct": self.target_loss_pct, "bound_travel_mean_m": float(self.travel.mean()),
                 "bound_travel_std_m": float(self.travel.std()), "bound_crop_hits": self.crop_hits,
                 "bound_solve_s": self.solve_s}
 
 
-def offline_bound(config: SimConfig, fld: Field) -> Bound:
-    """The joint optimum with every weed known from the start (exact flow; the DAG DP for one head)."""
-    inst = full_instance(config, fld)
+def offline_bound(config: SimConfig, fld: Field, objective: str | None = None) -> Bound:
+    """The joint optimum with every weed known from the start (exact flow; the DAG DP for one head); under
+    objective ``hits`` the joint ``cover-lanes`` plan (see the module docstring)."""
+    objective = objective or config.run.objective
+    inst = full_instance(config, fld, objective)
     t0 = time.perf_counter()
-    p = core_plan(inst, assign="joint", solver="dag-dp" if len(inst.heads) == 1 else None)
+    gap = float(config.camera.gap)
+    if objective == "hits":
+        p = core_plan(inst, assign="joint", objective="hits")
+        pts = [(sp.x - gap, sp.y) for r in p.routes for sp in r.sprays]
+        centres = np.array(pts, dtype=float).reshape(-1, 2)
+        planned = p.hits
+    else:
+        p = core_plan(inst, assign="joint", solver="dag-dp" if len(inst.heads) == 1 else None)
+        ids = [w for r in p.routes for w in r.weeds]
+        # lane positions of the targets: back from the robot frame at t = 0 (first axis at lane x0 = -gap)
+        det_xy = np.column_stack((inst.weed_x - gap, inst.weed_y))
+        centres = det_xy[np.asarray(ids, dtype=np.int64)] if ids else np.zeros((0, 2))
+        planned = p.sprayed
     solve = time.perf_counter() - t0
-    ids = [w for r in p.routes for w in r.weeds]
-    # lane positions of the targets: back from the robot frame at t = 0 (first axis at lane x0 = -gap)
-    det_xy = np.column_stack((inst.weed_x - float(config.camera.gap), inst.weed_y))
-    centres = det_xy[np.asarray(ids, dtype=np.int64)] if ids else np.zeros((0, 2))
     wh, ch = hits(fld, centres, float(config.platform.footprint) / 2)
     n = fld.n_weeds
-    return Bound(p, n, _pct(n - int(wh.sum()), n), _pct(n - p.sprayed, n), np.array([r.travel for r in p.routes]),
+    return Bound(p, n, _pct(n - int(wh.sum()), n), _pct(n - planned, n), np.array([r.travel for r in p.routes]),
                  int(ch.sum()), solve)
 
 
@@ -107,7 +126,16 @@ def _pct(k: int, n: int) -> float:
 
 def executed_plan(result: RunResult) -> tuple[Instance, Plan]:
     """The run's sprays as a :class:`~bonnbot_opt.model.Plan` of :func:`full_instance`, for the verifier."""
-    inst = full_instance(result.config, result.field)
+    inst = full_instance(result.config, result.field, result.objective)
+    if result.objective == "hits":
+        gap = float(result.config.camera.gap)
+        pts: dict[int, list[tuple[float, float]]] = {i: [] for i in range(result.n_heads)}
+        order = np.lexsort((result.sprays[:, 0], result.sprays[:, 2])) if len(result.sprays) else []
+        assert result.spray_xy is not None
+        for k in order:
+            x, y = result.spray_xy[k]
+            pts[int(result.sprays[k, 0])].append((float(x) + gap, float(y)))
+        return inst, build_spray_plan(inst, pts, assign=result.assign, solver="online", unreachable=None)
     paths: dict[int, list[int]] = {i: [] for i in range(result.n_heads)}
     order: Any = np.lexsort((result.sprays[:, 1], result.sprays[:, 2])) if len(result.sprays) else []
     for k in order:
@@ -130,7 +158,9 @@ def run_metrics(result: RunResult, bound: Bound | None = None) -> dict[str, Any]
         "hit": hit,
         "loss_pct": _pct(n - hit, n),
         "sprays": sprays,
-        "target_loss_pct": _pct(n - sprays, n),
+        "sprays_per_hit": sprays / hit if hit else 0.0,
+        "objective": result.objective,
+        "target_loss_pct": _pct(n - (result.targeted_weeds if result.objective == "hits" else sprays), n),
         "collateral_hits": result.collateral,
         "crop_hits": int(result.crop_hit.sum()),
         "travel_mean_m": float(travel.mean()),

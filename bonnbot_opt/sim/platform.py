@@ -14,6 +14,7 @@ A config has four sections (every key optional; the defaults are the paper's val
     workspace_depth = 0.36  # m along x over which the axes are mounted
     min_axis_spacing = 0.04 # m between neighbouring axes (carriage width; an assumption)
     footprint = 0.05        # m, diameter of the spray footprint on the ground
+    cover_margin = 0.002    # m, objective hits: plans with a footprint this much smaller in radius (see below)
 
     [camera]                # the detector stand-in
     length = 0.78           # m of lane in one view (along x)
@@ -32,6 +33,7 @@ A config has four sections (every key optional; the defaults are the paper's val
 
     [run]
     assign = "joint"        # distance | static | dynamic | joint
+    objective = "targets"   # targets: one spray per weed | hits: spray points hitting the most weeds (footprint)
     seed = 0
     reuse_plans = true      # skip replanning while nothing new is known (proven equal; see simulator)
     bound = true            # also compute the offline bound
@@ -60,7 +62,7 @@ import numpy as np
 from bonnbot_opt import io as _io
 from bonnbot_opt.assignment import STRATEGIES
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.model import AxisLimits, Head
+from bonnbot_opt.model import OBJECTIVES, AxisLimits, Head
 from bonnbot_opt.sim.fields import FieldSpec
 from bonnbot_opt.validation import (
     MAX_HEADS,
@@ -92,6 +94,13 @@ class Platform:
     workspace_depth: float = 0.36
     min_axis_spacing: float = 0.04
     footprint: float = 0.05
+    cover_margin: float = 0.002
+
+    def planning_footprint(self) -> float:
+        """Diameter (m) the ``hits`` planner works with: ``footprint − 2·cover_margin``. Pair candidates lie
+        exactly ``footprint/2`` from two weeds, so without a margin rounding alone puts half of those weeds just
+        outside the disc that the hit test draws (measured: 258 of 344 planned hits on a clustered lane)."""
+        return self.footprint - 2 * self.cover_margin
 
     def validate(self) -> Platform:
         number(self.robot_speed, "platform.robot_speed", lo=0.0, strict=True, unit="m/s")
@@ -110,6 +119,10 @@ class Platform:
         number(self.workspace_depth, "platform.workspace_depth", lo=0.0, unit="m")
         number(self.min_axis_spacing, "platform.min_axis_spacing", lo=0.0, unit="m")
         number(self.footprint, "platform.footprint", lo=0.0, strict=True, unit="m")
+        number(self.cover_margin, "platform.cover_margin", lo=0.0, unit="m")
+        if not self.planning_footprint() > 0:
+            raise InvalidInputError("platform.cover_margin", f"must be less than footprint/2 "
+                                    f"({self.footprint / 2:g} m), got {self.cover_margin!r}")
         offs = self.offsets()  # checks that the heads fit the work-space
         if len(offs) > 1:
             gaps = np.diff(np.sort(offs))
@@ -173,16 +186,20 @@ class Camera:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """What to run: the assignment strategy, the seed, and two switches."""
+    """What to run: the assignment strategy, the planning objective, the seed, and two switches."""
 
     assign: str = "joint"
     seed: int = 0
     reuse_plans: bool = True
     bound: bool = True
+    objective: str = "targets"
 
     def validate(self) -> RunSpec:
         if self.assign not in STRATEGIES:
             raise InvalidInputError("run.assign", f"must be one of {', '.join(STRATEGIES)}, got {self.assign!r}")
+        if self.objective not in OBJECTIVES:
+            raise InvalidInputError("run.objective", f"must be one of {', '.join(OBJECTIVES)}, got "
+                                    f"{self.objective!r}")
         integer(self.seed, "run.seed", lo=0, hi=MAX_SEED)
         for k in ("reuse_plans", "bound"):
             if not isinstance(getattr(self, k), bool):

@@ -48,6 +48,17 @@ itself feasible at ``f+1`` because every first target not committed has its late
 Hence ``P − C`` is optimal at ``f+1`` and the result equals replanning every frame, up to ties between
 equally good plans (and the flow solver's documented cost quantum); ``tests/sim`` runs both and compares.
 Set ``run.reuse_plans = false`` to replan every frame.
+
+Objective ``hits``
+------------------
+With ``run.objective = "hits"`` (DESIGN "Cover-aware planning") the planner step plans spray points with the
+coverage solver ``cover-lanes`` (the instance carries the platform's ``footprint``): a route is a list of stops,
+each a point and the targets within ``footprint/2`` of it. Committing a stop commits every pending target it
+covers; the valve step sprays at the stop's point (moved by the source's aim correction of its first target).
+For the dividing strategies each head plans spray points over its own share of the weeds. Targets are dropped
+once every head has passed them by more than the footprint's radius (a weed outside the stroke can still be hit
+from inside it). The reuse argument above assumes an exact solver; with the heuristic ``cover-lanes`` keeping the
+previous plan is a choice, not a theorem.
 """
 
 from __future__ import annotations
@@ -64,7 +75,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bonnbot_opt import assignment, kinematics
-from bonnbot_opt.model import Head, Instance, Weed
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.model import OBJECTIVES, Head, Instance, Weed
 from bonnbot_opt.planner import plan as core_plan
 from bonnbot_opt.sim.fields import Field, make_field
 from bonnbot_opt.sim.motion import Move, make_move
@@ -138,6 +150,15 @@ def detections(fld: Field, camera: Camera, stroke: Sequence[float], robot_speed:
     return Detections(xy, detected, available, segment)
 
 
+@dataclass(frozen=True)
+class Stop:
+    """One planned spray of a head: the point (lane frame, m) and the targets it covers (target indices)."""
+
+    x: float
+    y: float
+    targets: tuple[int, ...]
+
+
 @dataclass
 class RunResult:
     """Everything a run produced. Times in s (simulation clock), positions in the lane frame (m)."""
@@ -157,6 +178,9 @@ class RunResult:
     wall_s: float
     x0: float
     stats: dict[str, Any] = dataclasses.field(default_factory=dict)  # the class has a `field` attribute
+    objective: str = "targets"
+    spray_xy: np.ndarray | None = None  # (k, 2): each spray's planned point, lane frame (m)
+    targeted_weeds: int = 0  # field weeds that some spray aimed to hit (its target, or within its planned footprint)
 
     @property
     def n_heads(self) -> int:
@@ -185,11 +209,15 @@ class Simulator:
     """
 
     def __init__(self, config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
-                 reuse_plans: bool | None = None, det: Detections | None = None) -> None:
+                 reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None
+                 ) -> None:
         config.validate()
         self.config = config
         p, cam = config.platform, config.camera
         self.assign = assignment.check_strategy(assign or config.run.assign)
+        self.objective = objective or config.run.objective
+        if self.objective not in OBJECTIVES:
+            raise InvalidInputError("objective", f"must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         self.reuse = config.run.reuse_plans if reuse_plans is None else bool(reuse_plans)
         self.field = fld if fld is not None else make_field(config.field, tuple(p.stroke), config.run.seed)
         self.axis, self.spray_time = p.axis()
@@ -209,12 +237,13 @@ class Simulator:
                              else np.asarray(self.det.weed_index, dtype=np.int64))
         self.state = np.full(n, UNKNOWN, dtype=np.int8)
         self.owner = np.full(n, -1, dtype=np.int64)
-        self.routes: list[list[int]] = [[] for _ in range(self.n_heads)]
+        self.routes: list[list[Stop]] = [[] for _ in range(self.n_heads)]
         self.y_c = np.array([h.y for h in self.heads0], dtype=float)
         self.tfree_c = np.zeros(self.n_heads)
-        self.queue: list[deque[tuple[float, int]]] = [deque() for _ in range(self.n_heads)]
+        self.queue: list[deque[tuple[float, Stop]]] = [deque() for _ in range(self.n_heads)]
         self.moves: list[Move] = []
         self.sprays: list[tuple[int, int, float]] = []
+        self.spray_xy: list[tuple[float, float]] = []
         self.weed_hit = np.zeros(nw, dtype=bool)
         self.crop_hit = np.zeros(len(self.field.crops), dtype=bool)
         self.targeted = np.zeros(nw, dtype=bool)  # field weeds that were a spray's target
@@ -243,6 +272,14 @@ class Simulator:
         """When the detected position of ``weed`` passes head ``head`` (s, simulation clock)."""
         return float((self.det.xy[weed, 0] - self.x0 + self.offsets[head]) / self.gamma)
 
+    def stop_time(self, stop: Stop, head: int) -> float:
+        """When the point of ``stop`` passes head ``head`` (s, simulation clock)."""
+        return float((stop.x - self.x0 + self.offsets[head]) / self.gamma)
+
+    def target_stop(self, j: int) -> Stop:
+        """Target ``j`` as a stop of its own (objective ``targets``)."""
+        return Stop(float(self.det.xy[j, 0]), float(self.det.xy[j, 1]), (int(j),))
+
     def instance(self, weeds: np.ndarray, heads: list[int] | None = None) -> Instance:
         """The robot-frame instance at the current frame: ``weeds`` (field indices, used as ids) and the heads'
         committed states (ids = head indices)."""
@@ -253,7 +290,8 @@ class Simulator:
         ys = self.det.xy[weeds, 1]
         ws = [Weed(int(j), float(x), float(y)) for j, x, y in zip(weeds.tolist(), xs.tolist(), ys.tolist(),
                                                                   strict=True)]
-        return Instance(self.gamma, self.axis, self.spray_time, tuple(hs), tuple(ws))
+        footprint = self.config.platform.planning_footprint() if self.objective == "hits" else None
+        return Instance(self.gamma, self.axis, self.spray_time, tuple(hs), tuple(ws), footprint)
 
     @property
     def done(self) -> bool:
@@ -303,9 +341,10 @@ class Simulator:
         for i in range(self.n_heads):
             route = self.routes[i]
             while route:
-                j = route[0]
-                t_target = self.passing_time(j, i)
-                y = float(self.det.xy[j, 1])
+                stop = route[0]
+                j = stop.targets[0]
+                t_target = self.stop_time(stop, i)
+                y = stop.y
                 tau = kinematics.move_time_scalar(y - self.y_c[i], v, a)
                 latest = t_target - tau
                 if latest >= nxt + COMMIT_MARGIN_S:
@@ -316,8 +355,9 @@ class Simulator:
                 self.moves.append(make_move(i, j, min(start, latest), float(self.y_c[i]), y, t_target, v, a))
                 self.y_c[i] = y
                 self.tfree_c[i] = t_target + self.spray_time
-                self.state[j] = COMMITTED
-                self.queue[i].append((t_target, j))
+                covered = np.asarray(stop.targets, dtype=np.int64)
+                self.state[covered[self.state[covered] == PENDING]] = COMMITTED
+                self.queue[i].append((t_target, stop))
                 route.pop(0)
 
     def valves_step(self) -> None:
@@ -326,11 +366,15 @@ class Simulator:
         for i in range(self.n_heads):
             q = self.queue[i]
             while q and q[0][0] < nxt:
-                t_target, j = q.popleft()
+                t_target, stop = q.popleft()
+                j = stop.targets[0]
                 self.sprays.append((i, j, t_target))
-                if self._target_weed[j] >= 0:
-                    self.targeted[self._target_weed[j]] = True
-                centre = self.det.aim(j, t_target)
+                self.spray_xy.append((stop.x, stop.y))
+                for k in stop.targets:
+                    if self._target_weed[k] >= 0:
+                        self.targeted[self._target_weed[k]] = True
+                # the source's aim correction of the first target, applied to the stop's point
+                centre = self.det.aim(j, t_target) + (np.array([stop.x, stop.y]) - self.det.xy[j])
                 if self._weed_tree is not None:
                     self.weed_hit[self._weed_tree.query_ball_point(centre, self.radius)] = True
                 if self._crop_tree is not None:
@@ -360,15 +404,36 @@ class Simulator:
         return RunResult(self.config, self.assign, self.field, self.det, self.heads0, sprays, self.moves,
                          self.weed_hit.copy(), self.crop_hit.copy(), int((self.weed_hit & ~self.targeted).sum()),
                          list(self.plan_times),
-                         self.frame, wall, self.x0, {"solves": self.solves, "reuse_plans": self.reuse})
+                         self.frame, wall, self.x0, {"solves": self.solves, "reuse_plans": self.reuse},
+                         self.objective, np.array(self.spray_xy, dtype=float).reshape(-1, 2),
+                         int(self.targeted.sum()))
 
     # ------------------------------------------------------------------ planning
+    def _routes_of(self, p: Any) -> list[list[Stop]]:
+        """A core plan's routes as stops (lane frame)."""
+        if self.objective == "hits":
+            return [[Stop(sp.x + self.robot_x, sp.y, tuple(int(w) for w in sp.covers)) for sp in r.sprays]
+                    for r in p.routes]
+        return [[self.target_stop(int(j)) for j in r.weeds] for r in p.routes]
+
+    def _drop(self, p: Any, weeds: np.ndarray) -> None:
+        """Drop targets that can no longer be sprayed: unreachable ones (``targets``; reachability only shrinks
+        as committed states advance), or, for ``hits``, those every head has passed by more than the radius."""
+        if self.objective == "hits":
+            x = self.det.xy[weeds, 0] - self.robot_x
+            gone = weeds[x + float(self.offsets.max()) < -self.radius]
+            self.state[gone] = DROPPED
+        elif p.unreachable:
+            self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
+
     def _plan_joint(self, pending: np.ndarray) -> None:
         inst = self.instance(pending)
-        p = core_plan(inst, assign="joint", solver=self._joint_solver)
-        self.routes = [[int(w) for w in r.weeds] for r in p.routes]  # the instance's ids are weed indices
-        if p.unreachable:  # reachability only shrinks as committed states advance: these are lost for good
-            self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
+        if self.objective == "hits":
+            p = core_plan(inst, assign="joint", objective="hits")
+        else:
+            p = core_plan(inst, assign="joint", solver=self._joint_solver)
+        self.routes = self._routes_of(p)
+        self._drop(p, pending)
 
     def _assign_batch(self, new: np.ndarray) -> None:
         inst = self.instance(new)
@@ -386,13 +451,16 @@ class Simulator:
                 self.routes[i] = []
                 continue
             inst = self.instance(mine, [i])
-            p = core_plan(inst, assign="joint", solver="dag-dp")
-            self.routes[i] = [int(w) for w in p.routes[0].weeds]
-            if p.unreachable:
-                self.state[np.asarray(p.unreachable, dtype=np.int64)] = DROPPED
+            if self.objective == "hits":
+                p = core_plan(inst, assign="joint", objective="hits")
+            else:
+                p = core_plan(inst, assign="joint", solver="dag-dp")
+            self.routes[i] = self._routes_of(p)[0]
+            self._drop(p, mine)
 
 
 def simulate(config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
-             reuse_plans: bool | None = None, det: Detections | None = None) -> RunResult:
+             reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None
+             ) -> RunResult:
     """Run one online simulation (see :class:`Simulator`); ``det`` replaces the detector stand-in's output."""
-    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans, det=det).run()
+    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans, det=det, objective=objective).run()

@@ -190,7 +190,7 @@ def run_config(cfg_dict: Mapping[str, Any]) -> dict[str, Any]:
     bound = None
     if cfg.run.bound:
         d = cfg.to_dict()
-        d["run"] = {"seed": cfg.run.seed}
+        d["run"] = {"seed": cfg.run.seed, "objective": cfg.run.objective}
         bkey = json.dumps(d, sort_keys=True)
         bound = _BOUND_CACHE.get(bkey)
         if bound is None:
