@@ -105,7 +105,7 @@ def offline_bound(config: SimConfig, fld: Field, objective: str | None = None) -
         p = core_plan(inst, assign="joint", objective="hits")
         pts = [(sp.x - gap, sp.y) for r in p.routes for sp in r.sprays]
         centres = np.array(pts, dtype=float).reshape(-1, 2)
-        planned = p.hits
+        planned = p.hits if p.hits is not None else p.sprayed
     else:
         p = core_plan(inst, assign="joint", solver="dag-dp" if len(inst.heads) == 1 else None)
         ids = [w for r in p.routes for w in r.weeds]
@@ -130,9 +130,9 @@ def executed_plan(result: RunResult) -> tuple[Instance, Plan]:
     if result.objective == "hits":
         gap = float(result.config.camera.gap)
         pts: dict[int, list[tuple[float, float]]] = {i: [] for i in range(result.n_heads)}
-        order = np.lexsort((result.sprays[:, 0], result.sprays[:, 2])) if len(result.sprays) else []
+        when = np.lexsort((result.sprays[:, 0], result.sprays[:, 2])) if len(result.sprays) else np.zeros(0, int)
         assert result.spray_xy is not None
-        for k in order:
+        for k in when.tolist():
             x, y = result.spray_xy[k]
             pts[int(result.sprays[k, 0])].append((float(x) + gap, float(y)))
         return inst, build_spray_plan(inst, pts, assign=result.assign, solver="online", unreachable=None)
