@@ -20,13 +20,13 @@ import numpy as np
 
 import bonnbot_opt
 from benchmarks._harness import Row, percentile
-from bonnbot_opt.axis_profiles import profiles
-from bonnbot_opt.formulations.axis_profile import ProfileProblem, Target, step_bucket
+from bonnbot_opt.formulations.profile_problem import ProfileProblem, Target, step_bucket
 from bonnbot_opt.generate import random_instance
 from bonnbot_opt.kinematics import move_time_scalar
 from bonnbot_opt.model import AxisLimits
+from bonnbot_opt.plan_profiles import profiles
 from bonnbot_opt.profile_check import ruckig_duration
-from bonnbot_opt.solvers.profile import ProfileSolver, analytic_profile
+from bonnbot_opt.solvers.profile_qp import ProfileSolver, analytic_profile
 
 TOPIC = "motion"
 

@@ -10,9 +10,9 @@ The core API (DESIGN §3)::
     axis = bonnbot_opt.profiles(inst, plan)             # {head id: AxisProfile}, t/p/v/a arrays
 """
 
-from bonnbot_opt.axis_profiles import profiles
 from bonnbot_opt.errors import InvalidInputError, SolverError, SolverLimitError
 from bonnbot_opt.model import AxisLimits, Head, Instance, Plan, Route, Weed, load_instance, load_plan
+from bonnbot_opt.plan_profiles import profiles
 from bonnbot_opt.planner import plan
 from bonnbot_opt.verify import PlanInvalidError, Verification, verify
 

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.solvers.profile import AxisProfile
+from bonnbot_opt.formulations.axis_profile import AxisProfile
 
 #: How long (s) a head's commanded motion is kept for :meth:`CommandedMotion.at`.
 DEFAULT_HISTORY_S = 30.0

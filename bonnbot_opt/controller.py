@@ -87,7 +87,8 @@ import numpy as np
 from bonnbot_opt.commanded_motion import CommandedMotion
 from bonnbot_opt.drive_link import AxisPort, FollowRequest
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
-from bonnbot_opt.formulations.axis_profile import (
+from bonnbot_opt.formulations.axis_profile import AxisProfile, ProfileSegment
+from bonnbot_opt.formulations.profile_problem import (
     DEFAULT_DT,
     DEFAULT_MAX_STEPS,
     DEFAULT_TOLERANCE,
@@ -97,7 +98,7 @@ from bonnbot_opt.formulations.axis_profile import (
 from bonnbot_opt.kinematic_axis import KinematicAxis  # re-exported: it used to live here
 from bonnbot_opt.model import AxisLimits, Head, HeadId, Instance, Weed
 from bonnbot_opt.planner import plan as plan_instance
-from bonnbot_opt.solvers.profile import AxisProfile, ProfileSegment, ProfileSolver, analytic_profile
+from bonnbot_opt.solvers.profile_qp import ProfileSolver, analytic_profile
 from bonnbot_opt.target_map import Detection, TargetMap, TargetRecord, TargetStatus
 
 log = logging.getLogger(__name__)
@@ -285,7 +286,7 @@ class InterventionController:
 
     ``valves``: a :class:`~bonnbot_opt.hardware.valves.ValveBank` with at least as many valves as heads;
     ``clock``: monotonic seconds (the clock of the valve bank and of the axes' follow threads too);
-    ``profile_solver``: a :class:`~bonnbot_opt.solvers.profile.ProfileSolver` (default: a new one).
+    ``profile_solver``: a :class:`~bonnbot_opt.solvers.profile_qp.ProfileSolver` (default: a new one).
     """
 
     def __init__(self, axes: Sequence[AxisPort], valves: Any, config: ControllerConfig | None = None, *,

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
-from bonnbot_opt.formulations.axis_profile import rest_to_rest_phases
+from bonnbot_opt.phases import rest_to_rest_phases
 
 #: How long (s) a kinematic axis keeps its motion for :meth:`KinematicAxis.position_at`.
 DEFAULT_AXIS_HISTORY_S = 60.0

@@ -67,8 +67,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 # --------------------------------------------------------------------------- profile
 def _profile(args: argparse.Namespace) -> int:
     import bonnbot_opt
-    from bonnbot_opt.axis_profiles import profiles
     from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.plan_profiles import profiles
     from bonnbot_opt.profile_check import check_profiles
 
     for name, val in (("--tolerance", args.tolerance), ("--dt", args.dt), ("--budget", args.budget)):

@@ -4,10 +4,10 @@ Layers, bottom up: :mod:`.transport` (TCP, timeouts, reconnect) → :mod:`.proto
 gateway telegram) → :mod:`.od` (object dictionary, unit conversion) → :mod:`.cia402` (state
 machine) → :mod:`.axis` (homing, profile position, cyclic synchronous position, the :class:`Axis`
 API). :mod:`.emulator` serves simulated drives (:mod:`.drive_model`) over the same protocol;
-:mod:`.errors` holds the typed errors.
+:mod:`.errors` holds the typed errors; :mod:`.setpoints` what :meth:`Axis.follow` accepts (protocols).
 """
 
-from .axis import Axis, AxisState, FollowHandle, Segment
+from .axis import Axis, AxisState, FollowHandle
 from .cia402 import State
 from .drive_model import AxisConfig, DriveModel
 from .emulator import DryveEmulator, EmulatorThread, run_in_thread
@@ -26,6 +26,7 @@ from .errors import (
     ProtocolError,
 )
 from .od import Units
+from .setpoints import FollowableProfile, Segment, SetPoint
 
 __all__ = [
     "Axis",
@@ -40,6 +41,7 @@ __all__ = [
     "DryveTimeoutError",
     "EmulatorThread",
     "FollowHandle",
+    "FollowableProfile",
     "FollowingError",
     "GatewayExceptionError",
     "HomingError",
@@ -48,6 +50,7 @@ __all__ = [
     "NotHomedError",
     "ProtocolError",
     "Segment",
+    "SetPoint",
     "State",
     "Units",
     "run_in_thread",

@@ -11,12 +11,13 @@ Typical use (SI units throughout: metres, seconds)::
         handle = axis.follow(profile, wait=False)   # runs in a thread; handle.wait() re-raises
         axis.halt()
 
-Accepted profiles (:meth:`Axis.follow`): any object with
+Accepted profiles (:meth:`Axis.follow`): a :class:`~.setpoints.FollowableProfile` (the planner's
+``AxisProfile`` is one), that is
 
-* ``.segments`` (optional, used when present: profile-position mode 1): a sequence of items, each
-  either a 4-tuple ``(t_start_s, p_target_m, v_mps, a_mps2)`` or an object with attributes
-  ``t_start_s, p_target_m, v_mps, a_mps2`` (aliases ``t_start, p_target, v_max | v, a_max | a``),
-  or a row of a numpy ``(n, 4)`` array.
+* ``.segments`` (used when not empty: profile-position mode 1): a sequence of set-points, each a
+  :class:`~.setpoints.SetPoint` (attributes ``t_start_s, p_target_m, v_mps, a_mps2``; the planner's
+  ``ProfileSegment`` and :class:`~.setpoints.Segment` are ones) or four numbers
+  ``(t_start_s, p_target_m, v_mps, a_mps2)`` (a tuple, a list, a row of a numpy ``(n, 4)`` array).
   At ``t0 + t_start_s`` the driver issues the set-point (607Ah, 6081h, 6083h = 6084h = ``a_mps2``,
   controlword bit 4 rising edge with bit 5 "change set immediately", handshake on statusword bit 12);
   it then waits for target reached (bit 10) after the last one. When ``t0`` lies in the past (a
@@ -53,6 +54,7 @@ from .errors import (
     NotHomedError,
 )
 from .od import ObjectDef, Units
+from .setpoints import FollowableProfile, Segment, segment_of
 from .trajectory import rest_to_rest_duration
 from .transport import TcpTransport
 
@@ -90,16 +92,6 @@ class AxisState:
         )
 
 
-@dataclass(frozen=True)
-class Segment:
-    """One profile-position set-point: start at ``t_start_s``, go to ``p_target_m`` (SI)."""
-
-    t_start_s: float
-    p_target_m: float
-    v_mps: float
-    a_mps2: float
-
-
 @dataclass
 class FollowHandle:
     """A running (or finished) :meth:`Axis.follow`.
@@ -135,36 +127,6 @@ class FollowHandle:
             raise MotionTimeoutError(f"follow not finished within {timeout_s} s")
         if self.error is not None:
             raise self.error
-
-
-_SEGMENT_NAMES = (
-    ("t_start_s", "t_start"),
-    ("p_target_m", "p_target"),
-    ("v_mps", "v_max", "v"),
-    ("a_mps2", "a_max", "a"),
-)
-
-
-def _segment_of(item: Any) -> Segment:
-    """A :class:`Segment` from a 4-sequence (tuple, list, numpy row) or an object with attributes."""
-    if isinstance(item, Segment):
-        return item
-    if all(any(hasattr(item, n) for n in names) for names in _SEGMENT_NAMES):
-        values = [
-            float(getattr(item, next(n for n in names if hasattr(item, n)))) for names in _SEGMENT_NAMES
-        ]
-        return Segment(*values)
-    if not isinstance(item, str | bytes):
-        try:
-            values = [float(x) for x in item]
-        except (TypeError, ValueError):
-            values = []
-        if len(values) == 4:
-            return Segment(*values)
-    raise InvalidInputError(
-        "profile.segments",
-        f"item {item!r} is neither (t_start_s, p_target_m, v_mps, a_mps2) nor has those attributes",
-    )
 
 
 class Axis:
@@ -711,7 +673,7 @@ class Axis:
 
     def follow(
         self,
-        profile: Any,
+        profile: FollowableProfile,
         *,
         t0: float | None = None,
         mode: str | None = None,
@@ -727,7 +689,11 @@ class Axis:
         ``move_to``, ``halt`` or ``close`` cancels it. Errors end the follow and are re-raised by
         :meth:`FollowHandle.wait` (and, with ``wait=True``, here).
         """
-        segments_raw = getattr(profile, "segments", None)
+        try:
+            segments_raw = profile.segments
+            t_raw, p_raw = profile.t, profile.p
+        except AttributeError as exc:
+            raise InvalidInputError("profile", f"needs .segments, .t and .p (a FollowableProfile): {exc}") from None
         segments_raw = [] if segments_raw is None else list(segments_raw)  # list, tuple or (n, 4) array
         if mode is None:
             mode = "pp" if segments_raw else "csp"
@@ -738,7 +704,7 @@ class Axis:
         if mode == "pp":
             if not segments_raw:
                 raise InvalidInputError("profile.segments", "profile-position mode needs segments")
-            segs = sorted((_segment_of(s) for s in segments_raw), key=lambda s: s.t_start_s)
+            segs = sorted((segment_of(s) for s in segments_raw), key=lambda s: s.t_start_s)
             for i, s in enumerate(segs):
                 self._check_target(s.p_target_m, f"profile.segments[{i}].p_target_m")
                 if not (s.v_mps > 0 and s.a_mps2 > 0 and math.isfinite(s.t_start_s)):
@@ -752,8 +718,8 @@ class Axis:
         else:
             import numpy as np
 
-            t = np.asarray(getattr(profile, "t", None), dtype=float)
-            p = np.asarray(getattr(profile, "p", None), dtype=float)
+            t = np.asarray(t_raw, dtype=float)
+            p = np.asarray(p_raw, dtype=float)
             if t.ndim != 1 or p.shape != t.shape or t.size < 1:
                 raise InvalidInputError("profile", "needs 1-d arrays .t and .p of equal length")
             if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):

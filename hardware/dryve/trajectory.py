@@ -1,8 +1,9 @@
 """One-dimensional trapezoidal motion (piecewise constant acceleration), evaluated analytically.
 
 Used by the emulator to move its axes (so that its positions are exact whatever the tick jitter) and
-by the driver to budget how long a move should take. Units are whatever the caller uses
-consistently (the emulator uses drive units and seconds; the driver metres and seconds).
+by the driver to budget how long a move should take. A trajectory is a list of
+:class:`bonnbot_opt.phases.Phase`, the project's one constant-acceleration phase. Units are whatever the
+caller uses consistently (the emulator uses drive units and seconds; the driver metres and seconds).
 """
 
 from __future__ import annotations
@@ -10,26 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from bonnbot_opt.phases import Phase
+
 _EPS = 1e-12
-
-
-@dataclass(frozen=True)
-class Phase:
-    """Constant acceleration ``a`` for ``dt`` seconds from time ``t0`` at position ``p0``, speed ``v0``."""
-
-    t0: float
-    dt: float
-    p0: float
-    v0: float
-    a: float
-
-    @property
-    def t1(self) -> float:
-        return self.t0 + self.dt
-
-    def at(self, t: float) -> tuple[float, float]:
-        tau = min(max(t - self.t0, 0.0), self.dt)
-        return self.p0 + self.v0 * tau + 0.5 * self.a * tau * tau, self.v0 + self.a * tau
 
 
 @dataclass

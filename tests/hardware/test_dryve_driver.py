@@ -10,6 +10,7 @@ import pytest
 from dryve_helpers import FAST_HOME, Profile, make_axis, position_at, raw_exchange
 
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.axis_profile import ProfileSegment
 from bonnbot_opt.hardware.dryve import (
     Axis,
     EmulatorThread,
@@ -148,14 +149,26 @@ def test_follow_segments_hits_every_target_at_its_time(axis: Axis, emu: Emulator
     assert axis.position() == pytest.approx(0.30, abs=1e-5)
 
 
-def test_follow_accepts_tuples_and_attribute_names(axis: Axis) -> None:
-    class Seg:
-        def __init__(self, t_start: float, p_target: float) -> None:
-            self.t_start, self.p_target, self.v, self.a = t_start, p_target, 5.0, 10.0
+def test_follow_accepts_tuples_arrays_and_any_set_point(axis: Axis) -> None:
+    """Set-points are four numbers or any object with the SetPoint protocol's attributes (the planner's
+    ProfileSegment is one); an object of another shape is refused in one line, not guessed at."""
+
+    class Seg:  # a SetPoint of its own kind
+        def __init__(self, t_start_s: float, p_target_m: float) -> None:
+            self.t_start_s, self.p_target_m, self.v_mps, self.a_mps2 = t_start_s, p_target_m, 5.0, 10.0
+
+    class OtherNames:
+        def __init__(self) -> None:
+            self.t_start, self.p_target, self.v, self.a = 0.0, 0.4, 5.0, 10.0
 
     prof = Profile(np.zeros(1), np.zeros(1), [(0.0, 0.3, 5.0, 10.0), Seg(0.4, 0.5)])
     axis.follow(prof)
     assert axis.position() == pytest.approx(0.5, abs=1e-5)
+    planned = ProfileSegment(0.0, 0.45, 5.0, 10.0)
+    axis.follow(Profile(np.zeros(1), np.zeros(1), [planned]))
+    assert axis.position() == pytest.approx(0.45, abs=1e-5)
+    with pytest.raises(InvalidInputError, match="SetPoint"):
+        axis.follow(Profile(np.zeros(1), np.zeros(1), [OtherNames()]))
     rows = np.array([[0.0, 0.2, 5.0, 10.0], [0.35, 0.25, 5.0, 10.0]])  # an (n, 4) array
     axis.follow(Profile(np.zeros(1), np.zeros(1), rows))  # type: ignore[arg-type]
     assert axis.position() == pytest.approx(0.25, abs=1e-5)

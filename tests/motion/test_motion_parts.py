@@ -11,9 +11,9 @@ import pytest
 import bonnbot_opt.controller as controller
 from bonnbot_opt.commanded_motion import CommandedMotion
 from bonnbot_opt.drive_link import FollowRequest
+from bonnbot_opt.formulations.axis_profile import ProfileSegment
 from bonnbot_opt.hardware.dryve import cia402
 from bonnbot_opt.kinematic_axis import KinematicAxis
-from bonnbot_opt.solvers.profile import ProfileSegment
 from bonnbot_opt.target_map import TargetMap, TargetStatus
 
 

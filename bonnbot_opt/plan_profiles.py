@@ -1,9 +1,9 @@
 """Axis profiles for a whole plan: ``bonnbot_opt.profiles(instance, plan) -> {head id: AxisProfile}``.
 
-Each head's route becomes a :class:`~bonnbot_opt.formulations.axis_profile.ProfileProblem` (from rest at
+Each head's route becomes a :class:`~bonnbot_opt.formulations.profile_problem.ProfileProblem` (from rest at
 the head's ``y`` at ``t_free`` through each weed at its passing time ``t_ij``, spraying for the instance's
 spray time), solved by the CasADi QP with the analytic fallback
-(:class:`~bonnbot_opt.solvers.profile.ProfileSolver`). Times are seconds of plan time, positions metres
+(:class:`~bonnbot_opt.solvers.profile_qp.ProfileSolver`). Times are seconds of plan time, positions metres
 in the tool's ``y``.
 
 :func:`rest_to_rest_profile` is the analytic profile itself: each move starts when the previous spray
@@ -16,7 +16,8 @@ from __future__ import annotations
 from typing import Any
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.formulations.axis_profile import (
+from bonnbot_opt.formulations.axis_profile import AxisProfile, ProfileSegment
+from bonnbot_opt.formulations.profile_problem import (
     DEFAULT_DT,
     DEFAULT_MAX_MOVE_S,
     DEFAULT_MAX_STEPS,
@@ -25,11 +26,9 @@ from bonnbot_opt.formulations.axis_profile import (
     Target,
 )
 from bonnbot_opt.model import HeadId, Instance, Plan, Route
-from bonnbot_opt.solvers.profile import (
+from bonnbot_opt.solvers.profile_qp import (
     DEFAULT_BACKEND,
     DEFAULT_BUDGET_S,
-    AxisProfile,
-    ProfileSegment,
     ProfileSolver,
     analytic_profile,
     default_solver,
