@@ -1,0 +1,69 @@
+"""The joint routing/assignment MILP of an instance in a standard file format (MPS or LP).
+
+So that other solvers (Gurobi, CPLEX, SCIP standalone, …) can be compared on exactly the model that
+``milp-highs`` and ``milp-ortools`` solve (:mod:`bonnbot_opt.formulations.milp`): phase ``count``
+maximises the number of weeds sprayed (its optimum objective *is* the count); phase ``cost`` fixes that
+count (row ``count``) and minimises the movement cost ``Σ Δy²`` in m² (its optimum objective is the plan's
+cost). Variable and row names come from the instance's ids (``start_<head>_<weed>``, ``arc_<weed>_<weed>``,
+``spray_<weed>``, ``end_<weed>``, ``idle_<head>``; rows ``head_<head>``, ``in_<weed>``, ``out_<weed>``).
+HiGHS writes the file; the format follows ``fmt``, not the file name.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+
+from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.milp import RoutingMILP, StandardFormMILP
+from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.model import Instance
+
+PHASES = ("count", "cost")
+FORMATS = ("mps", "lp")
+
+
+def milp_model(instance: Instance, phase: str = "count", count: int | None = None) -> StandardFormMILP:
+    """Phase ``count`` or ``cost`` of ``instance``'s joint MILP (all heads, every reachable weed).
+
+    For phase ``cost``, ``count`` defaults to the optimum count (solved with the default joint solver, which
+    every exact solver agrees with).
+    """
+    if phase not in PHASES:
+        raise InvalidInputError("phase", f"must be one of {', '.join(PHASES)}, got {phase!r}")
+    milp = RoutingMILP.build(RoutingGraph.build(instance))
+    if phase == "count":
+        return milp.phase1(maximize=True)
+    if count is None:
+        from bonnbot_opt.planner import plan
+
+        count = plan(instance, assign="joint").sprayed
+    if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= milp.graph.n:
+        raise InvalidInputError("count", f"must be an integer in [0, {milp.graph.n}], got {count!r}")
+    return milp.phase2(count, scale=1.0)
+
+
+def write_milp(instance: Instance, path: str | os.PathLike[str], phase: str = "count", fmt: str = "mps",
+               count: int | None = None) -> Path:
+    """Write phase ``phase`` of ``instance``'s MILP to ``path`` as ``fmt`` (``mps`` or ``lp``), atomically
+    (a temporary file in the same folder, then a rename: an existing file is never half overwritten)."""
+    from bonnbot_opt.solvers.milp import highs_lp, new_highs
+
+    if fmt not in FORMATS:
+        raise InvalidInputError("format", f"must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    model = milp_model(instance, phase, count)
+    h = new_highs()
+    h.passModel(highs_lp(model))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = str(path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.{fmt}")  # HiGHS creates it
+    try:
+        h.writeModel(tmp)
+        if os.path.getsize(tmp) == 0:
+            raise OSError(f"HiGHS wrote nothing to {tmp}")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
