@@ -12,12 +12,13 @@ HiGHS writes the file; the format follows ``fmt``, not the file name.
 from __future__ import annotations
 
 import os
-import uuid
+import tempfile
 from pathlib import Path
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.formulations.milp import RoutingMILP, StandardFormMILP
 from bonnbot_opt.formulations.route_graph import RoutingGraph
+from bonnbot_opt.io import write_bytes_atomic
 from bonnbot_opt.model import Instance
 
 PHASES = ("count", "cost")
@@ -47,7 +48,7 @@ def milp_model(instance: Instance, phase: str = "count", count: int | None = Non
 def write_milp(instance: Instance, path: str | os.PathLike[str], phase: str = "count", fmt: str = "mps",
                count: int | None = None) -> Path:
     """Write phase ``phase`` of ``instance``'s MILP to ``path`` as ``fmt`` (``mps`` or ``lp``), atomically
-    (a temporary file in the same folder, then a rename: an existing file is never half overwritten)."""
+    (:func:`bonnbot_opt.io.write_bytes_atomic`: an existing file is never half overwritten)."""
     from bonnbot_opt.solvers.milp import highs_lp, new_highs
 
     if fmt not in FORMATS:
@@ -55,15 +56,10 @@ def write_milp(instance: Instance, path: str | os.PathLike[str], phase: str = "c
     model = milp_model(instance, phase, count)
     h = new_highs()
     h.passModel(highs_lp(model))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = str(path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.{fmt}")  # HiGHS creates it
-    try:
-        h.writeModel(tmp)
-        if os.path.getsize(tmp) == 0:
-            raise OSError(f"HiGHS wrote nothing to {tmp}")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    with tempfile.TemporaryDirectory() as tmp:  # HiGHS writes to a file name; the format follows its suffix
+        scratch = Path(tmp) / f"model.{fmt}"
+        h.writeModel(str(scratch))
+        data = scratch.read_bytes() if scratch.exists() else b""
+    if not data:
+        raise OSError(f"HiGHS wrote no {fmt} model")
+    return write_bytes_atomic(path, data)

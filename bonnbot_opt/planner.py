@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt import assignment, kinematics
+from bonnbot_opt.canonical import canonical_paths
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.formulations.cover import CoverProblem, candidate_points, covered_by, footprint_radius
 from bonnbot_opt.formulations.route_graph import RoutingGraph
@@ -69,6 +70,7 @@ def plan(
     mip_gap: float = 0.0,
     solver_options: Mapping[str, Any] | None = None,
     objective: str = "targets",
+    canonical: bool = False,
 ) -> Plan:
     """An optimal plan for ``instance`` under assignment strategy ``assign`` with ``solver``.
 
@@ -77,6 +79,9 @@ def plan(
     (relative) and ``solver_options`` (back-end option names) bound solvers that can stop early
     (``SolverInfo.limits``); a plan stopped by one has ``status`` other than ``optimal``.
     ``objective="hits"``: see the module docstring (the coverage solvers take no limits or options).
+    ``canonical``: among tied optimal plans return the canonical one (:mod:`bonnbot_opt.canonical`; the same
+    routes from every exact solver); its time is part of ``solve_s`` and reported as ``stats["canonical_s"]``,
+    and ``stats["canonical_changed"]`` says whether the solver's own routes were another tied optimum.
     """
     assignment.check_strategy(assign)
     check_objective(objective)
@@ -87,6 +92,8 @@ def plan(
         raise InvalidInputError("solver", f"{solver} solves objective {s.info.objective!r}; for {objective!r} use "
                                 f"one of: {names}")
     if objective == "hits":
+        if canonical:
+            raise InvalidInputError("canonical", "applies to objective 'targets' (routes of weeds) only")
         return _plan_hits(instance, assign, solver)
     t0 = time.perf_counter()
     options = SolveOptions(time_limit_s, mip_gap, dict(solver_options or {}),
@@ -104,7 +111,7 @@ def plan(
         tb = time.perf_counter()
         graph = RoutingGraph.build(instance)
         build_s += time.perf_counter() - tb
-        sol, timing = _timed_solve(s, graph, options)
+        sol, timing = _timed_solve(s, graph, options, canonical)
         for h, path in enumerate(sol.paths):
             paths[int(graph.heads[h])] = graph.weeds[path].tolist() if path else []
         stats.update(sol.stats)
@@ -120,7 +127,7 @@ def plan(
             graph = RoutingGraph.build(instance, heads=[i], weeds=group)
             graph_s = time.perf_counter() - tb
             build_s += graph_s
-            sol, t_head = _timed_solve(s, graph, options)
+            sol, t_head = _timed_solve(s, graph, options, canonical)
             for k in timing:
                 timing[k] += t_head[k]
             paths[i] = graph.weeds[sol.paths[0]].tolist() if sol.paths and sol.paths[0] else []
@@ -138,11 +145,18 @@ def plan(
                       build_s=build_s, setup_s=setup_s, solve_s=max(0.0, elapsed - build_s - setup_s))
 
 
-def _timed_solve(s: Solver, graph: RoutingGraph, options: SolveOptions) -> tuple[GraphSolution, dict[str, float]]:
-    """``s.solve(graph, options)`` and its ``build_s``/``setup_s``/``solve_s`` (the solver reports the first
-    two; ``solve_s`` is the rest of the call)."""
+def _timed_solve(s: Solver, graph: RoutingGraph, options: SolveOptions,
+                 canonical: bool = False) -> tuple[GraphSolution, dict[str, float]]:
+    """``s.solve(graph, options)`` (canonicalised if asked and optimal) and its ``build_s``/``setup_s``/
+    ``solve_s`` (the solver reports the first two; ``solve_s`` is the rest of the call)."""
     t = time.perf_counter()
     sol = s.solve(graph, options)
+    if canonical and sol.status == OPTIMAL:
+        tc = time.perf_counter()
+        paths = canonical_paths(graph, sol.paths)
+        sol.stats["canonical_s"] = time.perf_counter() - tc
+        sol.stats["canonical_changed"] = bool(sol.stats.get("canonical_changed")) or paths != sol.paths
+        sol.paths = paths
     total = time.perf_counter() - t
     b = float(sol.timings.get("build_s", 0.0))
     u = float(sol.timings.get("setup_s", 0.0))
