@@ -46,8 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--detector", default=None, choices=["truth", "boxes", "oracle", "exg"],
                    help="truth: every visible plant at its stem; boxes: ground-truth boxes; oracle: the simulated "
                         "detector (default); exg: excess green")
-    g.add_argument("--localization", default=None, choices=["ekf", "ekf-local", "odometry", "truth"],
-                   help="pose of the tracker, the map and the sprays: ekf (GNSS + odometry, default), ekf-local "
+    g.add_argument("--localization", default=None, choices=["vo", "ekf", "ekf-local", "odometry", "truth"],
+                   help="pose of the tracker, the map and the sprays: vo (wheel odometry + the camera's visual "
+                        "odometry, GNSS for the world map; default), ekf (GNSS + odometry), ekf-local "
                         "(the EKF's slip-corrected odometry), odometry (wheels alone), truth")
     g.add_argument("--tracker", default=None, choices=["dr", "iou"], help="tracker (default dr)")
     g.add_argument("--report", default=None, choices=["end", "confirmed"],

@@ -2,7 +2,8 @@
 
 Three synthetic corn evaluation rows (CN20-like: 0.75 m rows, wind, wobble, lighting changes, weeds of
 four species at three densities). For each detector, every frame is detected once; the DR and IoU
-trackers then run with poses from wheel odometry alone and from the EKF (odometry + GNSS). Per row and
+trackers then run with poses from wheel odometry alone, from the EKF (odometry + GNSS) and from ``vo``, the
+default localisation (odometry + the camera's visual odometry; the tracker uses its local frame). Per row and
 class (crop, weed): NAE = |N̂ − N| / N; the table gives the mean over rows and classes (``nae_pct``),
 per class, and R² of the six (row, class) counts. The paper's figures (CN20, Mask R-CNN) are given
 beside ours with the gap; nothing here is fitted to them.
@@ -36,9 +37,11 @@ from bonnbot_opt.perception.synth import RowConfig, SyntheticRow, generate_row
 log = logging.getLogger(__name__)
 
 #: the paper's monitoring NAE (%), CN20, Mask R-CNN + tracker (odometry → EKF)
-PAPER_NAE = {("dr", "odometry"): 8.3, ("dr", "ekf"): 3.5, ("iou", "odometry"): 71.7, ("iou", "ekf"): 25.7}
+#: (``vo``, our default localisation — odometry + camera, GNSS for the world map — is set against the paper's EKF)
+PAPER_NAE = {("dr", "odometry"): 8.3, ("dr", "ekf"): 3.5, ("iou", "odometry"): 71.7, ("iou", "ekf"): 25.7,
+             ("dr", "vo"): 3.5, ("iou", "vo"): 25.7}
 TRACKERS = ("dr", "iou")
-LOCALIZATIONS = ("odometry", "ekf")
+LOCALIZATIONS = ("odometry", "ekf", "vo")
 EXTRA_LOCALIZATIONS = ("ekf-posterior", "truth")
 WEED_DENSITIES = (6.0, 10.0, 15.0)
 
@@ -178,7 +181,9 @@ def _direction(rows: list[dict[str, Any]]) -> dict[str, Any]:
         out[det] = {
             "ekf_lowers_dr": v[("dr", "ekf")] < v[("dr", "odometry")],
             "ekf_lowers_iou": v[("iou", "ekf")] < v[("iou", "odometry")],
-            "dr_beats_iou": v[("dr", "odometry")] < v[("iou", "odometry")] and v[("dr", "ekf")] < v[("iou", "ekf")],
+            "vo_lowers_dr": v[("dr", "vo")] < v[("dr", "odometry")],
+            "vo_lowers_iou": v[("iou", "vo")] < v[("iou", "odometry")],
+            "dr_beats_iou": all(v[("dr", loc)] < v[("iou", loc)] for loc in LOCALIZATIONS),
         }
     return out
 

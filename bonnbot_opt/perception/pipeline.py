@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.localization.ekf import EkfConfig, run_ekf
+from bonnbot_opt.localization.ekf import EkfConfig, FusionStream, run_ekf
 from bonnbot_opt.localization.sensors import integrate_odometry
+from bonnbot_opt.localization.visual_odometry import VisualOdometry, VoConfig, VoLog
 from bonnbot_opt.perception.detectors import (
     Detection,
     Detector,
@@ -34,7 +35,40 @@ from bonnbot_opt.perception.tracking import Track, Tracker
 
 log = logging.getLogger(__name__)
 
-LOCALIZATIONS = ("odometry", "ekf", "ekf-posterior", "truth")
+LOCALIZATIONS = ("odometry", "ekf", "ekf-posterior", "vo", "truth")
+
+
+def row_visual_odometry(row: SyntheticRow, config: VoConfig | None = None) -> VoLog:
+    """Visual odometry over every frame of ``row`` (rendered with depth: tilt and height from the depth plane)."""
+    vo = VisualOdometry(row.camera, config)
+    out = VoLog.empty(row.frame_times)
+    for k in range(len(row)):
+        f = row.render(k, depth=True)
+        out.set(k, vo.step(f.rgb, f.depth))
+    return out
+
+
+class VoFusion:
+    """The ``vo`` localisation, causal, one frame at a time: :meth:`step` registers frame ``k`` (visual odometry,
+    :mod:`~bonnbot_opt.localization.visual_odometry`) and fuses it into two EKFs — *local* (wheel odometry + camera,
+    no GNSS: continuous and smooth, REP 105's ``odom`` frame; the tracker's and the sprayer's frame) and *world*
+    (+ GNSS: the ``map`` frame, absolute but jumping by each fix's correction). Returns both poses ``[x, y, yaw]``."""
+
+    def __init__(self, row: SyntheticRow, ekf_config: EkfConfig | None = None, vo_config: VoConfig | None = None
+                 ) -> None:
+        cfg = ekf_config or EkfConfig()
+        self.vo = VisualOdometry(row.camera, vo_config)
+        self.local = FusionStream(row.odometry, None, cfg, backend="fast", clone=True)
+        self.world = FusionStream(row.odometry, row.gnss, cfg, backend="fast", clone=True)
+
+    def step(self, k: int, rgb: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        m = self.vo.step(rgb, depth)
+        ok = m is not None and m.ok
+        for st in (self.local, self.world):
+            st.advance(k)
+            if k > 0:
+                st.update_motion(m.z if ok and m is not None else None, m.R if ok and m is not None else None)
+        return self.local.pose(), self.world.pose()
 
 
 def row_poses(row: SyntheticRow, localization: str, *, ekf_config: EkfConfig | None = None,
@@ -48,6 +82,9 @@ def row_poses(row: SyntheticRow, localization: str, *, ekf_config: EkfConfig | N
     - ``ekf``: tracking with the EKF's motion between frames — the odometry increments scaled by the
       filter's slip estimate ``k`` (causal: the estimate before each increment) — and world positions
       from the EKF's absolute (GNSS-fused) poses;
+    - ``vo``: wheel odometry, GNSS and the camera's visual odometry (:class:`VoFusion`): tracking with the local
+      EKF (odometry + camera), world positions from the one with GNSS as well (renders the row once more, with
+      depth; :func:`process_row` does it in its own pass instead);
     - ``ekf-posterior``: the EKF's absolute posterior poses for both (their GNSS corrections jump by a
       few millimetres per frame, which the tracker then sees as motion);
     - ``truth``: the simulator's true pose (a reference)."""
@@ -63,6 +100,11 @@ def row_poses(row: SyntheticRow, localization: str, *, ekf_config: EkfConfig | N
         ds[1:] *= res.k[:-1]
         x, y, yaw = integrate_odometry(ds, row.odometry.dtheta, (res.x[0], res.y[0], res.yaw[0]))
         return np.column_stack([x, y, yaw]), world
+    if localization == "vo":
+        vlog = row_visual_odometry(row)
+        cfg = ekf_config or EkfConfig()
+        local = run_ekf(row.odometry, None, cfg, vo=vlog).poses()
+        return local, run_ekf(row.odometry, row.gnss, cfg, vo=vlog).poses()
     if localization == "truth":
         x, y, yaw = row.trajectory.at(row.frame_times)
         p = np.column_stack([x, y, yaw])
@@ -97,6 +139,7 @@ class RowRun:
     frames: int = 0
     ground_truth: GroundTruthCounter | None = None
     world_poses: dict[str, np.ndarray] = field(default_factory=dict)
+    tracking_poses: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def process_row(row: SyntheticRow, detector: Detector | str | None = "exg", *,
@@ -111,7 +154,10 @@ def process_row(row: SyntheticRow, detector: Detector | str | None = "exg", *,
         detector = default_detector(row, detector)
     if isinstance(detector, ExgDetector):
         detector.reset()
-    poses = {loc: row_poses(row, loc) for loc in localizations}
+    fusion = VoFusion(row) if "vo" in localizations else None
+    poses = {loc: row_poses(row, loc) for loc in localizations if loc != "vo"}
+    if fusion is not None:
+        poses["vo"] = (np.full((len(row), 3), np.nan), np.full((len(row), 3), np.nan))
     tk = dict(tracker_kw or {})
     trs = {(m, loc): Tracker(row.camera, m, **tk) for m in trackers for loc in localizations}
     gt = GroundTruthCounter(row.camera.width, row.camera.height)
@@ -122,7 +168,10 @@ def process_row(row: SyntheticRow, detector: Detector | str | None = "exg", *,
         ks = progress(ks)
     n = 0
     for k in ks:
-        frame = row.render(k)
+        frame = row.render(k, depth=fusion is not None)
+        if fusion is not None:
+            loc_pose, world_pose = fusion.step(k, frame.rgb, frame.depth)
+            poses["vo"][0][k], poses["vo"][1][k] = loc_pose, world_pose
         objs = row.objects(frame)
         gt.add(objs)
         if detector is None:
@@ -145,7 +194,8 @@ def process_row(row: SyntheticRow, detector: Detector | str | None = "exg", *,
         n += 1
     return RowRun(truth=gt.counts(), counts={key: tr.counts() for key, tr in trs.items()}, trackers=trs,
                   detection=score, detection_by_class=by_class, frames=n, ground_truth=gt,
-                  world_poses={loc: p[1] for loc, p in poses.items()})
+                  world_poses={loc: p[1] for loc, p in poses.items()},
+                  tracking_poses={loc: p[0] for loc, p in poses.items()})
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,7 @@ from bonnbot_opt.sim.simulator import Detections, RunResult, Simulator
 log = logging.getLogger(__name__)
 
 DETECTORS = ("truth", "boxes", "oracle", "exg")
-LOCALIZATIONS = ("ekf", "ekf-local", "odometry", "truth")
+LOCALIZATIONS = ("vo", "ekf", "ekf-local", "odometry", "truth")
 TRACKERS = ("dr", "iou")
 REPORTS = ("end", "confirmed")
 CROPS = ("sugar_beet", "corn")
@@ -112,21 +112,25 @@ class PerceptionSpec:
 
     ``detector``: ``truth`` (every visible plant at its stem, :class:`StemDetector`), ``boxes`` (ground-truth
     boxes of the visible plants), ``oracle`` (the simulated detector with misses, box jitter, label flips and
-    spurious boxes) or ``exg``; ``localization``: the pose the tracker, the map and the controller use (``ekf``,
-    ``ekf-local``, ``odometry``, ``truth``; module docstring); ``tracker``: ``dr``/``iou``; ``report``:
+    spurious boxes) or ``exg``; ``localization``: the pose the tracker, the map and the controller use (``vo``,
+    ``ekf``, ``ekf-local``, ``odometry``, ``truth``; module docstring); ``tracker``: ``dr``/``iou``; ``report``:
     ``end``/``confirmed`` (module docstring); ``crop``: the row's crop; ``run_in_m``: lane start beyond the first
-    frame's view; ``match_radius_m``: gate of the target-to-weed matching of the metrics; ``control_bias_m``:
+    frame's view; ``match_radius_m``: gate of the target-to-weed matching of the metrics; ``last_obs``: a target's
+    map position is the mean of its last ``last_obs`` interior observations (0: all of them); ``merge_radius_m``:
+    weed tracks whose map positions lie closer are one target (:func:`merge_targets`); ``control_bias_m``:
     ``(dx, dy)`` added to the spray-time pose estimate only (world frame); ``row``: further
     :class:`~bonnbot_opt.perception.synth.RowConfig` fields (``wind``, ``odometry``, ``gnss``, …);
     ``tracker_kw``: :class:`~bonnbot_opt.perception.tracking.Tracker` options."""
 
     detector: str = "oracle"
-    localization: str = "ekf"
+    localization: str = "vo"
     tracker: str = "dr"
     report: str = "end"
     crop: str = "sugar_beet"
     run_in_m: float = 0.1
     match_radius_m: float = 0.1
+    last_obs: int = 5
+    merge_radius_m: float = 0.02
     control_bias_m: tuple[float, float] = (0.0, 0.0)
     row: Mapping[str, Any] = field(default_factory=dict)
     tracker_kw: Mapping[str, Any] = field(default_factory=dict)
@@ -138,7 +142,9 @@ class PerceptionSpec:
             v = getattr(self, key)
             if v not in allowed:
                 raise InvalidInputError(f"perception.{key}", f"must be one of {', '.join(allowed)}, got {v!r}")
-        for key in ("run_in_m", "match_radius_m"):
+        if isinstance(self.last_obs, bool) or not isinstance(self.last_obs, int) or self.last_obs < 0:
+            raise InvalidInputError("perception.last_obs", f"must be an integer >= 0 (0: all), got {self.last_obs!r}")
+        for key in ("run_in_m", "match_radius_m", "merge_radius_m"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(f"perception.{key}", f"must be a finite number >= 0 m, got {v!r}")
@@ -416,19 +422,25 @@ def perceive(row: SyntheticRow, detector: str = "oracle", *, localizations: Sequ
             evs.append(TrackEvents(t.id, int(cf), int(ended[loc].get(t.id, n)), lab, t.label, t.hits, obs, interior))
         events[loc] = evs
     out = {loc: events["ekf" if loc == "ekf-local" else loc] for loc in localizations}
-    poses = {loc: run.world_poses[loc] for loc in tlocs}
+    # vo places and sprays in its local (odometry + camera) frame: only the motion from a weed's last observation
+    # to its spray matters, and the GNSS-fused world pose jumps by every fix's correction (module docstring)
+    poses = {loc: (run.tracking_poses if loc == "vo" else run.world_poses)[loc] for loc in tlocs}
     if "ekf-local" in localizations:
         poses["ekf-local"] = row_poses(row, "ekf")[0]
     return out, {loc: poses[loc] for loc in localizations}
 
 
-def _position(ev: TrackEvents, upto: int | None, row: SyntheticRow, poses: np.ndarray) -> np.ndarray:
+def _position(ev: TrackEvents, upto: int | None, row: SyntheticRow, poses: np.ndarray, last: int = 0
+              ) -> np.ndarray:
     """World position (m) of a track from its observations up to frame ``upto`` (all: None): the mean of the
-    interior ones' back-projected box centres (all of them when none is interior), as the tracker does."""
+    interior ones' back-projected box centres (all of them when none is interior), as the tracker does; with
+    ``last`` > 0 only the last ``last`` of them (the weed's latest sight, the shortest gap to dead-reckon)."""
     keep = np.ones(len(ev.obs), dtype=bool) if upto is None else ev.obs[:, 0] <= upto
     obs, inner = ev.obs[keep], ev.interior[keep]
     if inner.any():
         obs = obs[inner]
+    if last > 0:
+        obs = obs[-last:]
     pts = [row.camera.image_to_world(np.array([[u, v]]), tuple(poses[int(f)]))[0] for f, u, v in obs]
     return np.mean(pts, axis=0)
 
@@ -461,6 +473,7 @@ class PerceptionRun:
     seen_xy: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     frames: int = 0
     wall_s: float = 0.0
+    merged: int = 0
 
 
 def perceive_lane(cfg: SimConfig, spec: PerceptionSpec | None = None, *,
@@ -502,12 +515,20 @@ def _build(cfg: SimConfig, spec: PerceptionSpec, geo: Geometry, row: SyntheticRo
     true_poses = np.column_stack((tx, ty, tyaw))
     upto = [None if spec.report == "end" else ev.confirm_frame for ev in weeds]
     frames = np.array([ev.end_frame if spec.report == "end" else ev.confirm_frame for ev in weeds], dtype=float)
-    world = np.array([_position(ev, u, row, poses) for ev, u in zip(weeds, upto, strict=True)]).reshape(-1, 2)
+    last = int(spec.last_obs)
+    world = np.array([_position(ev, u, row, poses, last) for ev, u in zip(weeds, upto, strict=True)]).reshape(-1, 2)
+    # one target per weed: tracks whose map positions lie within merge_radius_m are one weed seen twice
+    rep = merge_targets(world, frames, float(spec.merge_radius_m))
+    merged = len(weeds) - len(rep)
+    weeds = [weeds[i] for i in rep]
+    upto = [upto[i] for i in rep]
+    frames, world = frames[rep], world[rep]
     map_lane = geo.frame.to_lane(world)  # the map in the lane frame (drifts with the estimate)
     d_mid = float(np.mean(p.offsets()))
     xy = link.to_tool(world, d_mid)  # what the planner sees: the estimated robot frame, straightened
     # the same observations placed with the true poses: what the detector saw, free of the pose error
-    seen = geo.frame.to_lane(np.array([_position(ev, u, row, true_poses) for ev, u in zip(weeds, upto, strict=True)])
+    seen = geo.frame.to_lane(np.array([_position(ev, u, row, true_poses, last) for ev, u in zip(weeds, upto,
+                                                                                              strict=True)])
                              .reshape(-1, 2))
     keep = (xy[:, 1] >= lo - r) & (xy[:, 1] <= hi + r)
     order = np.nonzero(keep)[0]
@@ -539,7 +560,33 @@ def _build(cfg: SimConfig, spec: PerceptionSpec, geo: Geometry, row: SyntheticRo
     return PerceptionRun(spec, row, geo, fld, det, link, np.array([weeds[i].id for i in order], dtype=np.int64),
                          [weeds[i].label_end for i in order], np.array([weeds[i].hits for i in order]),
                          frames[order].astype(np.int64), map_xy, int((~keep).sum()), truth_w, truth_c, lane_of,
-                         match, eff, seen)
+                         match, eff, seen, merged=merged)
+
+
+def merge_targets(xy: np.ndarray, frames: np.ndarray, radius: float) -> np.ndarray:
+    """One target per weed: the indices of the tracks that stay targets. Tracks are taken latest report first
+    (``frames``; its last sight is the nearest to the nozzles); a track whose position ``xy`` (m) lies within
+    ``radius`` (m) of one already kept is the same weed seen again (a track broken in two, or two tracks on one
+    plant) and is dropped. Positions farther apart than ``radius`` always stay apart (stems are generated at least
+    3 cm apart; the default radius is 2 cm)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    n = len(xy)
+    if n == 0 or radius <= 0:
+        return np.arange(n)
+    from scipy.spatial import cKDTree
+
+    order = np.argsort(-np.asarray(frames, dtype=float), kind="stable")
+    tree = cKDTree(xy)
+    dropped = np.zeros(n, dtype=bool)
+    kept = []
+    for i in order:
+        if dropped[i]:
+            continue
+        kept.append(i)
+        for j in tree.query_ball_point(xy[i], radius):
+            if j != i:
+                dropped[j] = True
+    return np.sort(np.asarray(kept, dtype=np.int64))
 
 
 def _match(a: np.ndarray, b: np.ndarray, gate: float) -> np.ndarray:
@@ -610,6 +657,12 @@ def perception_metrics(result: RunResult, prun: PerceptionRun) -> tuple[dict[str
     sprayed_w = np.zeros(n, dtype=bool)
     sprayed_w[wi[matched_lane & sprayed_t]] = True
     hit = result.weed_hit
+    hits = int(hit.sum())
+    # sprays per weed hit count the sprays at targets inside the scored lane (along x; what the detector saw):
+    # targets beyond the lane's ends are sprayed too but their weeds are not scored
+    L = float(fld.length)
+    in_lane = (prun.seen_xy[:, 0] >= 0) & (prun.seen_xy[:, 0] <= L) if len(wi) else np.zeros(0, dtype=bool)
+    lane_sprays = int(in_lane[result.sprays[:, 1].astype(np.int64)].sum()) if len(result.sprays) else 0
     true_lane = fld.weeds[wi[matched_lane]] if matched_lane.any() else np.zeros((0, 2))
     pose_err = prun.link.err[:, :2]
     return {
@@ -636,6 +689,11 @@ def perception_metrics(result: RunResult, prun: PerceptionRun) -> tuple[dict[str
         "missed_undetected": int((~hit & ~detected).sum()),
         "missed_unsprayed": int((~hit & detected & ~sprayed_w).sum()),
         "missed_aim": int((~hit & sprayed_w).sum()),
+        "merged_duplicates": prun.merged,
+        "lane_sprays": lane_sprays,
+        "weeds_hit": hits,
+        "sprays_per_hit": lane_sprays / hits if hits else None,
+        "crop_hits": int(result.crop_hit.sum()),
         "perception_wall_s": prun.wall_s,
     }, int(sprayed_w.sum())
 

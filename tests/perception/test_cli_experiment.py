@@ -1,5 +1,5 @@
 """CLI: synth-dataset writes a loadable SB20-layout set; the monitoring experiment runs, prints
-{"results": [...]} with the {DR, IoU} x {odometry, EKF} rows, and writes CSV + PNG; bad options exit 2."""
+{"results": [...]} with the {DR, IoU} x {odometry, EKF, vo} rows, and writes CSV + PNG; bad options exit 2."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def test_monitoring_experiment_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     res = out["results"]
     assert {(r["tracker"], r["localization"]) for r in res} == {(t, loc) for t in ("dr", "iou")
-                                                               for loc in ("odometry", "ekf")}
+                                                               for loc in ("odometry", "ekf", "vo")}
     for r in res:
         assert r["nae_pct"] >= 0 and "r2" in r and r["paper_nae_pct"] > 0
     for f in ("monitoring.csv", "monitoring_rows.csv", "monitoring_tracks.png"):

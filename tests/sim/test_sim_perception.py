@@ -61,6 +61,14 @@ def noisy(cfg):
     return perceive_lane(cfg, PerceptionSpec(detector="oracle"), localizations=("odometry", "ekf", "ekf-local"))
 
 
+@pytest.fixture(scope="module")
+def stems_vo():
+    """The stem detector with the default localisation (vo) and the true pose, on a seed the design was not tuned
+    on (the visual odometry was developed on seeds 0, 3, 5)."""
+    c = small_config({"field.length": 2.5, "field.density": 20.0, "run.seed": 21})
+    return c, perceive_lane(c, PerceptionSpec(detector="truth"), localizations=("truth", "vo"))
+
+
 def _run(cfg, prun):
     res = simulate_perception(cfg, prun)
     per, sprayed = perception_metrics(res, prun)
@@ -133,6 +141,38 @@ def test_odometry_alone_loses_more_than_the_ekf(cfg, noisy):
     # the same detections feed every localisation: the sprays differ little in number
     sprays = [len(r.sprays) for r, _, _ in out.values()]
     assert max(sprays) - min(sprays) <= 0.1 * max(sprays)
+
+
+def test_default_localization_is_within_3_points_of_the_true_pose(stems_vo):
+    """Item 1+2 of the camera-to-nozzle chain: with every plant detected at its stem, the default localisation
+    (wheel odometry + visual odometry; each weed placed from its last sights and dead-reckoned over the gap in the
+    local frame) loses at most 3 points more than the same run on the true pose, and sprays each weed once
+    (measured seed 21: 0.0 vs 0.0 %, 1.0 sprays per hit)."""
+    c, runs = stems_vo
+    assert PerceptionSpec().localization == "vo"
+    out = {loc: _run(c, prun) for loc, prun in runs.items()}
+    loss = {loc: m["loss_pct"] for loc, (_, m, _) in out.items()}
+    assert loss["vo"] <= loss["truth"] + 3.0, loss
+    for _, _, per in out.values():
+        assert per["sprays_per_hit"] <= 1.1, per["sprays_per_hit"]
+        assert per["crop_hits"] >= 0 and per["lane_sprays"] >= per["weeds_hit"] - per["missed_aim"]
+    assert out["vo"][2]["position_rmse_m"] < 0.01
+
+
+def test_merge_targets_one_per_weed():
+    """A weed seen in 10 frames (tracks' positions scattered by the 3 mm of the stem detector) is one target; two
+    weeds 3 cm apart stay two; the kept track is the latest report."""
+    from bonnbot_opt.sim.perception_link import merge_targets
+
+    rng = np.random.default_rng(0)
+    one = np.array([1.0, 0.5]) + rng.normal(0, 0.003, (10, 2))
+    frames = np.arange(10)
+    kept = merge_targets(one, frames, 0.02)
+    assert list(kept) == [9]
+    two = np.vstack([one, one + [0.03, 0.0]])
+    kept = merge_targets(two, np.r_[frames, frames], 0.02)
+    assert len(kept) == 2 and {int(k) // 10 for k in kept} == {0, 1}
+    assert len(merge_targets(two, np.r_[frames, frames], 0.0)) == 20  # radius 0: nothing merged
 
 
 def test_spray_time_pose_error_turns_hits_into_misses(cfg, perfect):
