@@ -129,7 +129,7 @@ class PerceptionSpec:
     crop: str = "sugar_beet"
     run_in_m: float = 0.1
     match_radius_m: float = 0.1
-    last_obs: int = 5
+    last_obs: int = 0
     merge_radius_m: float = 0.02
     control_bias_m: tuple[float, float] = (0.0, 0.0)
     row: Mapping[str, Any] = field(default_factory=dict)
@@ -564,29 +564,27 @@ def _build(cfg: SimConfig, spec: PerceptionSpec, geo: Geometry, row: SyntheticRo
 
 
 def merge_targets(xy: np.ndarray, frames: np.ndarray, radius: float) -> np.ndarray:
-    """One target per weed: the indices of the tracks that stay targets. Tracks are taken latest report first
-    (``frames``; its last sight is the nearest to the nozzles); a track whose position ``xy`` (m) lies within
-    ``radius`` (m) of one already kept is the same weed seen again (a track broken in two, or two tracks on one
-    plant) and is dropped. Positions farther apart than ``radius`` always stay apart (stems are generated at least
-    3 cm apart; the default radius is 2 cm)."""
+    """One target per weed: the indices of the tracks that stay targets. The tracks' map positions ``xy`` (m) go
+    into a :class:`~bonnbot_opt.target_map.TargetMap` in report order (``frames``), as the controller's detections
+    do: a track within ``radius`` (m) of a known target is that weed seen again (a track broken in two, two tracks
+    on one plant) and moves it; each target is then represented by its latest track (its last sight is the nearest
+    to the nozzles). Positions farther apart than ``radius`` stay apart (stems are generated at least 3 cm apart;
+    the default radius is 2 cm)."""
+    from bonnbot_opt.target_map import Detection as MapDetection
+    from bonnbot_opt.target_map import TargetMap
+
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     n = len(xy)
     if n == 0 or radius <= 0:
         return np.arange(n)
-    from scipy.spatial import cKDTree
-
-    order = np.argsort(-np.asarray(frames, dtype=float), kind="stable")
-    tree = cKDTree(xy)
-    dropped = np.zeros(n, dtype=bool)
-    kept = []
-    for i in order:
-        if dropped[i]:
-            continue
-        kept.append(i)
-        for j in tree.query_ball_point(xy[i], radius):
-            if j != i:
-                dropped[j] = True
-    return np.sort(np.asarray(kept, dtype=np.int64))
+    tmap = TargetMap(radius)
+    latest: dict[Any, int] = {}
+    for i in np.argsort(np.asarray(frames, dtype=float), kind="stable"):
+        x, y = float(xy[i, 0]), float(xy[i, 1])
+        rec = tmap.match(x, y)
+        new = tmap.add([MapDetection(x, y)])
+        latest[rec.id if rec is not None else new[0].id] = int(i)
+    return np.sort(np.fromiter(latest.values(), dtype=np.int64))
 
 
 def _match(a: np.ndarray, b: np.ndarray, gate: float) -> np.ndarray:
