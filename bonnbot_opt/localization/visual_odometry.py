@@ -1,6 +1,6 @@
 """Ground-plane visual odometry from the nadir camera: the robot's motion between consecutive frames.
 
-The camera looks straight down at soil that moves under it (DESIGN §4: image ``u`` = robot ``−y``, ``v`` =
+The camera looks straight down at soil that moves under it (DESIGN §2.4, §12: image ``u`` = robot ``−y``, ``v`` =
 robot ``−x``). Per frame:
 
 1. **Tilt and height from depth** (when a depth image is given): a plane fitted to the depth points (camera
