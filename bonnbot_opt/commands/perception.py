@@ -92,7 +92,7 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from bonnbot_opt.perception.fcn import train_fcn
+    from bonnbot_opt.perception.training import train_fcn
 
     ds_path = args.dataset.parent if args.dataset.suffix == ".json" else args.dataset
     out = args.out or (ds_path / "fcn.pt")

@@ -6,9 +6,12 @@ Modules:
 - :mod:`~bonnbot_opt.perception.synth` — :func:`generate_row` / :class:`RowConfig` / :class:`SyntheticRow`
   (RGB + depth frames at 15 Hz, ground truth, odometry and GNSS);
 - :mod:`~bonnbot_opt.perception.dataset` — :func:`write_dataset` / :func:`load_dataset` (SB20 layout);
+- :mod:`~bonnbot_opt.perception.types` — :class:`Detection`, the :class:`Detector` protocol, the image check
+  (what every detector, the data set reader, the trackers and the metrics share);
 - :mod:`~bonnbot_opt.perception.detectors` — :func:`make_detector` (``exg``, ``fcn``, ``maskrcnn``) and the
   :class:`SimulatedDetector` (``oracle``);
-- :mod:`~bonnbot_opt.perception.fcn` — the small FCN and :func:`train_fcn`;
+- :mod:`~bonnbot_opt.perception.fcn` — the small FCN and its detector;
+- :mod:`~bonnbot_opt.perception.training` — :func:`train_fcn` on an SB20-layout data set;
 - :mod:`~bonnbot_opt.perception.tracking` — :class:`Tracker` (``dr`` / ``iou``);
 - :mod:`~bonnbot_opt.perception.metrics` — NAE, R², detection precision/recall;
 - :mod:`~bonnbot_opt.perception.pipeline` — :func:`process_row`, :func:`process_dataset`, and

@@ -43,8 +43,8 @@ from bonnbot_opt.io import write_bytes_atomic, write_csv_atomic, write_text_atom
 from bonnbot_opt.localization.nmea import LocalTangentPlane, read_nmea, write_nmea
 from bonnbot_opt.localization.sensors import GnssLog, OdometryLog
 from bonnbot_opt.perception.camera import PinholeCamera
-from bonnbot_opt.perception.detectors import check_image
 from bonnbot_opt.perception.synth import CATEGORIES, SyntheticRow
+from bonnbot_opt.perception.types import check_image
 
 log = logging.getLogger(__name__)
 

@@ -19,55 +19,16 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import cv2
 import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.perception.camera import PinholeCamera
+from bonnbot_opt.perception.types import Detection, Detector, box_of, check_image
 
 log = logging.getLogger(__name__)
-
-
-def _box(values: Any) -> tuple[float, float, float, float]:
-    """Four numbers ``(x0, y0, x1, y1)`` (pixels) as floats."""
-    x0, y0, x1, y1 = (float(v) for v in values)
-    return x0, y0, x1, y1
-
-
-@dataclass
-class Detection:
-    """One detected plant: ``box`` (x0, y0, x1, y1) in pixels, ``label`` ``"crop"``/``"weed"``, a
-    ``score`` in [0, 1] and the component's ``area`` (pixels)."""
-
-    box: tuple[float, float, float, float]
-    label: str
-    score: float = 1.0
-    area: float = 0.0
-
-    @property
-    def centre(self) -> tuple[float, float]:
-        return (0.5 * (self.box[0] + self.box[2]), 0.5 * (self.box[1] + self.box[3]))
-
-    @property
-    def size(self) -> tuple[float, float]:
-        return (self.box[2] - self.box[0], self.box[3] - self.box[1])
-
-
-class Detector(Protocol):
-    name: str
-
-    def detect(self, rgb: np.ndarray) -> list[Detection]: ...
-
-
-def check_image(rgb: np.ndarray, width: int | None = None, height: int | None = None, what: str = "image") -> None:
-    """Raise ``InvalidInputError`` unless ``rgb`` is an ``(H, W, 3)`` uint8 image of the expected size."""
-    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        shape = getattr(rgb, "shape", None)
-        raise InvalidInputError(what, f"expected an (H, W, 3) uint8 RGB image, got shape {shape}")
-    if width is not None and height is not None and (rgb.shape[1], rgb.shape[0]) != (width, height):
-        raise InvalidInputError(what, f"expected {width}x{height} pixels, got {rgb.shape[1]}x{rgb.shape[0]}")
 
 
 def components_to_detections(mask: np.ndarray, label: str, min_area: int, score: np.ndarray | None = None
@@ -285,7 +246,7 @@ class MaskRcnnDetector:
         dets = []
         for box, lab, sc in zip(out["boxes"].numpy(), out["labels"].numpy(), out["scores"].numpy(), strict=True):
             if sc >= self.score_min and lab in (1, 2):
-                dets.append(Detection(_box(box), "crop" if lab == 1 else "weed", float(sc)))
+                dets.append(Detection(box_of(box), "crop" if lab == 1 else "weed", float(sc)))
         return dets
 
 
@@ -339,5 +300,5 @@ class SimulatedDetector:
 
 def oracle_detections(objects: list[Any], min_area_px: int = 30) -> list[Detection]:
     """Perfect detections from ground-truth :class:`~bonnbot_opt.perception.synth.FrameObject` s."""
-    return [Detection(_box(o.box), o.cls, 1.0, float(o.area)) for o in objects
+    return [Detection(box_of(o.box), o.cls, 1.0, float(o.area)) for o in objects
             if o.area >= min_area_px]

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from bonnbot_opt.perception.detectors import Detection
 from bonnbot_opt.perception.tracking import box_iou
+from bonnbot_opt.perception.types import Detection
 
 
 def nae(estimate: float, truth: float) -> float:

@@ -25,7 +25,7 @@ from scipy.optimize import linear_sum_assignment
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.perception.camera import PinholeCamera
-from bonnbot_opt.perception.detectors import Detection
+from bonnbot_opt.perception.types import Detection
 
 _BIG = 1e6
 

@@ -68,7 +68,8 @@ def test_registry_and_errors(corn_row):
 
 
 def test_fcn_trains_saves_loads_and_detects(dataset_dir, tmp_path):
-    from bonnbot_opt.perception.fcn import FcnDetector, train_fcn
+    from bonnbot_opt.perception.fcn import FcnDetector
+    from bonnbot_opt.perception.training import train_fcn
 
     path, row = dataset_dir
     res = train_fcn(path, tmp_path / "fcn.pt", iterations=6, batch=2, crop=64, width=8, max_images=4)
