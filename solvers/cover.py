@@ -6,16 +6,19 @@
   over (last spray point, set of weeds hit so far) keeping the fewest sprays and then the least cost per set, then
   a subset-union combination over the heads. Exact because every head's contribution to the objective depends only
   on the set it hits, its sprays and its cost, and lexicographic minima add up.
-* ``cover-lanes`` — fast, for lanes. Guarantee: its plan hits at least as many weeds as the greedy disc cover +
-  weighted flow (iteration 0 below), and with equally many hits uses no more sprays; it is *not* exact (the gap to
-  ``cover-milp`` is measured in ``make bench``). Method: (0) a greedy disc cover partitions the hittable weeds into
-  groups, each with the candidate point that hits it; a min-cost flow of H units picks the routes with the most
-  weeds in the groups they spray, then the fewest sprays (integer rewards, proven lexicographic like ``flow``'s);
-  (k) the weeds the routes hit stay assigned to the points that hit them, the unhit ones are regrouped greedily,
-  and the flow runs again over both; the previous routes are feasible in it, so the objective never decreases.
-  Far arcs (always feasible, ``Δt ≥ τ(W) + s``) go through a time-ordered chain of nodes with capacity H instead
-  of ``O(n²)`` explicit arcs: every feasible route is still representable, so the flow is exact for its weighted
-  problem; far moves are free in the flow, so the third criterion (``Σ Δy²``) is only approximated there.
+* ``cover-lanes`` — fast, for lanes; *not* exact (its gap to ``cover-milp`` is measured in ``make bench``).
+  Guarantee: its plan is at least as good in (hits, then fewer sprays) as each of its three starts: the greedy
+  disc cover + weighted flow over every candidate point (the issue's baseline), the same over the reachable
+  points, and every weed alone (the ``targets`` flow, so it never hits fewer weeds than the targets plan aims
+  at). A start: a greedy disc cover partitions the hittable weeds into groups, each with the candidate point that
+  hits it; a min-cost flow of H units picks the routes with the most weeds in the groups they spray, then the
+  fewest sprays (integer rewards, proven lexicographic like ``flow``'s). An improvement round keeps the weeds the
+  routes hit assigned to the points that hit them, regroups the unhit ones (greedily, or each alone), and runs
+  the flow again over both; the previous routes are feasible in it, so the objective never decreases (and a
+  round is accepted only if it improves). Far arcs (always feasible, ``Δt ≥ τ(W) + s``) go through a
+  time-ordered chain of nodes with capacity H instead of ``O(n²)`` explicit arcs: every feasible route is still
+  representable, so each flow is exact for its weighted problem; far moves are free in the flow, so the third
+  criterion (``Σ Δy²``) is only approximated.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import numpy as np
 
 from bonnbot_opt import kinematics
 from bonnbot_opt.errors import SolverError, SolverLimitError
-from bonnbot_opt.formulations.cover import CoverMILP, CoverProblem
+from bonnbot_opt.formulations.cover import CoverMILP, CoverProblem, covered_by
 from bonnbot_opt.formulations.milp import StandardFormMILP
 from bonnbot_opt.solvers.base import SolverInfo, register
 
@@ -284,10 +287,20 @@ def singleton_groups(problem: CoverProblem, weeds: set[int]) -> list[tuple[int, 
     return out
 
 
+def global_groups(problem: CoverProblem, weeds: set[int]) -> list[tuple[int, list[int]]]:
+    """The greedy disc cover over *every* candidate point of the problem, reachable or not (the baseline's
+    grouping); groups whose point no head can reach are dropped. Returns ``(node, group)`` pairs."""
+    inst = problem.instance
+    wxy = np.column_stack((inst.weed_x, inst.weed_y))
+    all_covers = covered_by(problem.points, wxy, problem.radius)
+    node_of = {int(pt): k for k, pt in enumerate(problem.graph.weeds.tolist())}
+    return [(node_of[pt], grp) for pt, grp in greedy_groups(all_covers, weeds) if pt in node_of]
+
+
 def _regroup(problem: CoverProblem, paths: list[list[int]], grouping: str, hittable: set[int]
              ) -> tuple[list[list[int]], bool]:
-    """One round: keep what ``paths`` hit assigned to the points hitting it, group the rest (``greedy`` or
-    ``single``), solve the weighted flow. Returns the new paths and whether any weed was left to group."""
+    """One round: keep what ``paths`` hit assigned to the points hitting it, group the rest (``global``,
+    ``greedy`` or ``single``), solve the weighted flow. Returns the new paths and whether any weed was left."""
     covers = problem.covers
     assigned: dict[int, list[int]] = {}
     hit: set[int] = set()
@@ -298,7 +311,12 @@ def _regroup(problem: CoverProblem, paths: list[list[int]], grouping: str, hitta
             if grp:
                 assigned[k] = grp
     left = hittable - hit
-    groups = greedy_groups(covers, left) if grouping == "greedy" else singleton_groups(problem, left)
+    if grouping == "global":
+        groups = global_groups(problem, left)
+    elif grouping == "greedy":
+        groups = greedy_groups(covers, left)
+    else:
+        groups = singleton_groups(problem, left)
     for k, grp in groups:
         assigned.setdefault(k, []).extend(grp)
     nodes = np.array(sorted(assigned), dtype=np.int64)
@@ -314,34 +332,26 @@ def solve_cover_lanes(problem: CoverProblem, max_rounds: int = 4) -> CoverSoluti
         hits, sprays, _ = problem.value(paths)
         return hits, -sprays
 
-    # chain 0 starts from the greedy disc cover + weighted flow (the guarantee's reference), chain 1 from every
-    # weed alone (the targets plan's flow); each chain then alternates regroupings while they improve
-    best_paths: list[list[int]] = [[] for _ in range(h)]
-    best = (0, 0)
-    history = []
-    rounds = 0
-    for chain, groupings in enumerate((("greedy", "single"), ("single", "greedy"))):
-        limit = max_rounds
-        paths, _ = _regroup(problem, [[] for _ in range(h)], groupings[0], hittable)
-        cur = key(paths)
-        history.append(cur[0])
+    # three starts: the greedy disc cover of every candidate point + weighted flow (the guarantee's reference),
+    # the greedy cover of the reachable points, and every weed alone (the targets plan's flow); the best start is
+    # then improved by alternating the "single" and "greedy" regroupings until a round fails to improve it
+    starts = [_regroup(problem, [[] for _ in range(h)], g, hittable)[0] for g in ("global", "greedy", "single")]
+    keys = [key(p) for p in starts]
+    history = [k[0] for k in keys]
+    best_i = max(range(len(starts)), key=lambda i: (keys[i], -i))  # ties: the earlier start
+    paths, cur = starts[best_i], keys[best_i]
+    rounds, stale = len(starts), 0
+    while rounds < len(starts) + max_rounds and stale < 1:
+        new, any_left = _regroup(problem, paths, ("single", "greedy")[(rounds - len(starts)) % 2], hittable)
         rounds += 1
-        stale, r = 0, 1
-        while r < limit and stale < 2 and (chain == 0 or cur > best):  # chain 1 goes on only while it leads
-            new, any_left = _regroup(problem, paths, groupings[r % 2], hittable)
-            r += 1
-            k = key(new)
-            history.append(k[0])
-            if k > cur:  # never accept a worse plan: each chain is monotone by construction and by this test
-                paths, cur, stale = new, k, 0
-            else:
-                stale += 1
-            if not any_left:
-                break
-        rounds += r - 1
-        if cur > best or chain == 0:
-            best_paths, best = paths, cur
-    paths = best_paths
+        k = key(new)
+        history.append(k[0])
+        if k > cur:  # never accept a worse plan: monotone by construction and by this test
+            paths, cur, stale = new, k, 0
+        else:
+            stale += 1
+        if not any_left:
+            break
     return CoverSolution(paths, {"rounds": rounds, "hits_per_round": history})
 
 

@@ -145,8 +145,9 @@ def test_verifier_catches_broken_spray_plans() -> None:
 
 
 def test_cover_lanes_at_least_its_greedy_round() -> None:
-    """cover-lanes' guarantee: never fewer hits than the greedy disc cover + weighted flow (its round 0), and
-    never more sprays at equal hits; on clustered lanes it also beats the targets plan's hits."""
+    """cover-lanes' guarantee: never fewer hits than any of its starts (the greedy disc cover of all candidate
+    points or of the reachable ones + weighted flow, every weed alone), never more sprays at equal hits; on
+    clustered lanes it also beats the targets plan's hits."""
     from bonnbot_opt.sim.fields import FieldSpec, make_field
 
     axis, spray = axis_for("kinematic")
@@ -157,10 +158,11 @@ def test_cover_lanes_at_least_its_greedy_round() -> None:
         inst = Instance(0.5, axis, spray, tuple(default_heads(4)), weeds, 0.05)
         problem = CoverProblem.build(inst)
         hittable = {int(j) for c in problem.covers for j in c.tolist()}
-        round0, _ = _regroup(problem, [[] for _ in range(4)], "greedy", hittable)
-        h0, s0, _ = problem.value(round0)
         hits, sprays, _ = problem.value(solve_cover_lanes(problem).paths)
-        assert (hits, -sprays) >= (h0, -s0)
+        for start in ("global", "greedy", "single"):
+            round0, _ = _regroup(problem, [[] for _ in range(4)], start, hittable)
+            h0, s0, _ = problem.value(round0)
+            assert (hits, -sprays) >= (h0, -s0), start
         assert hits > bonnbot_opt.plan(inst, "joint").hits
 
 
