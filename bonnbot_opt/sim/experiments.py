@@ -12,9 +12,15 @@ the CN20/SB20 maps here; these are synthetic stand-ins of low, medium and high d
 λ = 25, for SB20-S2). Loss (%) and travel (mean ± std over heads, pooled over seeds) per strategy, plus joint and
 the bound, for both models. Writes ``table.csv`` and ``table.png``.
 
+Both experiments run each cell under both planning objectives (``objective`` column): ``targets`` (one spray per
+weed) and ``hits`` (spray points that hit the most weeds within the footprint, DESIGN "Cover-aware planning"),
+reporting loss and sprays per weed hit for each; ``figure.png``/``table.png`` draw ``targets`` as before and
+``figure_hits.png``/``table_hits.png`` the same plots under ``hits``.
+
 Options: ``--quick`` (shorter lanes, fewer cells, one seed), ``--seed`` (first seed), ``--config`` (platform
 TOML; the experiment's own grid values win), ``--set`` with the experiment keys ``seeds`` (number of seeds,
-default 5), ``workers`` (local processes, default all cores) and ``length`` (lane length, m), or any config key.
+default 5), ``workers`` (local processes, default all cores), ``length`` (lane length, m) and ``objective``
+(``targets``, ``hits`` or ``both``, the default), or any config key.
 """
 
 from __future__ import annotations
@@ -39,7 +45,8 @@ PAPER_NAMES = {"static": "SD", "distance": "D", "dynamic": "DD", "joint": "joint
 DENSITIES = (3.0, 5.0, 10.0, 20.0, 40.0)
 HEADS = (1, 2, 4, 8)
 MODELS = ("paper", "kinematic")
-EXPERIMENT_KEYS = ("seeds", "workers", "length")
+EXPERIMENT_KEYS = ("seeds", "workers", "length", "objective")
+OBJECTIVE_CHOICES = {"targets": ("targets",), "hits": ("hits",), "both": ("targets", "hits")}
 
 #: The table's stand-in fields: name, the paper's row it stands in for, and the [field] keys.
 TABLE_FIELDS: tuple[tuple[str, str, dict[str, Any]], ...] = (
@@ -58,7 +65,10 @@ def _split_options(options: ExperimentOptions) -> tuple[dict[str, Any], dict[str
     out: dict[str, Any] = {}
     for k, v in exp.items():
         val = parse_value(v) if isinstance(v, str) else v
-        if k in ("seeds", "workers"):
+        if k == "objective":
+            if val not in OBJECTIVE_CHOICES:
+                raise InvalidInputError(f"--set {k}", f"must be one of {', '.join(OBJECTIVE_CHOICES)}, got {v!r}")
+        elif k in ("seeds", "workers"):
             if isinstance(val, bool) or not isinstance(val, int) or val < 1:
                 raise InvalidInputError(f"--set {k}", f"must be an integer >= 1, got {v!r}")
         else:
@@ -92,7 +102,8 @@ def _cell(task: dict[str, Any]) -> list[dict[str, Any]]:
     b = bound.to_dict()
     rows.append({**tag, "assign": "bound", "model": cfg.platform.model, "heads": cfg.platform.heads,
                  "weeds": fld.n_weeds, "loss_pct": bound.loss_pct, "target_loss_pct": bound.target_loss_pct,
-                 "sprays": bound.plan.sprayed, "travel_mean_m": b["bound_travel_mean_m"],
+                 "sprays": bound.plan.sprayed, "sprays_per_hit": b["bound_sprays_per_hit"],
+                 "travel_mean_m": b["bound_travel_mean_m"],
                  "travel_std_m": b["bound_travel_std_m"], "travel_per_head_m": [float(t) for t in bound.travel],
                  "crop_hits": bound.crop_hits, "plan_time_max_s": bound.solve_s, "wall_s": bound.solve_s,
                  "chi2_p": chi.p_value,
@@ -138,42 +149,51 @@ def figure(options: ExperimentOptions) -> ExperimentResult:
     densities = (3.0, 40.0) if options.quick else DENSITIES
     heads = (1, 4) if options.quick else HEADS
     length = float(exp.get("length", 5.0 if options.quick else 20.0))
+    objectives = OBJECTIVE_CHOICES[exp.get("objective", "both")]
     tasks = []
-    for model in MODELS:
-        for lam in densities:
-            for h in heads:
-                for seed in seeds:
-                    cfg = base.replace(platform={"model": model, "heads": h},
-                                       field={"kind": "uniform", "density": lam, "length": length},
-                                       run={"seed": seed})
-                    tasks.append({"model": model, "density": lam, "heads": h, "seed": seed,
-                                  "strategies": STRATEGIES, "config": cfg.to_dict(), "_cost": lam * h ** 0.5})
+    for objective in objectives:
+        for model in MODELS:
+            for lam in densities:
+                for h in heads:
+                    for seed in seeds:
+                        cfg = base.replace(platform={"model": model, "heads": h},
+                                           field={"kind": "uniform", "density": lam, "length": length},
+                                           run={"seed": seed, "objective": objective})
+                        tasks.append({"objective": objective, "model": model, "density": lam, "heads": h,
+                                      "seed": seed, "strategies": STRATEGIES, "config": cfg.to_dict(),
+                                      "_cost": lam * h ** 0.5 * (3 if objective == "hits" else 1)})
     rows = _run_cells(tasks, exp.get("workers"), options.progress, "figure")
-    rows.sort(key=lambda r: (MODELS.index(r["model"]), r["heads"], r["density"], r["assign"], r["seed"]))
+    rows.sort(key=lambda r: (objectives.index(r["objective"]), MODELS.index(r["model"]), r["heads"],
+                             r["density"], r["assign"], r["seed"]))
     out = Path(options.out)
     files = [_write_csv(out / "figure.csv", rows, _FIGURE_COLUMNS)]
-    summary = _summarise(rows, ("model", "heads", "assign", "density"))
+    summary = _summarise(rows, ("objective", "model", "heads", "assign", "density"))
     files.append(_write_csv(out / "figure_summary.csv", summary))
     from bonnbot_opt.sim.plots import plot_figure
 
-    files.append(plot_figure(summary, out / "figure.png", MODELS))
+    for objective in objectives:
+        name = "figure.png" if objective == "targets" else f"figure_{objective}.png"
+        files.append(plot_figure([s for s in summary if s["objective"] == objective], out / name, MODELS))
     table = []
-    for model in MODELS:
-        for h in heads:
-            for a in (*STRATEGIES, "bound"):
-                r = {"model": model, "H": h, "strategy": PAPER_NAMES[a]}
-                for s in summary:
-                    if s["model"] == model and s["heads"] == h and s["assign"] == a:
-                        r[f"λ={s['density']:g}"] = round(s["loss_pct"], 2)
-                table.append(r)
-    checks = _figure_checks(summary, heads, densities)
+    for objective in objectives:
+        for model in MODELS:
+            for h in heads:
+                for a in (*STRATEGIES, "bound"):
+                    r: dict[str, Any] = {"objective": objective, "model": model, "H": h, "strategy": PAPER_NAMES[a]}
+                    for s in summary:
+                        if (s["objective"], s["model"], s["heads"], s["assign"]) == (objective, model, h, a):
+                            r[f"λ={s['density']:g}"] = round(s["loss_pct"], 2)
+                            r[f"sprays/hit λ={s['density']:g}"] = round(s["sprays_per_hit"], 3)
+                    table.append(r)
+    checks = _figure_checks([s for s in summary if s["objective"] == objectives[0]], heads, densities)
     return ExperimentResult("figure", table, files, {"seeds": seeds, "lane_m": length, "runs": len(rows),
-                                                      "checks": checks},
-                            ["model", "H", "strategy", *[f"λ={d:g}" for d in densities]])
+                                                      "objectives": list(objectives), "checks": checks},
+                            ["objective", "model", "H", "strategy", *[f"λ={d:g}" for d in densities],
+                             *[f"sprays/hit λ={d:g}" for d in densities]])
 
 
-_FIGURE_COLUMNS = ["model", "density", "heads", "assign", "seed", "weeds", "loss_pct", "target_loss_pct",
-                   "bound_loss_pct", "bound_target_loss_pct", "gap_pct", "target_gap_pct", "sprays",
+_FIGURE_COLUMNS = ["objective", "model", "density", "heads", "assign", "seed", "weeds", "loss_pct", "target_loss_pct",
+                   "bound_loss_pct", "bound_target_loss_pct", "gap_pct", "target_gap_pct", "sprays", "sprays_per_hit",
                    "collateral_hits", "crop_hits", "travel_mean_m", "travel_std_m", "travel_per_head_m",
                    "plan_frames", "plan_time_p50_s", "plan_time_p95_s", "plan_time_max_s", "wall_s", "chi2_p"]
 
@@ -191,11 +211,13 @@ def _summarise(rows: Sequence[Mapping[str, Any]], by: Sequence[str]) -> list[dic
         travel = [t for r in rs for t in r["travel_per_head_m"]]
         tm, ts = _mean_std(travel)
         p95 = max(r.get("plan_time_p95_s") or 0.0 for r in rs)
+        sph, _ = _mean_std([r.get("sprays_per_hit") or 0.0 for r in rs])
         out.append({**dict(zip(by, key, strict=True)), "seeds": len(rs),
                     "weeds_mean": _mean_std([r["weeds"] for r in rs])[0],
                     "loss_pct": loss, "loss_std": loss_sd, "target_loss_pct": tl, "bound_loss_pct": bl,
                     "bound_target_loss_pct": btl, "gap_pct": loss - bl, "target_gap_pct": tl - btl,
                     "travel_mean_m": tm, "travel_std_m": ts, "plan_time_p95_max_s": p95,
+                    "sprays_mean": _mean_std([r["sprays"] for r in rs])[0], "sprays_per_hit": sph,
                     "crop_hits_mean": _mean_std([r["crop_hits"] for r in rs])[0]})
     return out
 
@@ -229,46 +251,57 @@ def table(options: ExperimentOptions) -> ExperimentResult:
     base = _base(options, over)
     seeds = [options.seed + k for k in range(int(exp.get("seeds", 1 if options.quick else 5)))]
     length = float(exp.get("length", 5.0 if options.quick else 20.0))
+    objectives = OBJECTIVE_CHOICES[exp.get("objective", "both")]
     tasks = []
-    for model in MODELS:
-        for name, paper_row, fkeys in TABLE_FIELDS:
-            for seed in seeds:
-                cfg = base.replace(platform={"model": model, "heads": 4}, field={**fkeys, "length": length},
-                                   run={"seed": seed})
-                tasks.append({"model": model, "field": name, "stands_in_for": paper_row, "seed": seed,
-                              "strategies": STRATEGIES, "config": cfg.to_dict(), "_cost": fkeys["density"]})
+    for objective in objectives:
+        for model in MODELS:
+            for name, paper_row, fkeys in TABLE_FIELDS:
+                for seed in seeds:
+                    cfg = base.replace(platform={"model": model, "heads": 4}, field={**fkeys, "length": length},
+                                       run={"seed": seed, "objective": objective})
+                    tasks.append({"objective": objective, "model": model, "field": name, "stands_in_for": paper_row,
+                                  "seed": seed, "strategies": STRATEGIES, "config": cfg.to_dict(),
+                                  "_cost": fkeys["density"] * (3 if objective == "hits" else 1)})
     rows = _run_cells(tasks, exp.get("workers"), options.progress, "table")
-    rows.sort(key=lambda r: (MODELS.index(r["model"]), [f[0] for f in TABLE_FIELDS].index(r["field"]),
-                             r["assign"], r["seed"]))
+    rows.sort(key=lambda r: (objectives.index(r["objective"]), MODELS.index(r["model"]),
+                             [f[0] for f in TABLE_FIELDS].index(r["field"]), r["assign"], r["seed"]))
     out = Path(options.out)
-    files = [_write_csv(out / "table.csv", rows, ["model", "field", "stands_in_for", "assign", "seed",
-                                                   *_FIGURE_COLUMNS[5:]])]
-    summary = _summarise(rows, ("model", "field", "assign"))
+    files = [_write_csv(out / "table.csv", rows, ["objective", "model", "field", "stands_in_for", "assign", "seed",
+                                                   *_FIGURE_COLUMNS[6:]])]
+    summary = _summarise(rows, ("objective", "model", "field", "assign"))
     width = float(base.platform.stroke[1] - base.platform.stroke[0])
     table_rows = []
-    for model in MODELS:
-        for name, paper_row, _ in TABLE_FIELDS:
-            rs = [r for r in rows if r["model"] == model and r["field"] == name and r["assign"] == "joint"]
-            ps = [float(r["chi2_p"]) for r in rs]
-            rejected = sum(p < 0.05 for p in ps)
-            row: dict[str, Any] = {"model": model, "field": f"{name} ({paper_row})",
-                                   "λ": round(float(np.mean([r["weeds"] for r in rs])) / (length * width), 1),
-                                   "chi2 p (median)": f"{float(np.median(ps)):.1e}" if ps else "",
-                                   "non-uniform": f"{rejected}/{len(ps)}"}
-            for a in ("static", "distance", "dynamic", "joint", "bound"):
-                s = next(s for s in summary if (s["model"], s["field"], s["assign"]) == (model, name, a))
-                row[f"{PAPER_NAMES[a]} %"] = round(s["loss_pct"], 1)
-                row[f"{PAPER_NAMES[a]} m"] = f"{s['travel_mean_m']:.1f}±{s['travel_std_m']:.1f}"
-            table_rows.append(row)
+    for objective in objectives:
+        for model in MODELS:
+            for name, paper_row, _ in TABLE_FIELDS:
+                rs = [r for r in rows if (r["objective"], r["model"], r["field"], r["assign"]) ==
+                      (objective, model, name, "joint")]
+                ps = [float(r["chi2_p"]) for r in rs]
+                rejected = sum(p < 0.05 for p in ps)
+                row: dict[str, Any] = {"objective": objective, "model": model, "field": f"{name} ({paper_row})",
+                                       "λ": round(float(np.mean([r["weeds"] for r in rs])) / (length * width), 1),
+                                       "chi2 p (median)": f"{float(np.median(ps)):.1e}" if ps else "",
+                                       "non-uniform": f"{rejected}/{len(ps)}"}
+                for a in ("static", "distance", "dynamic", "joint", "bound"):
+                    s = next(s for s in summary if (s["objective"], s["model"], s["field"], s["assign"]) ==
+                             (objective, model, name, a))
+                    row[f"{PAPER_NAMES[a]} %"] = round(s["loss_pct"], 1)
+                    row[f"{PAPER_NAMES[a]} m"] = f"{s['travel_mean_m']:.1f}±{s['travel_std_m']:.1f}"
+                    if a in ("joint", "bound"):
+                        row[f"{PAPER_NAMES[a]} sprays/hit"] = round(s["sprays_per_hit"], 3)
+                table_rows.append(row)
     files.append(_write_csv(out / "table_summary.csv", summary))
-    files.append(_plot_table(summary, out / "table.png"))
-    cols = ["model", "field", "λ", "chi2 p (median)", "non-uniform"] + [f"{PAPER_NAMES[a]} {u}" for a in
-                                               ("static", "distance", "dynamic", "joint", "bound") for u in ("%", "m")]
+    for objective in objectives:
+        name = "table.png" if objective == "targets" else f"table_{objective}.png"
+        files.append(_plot_table([s for s in summary if s["objective"] == objective], out / name, objective))
+    cols = ["objective", "model", "field", "λ", "chi2 p (median)", "non-uniform"] + [
+        f"{PAPER_NAMES[a]} {u}" for a in ("static", "distance", "dynamic", "joint", "bound") for u in ("%", "m")] + [
+        "joint sprays/hit", "bound sprays/hit"]
     return ExperimentResult("table", table_rows, files, {"seeds": seeds, "lane_m": length, "runs": len(rows),
                                                           "note": "synthetic stand-ins, not the CN20/SB20 rows"}, cols)
 
 
-def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path) -> Path:
+def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path, objective: str = "targets") -> Path:
     from bonnbot_opt.sim.plots import _plt
 
     plt = _plt()
@@ -283,7 +316,8 @@ def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path) -> Path:
         ax.set_xticks(np.arange(len(names)))
         ax.set_xticklabels([f"{n} ({p})" for n, p, _ in TABLE_FIELDS])
         ax.set_ylabel("loss (%)")
-        ax.set_title(f"H = 4, {model} model (synthetic stand-ins)")
+        what = "" if objective == "targets" else f", objective {objective}"
+        ax.set_title(f"H = 4, {model} model{what} (synthetic stand-ins)")
         ax.legend(fontsize=7)
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()

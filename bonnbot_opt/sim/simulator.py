@@ -441,7 +441,12 @@ class Simulator:
         groups = assignment.divide(inst, self.assign, np.nonzero(reach)[0])
         for i, g in enumerate(groups):
             self.owner[new[g]] = i
-        self.state[new[~reach]] = DROPPED
+        if self.objective == "hits":  # a spray nearby may still hit it: to the laterally closest head
+            far = np.nonzero(~reach)[0]
+            if far.size:
+                self.owner[new[far]] = np.argmin(np.abs(inst.weed_y[far, None] - inst.head_y[None, :]), axis=1)
+        else:
+            self.state[new[~reach]] = DROPPED
 
     def _plan_divided(self) -> None:
         pending = self.state == PENDING

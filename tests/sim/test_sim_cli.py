@@ -58,10 +58,12 @@ def test_quick_experiments_write_csv_png_and_print_a_table(tmp_path, capsys, nam
     text = capsys.readouterr().out
     assert rc == 0
     assert (tmp_path / f"{name}.csv").exists() and (tmp_path / f"{name}.png").exists()
+    assert (tmp_path / f"{name}_hits.png").exists()
     with (tmp_path / f"{name}.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert {r["assign"] for r in rows} == {"distance", "static", "dynamic", "joint", "bound"}
     assert {r["model"] for r in rows} == {"paper", "kinematic"}
+    assert {r["objective"] for r in rows} == {"targets", "hits"}
     assert "joint" in text and "bound" in text
 
 
@@ -71,12 +73,14 @@ def test_figure_json_rows_cover_the_grid(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
     rows = out["results"]
-    assert len(rows) == 2 * 2 * 5  # models × H ∈ {1, 4} (quick) × (4 strategies + bound)
-    assert all(set(r) >= {"model", "H", "strategy", "λ=3", "λ=40"} for r in rows)
-    # with one head all strategies are equal (same DP over the same weeds)
-    for model in ("paper", "kinematic"):
-        h1 = [r for r in rows if r["model"] == model and r["H"] == 1 and r["strategy"] != "bound"]
-        assert len({(r["λ=3"], r["λ=40"]) for r in h1}) == 1
+    assert len(rows) == 2 * 2 * 2 * 5  # objectives × models × H ∈ {1, 4} (quick) × (4 strategies + bound)
+    assert all(set(r) >= {"objective", "model", "H", "strategy", "λ=3", "λ=40", "sprays/hit λ=40"} for r in rows)
+    # with one head all strategies are equal (same planner over the same weeds), under either objective
+    for objective in ("targets", "hits"):
+        for model in ("paper", "kinematic"):
+            h1 = [r for r in rows if (r["objective"], r["model"], r["H"]) == (objective, model, 1)
+                  and r["strategy"] != "bound"]
+            assert len({(r["λ=3"], r["λ=40"]) for r in h1}) == 1, (objective, model, h1)
 
 
 def test_experiment_bad_option_exits_2(tmp_path, capsys):
