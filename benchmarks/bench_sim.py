@@ -55,7 +55,7 @@ def _lane(quick: bool) -> list[Row]:
 
 
 def _figure(quick: bool) -> list[Row]:
-    from bonnbot_opt.sim.experiments import figure
+    from bonnbot_opt.experiments.planning import figure
 
     with tempfile.TemporaryDirectory() as tmp:
         opts = ExperimentOptions(out=Path(tmp), quick=quick, overrides={"workers": "2"}, progress=False)

@@ -70,6 +70,9 @@ Trip (any fault): all valves closed and pending sprays cancelled, every axis sto
 cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop deceleration; ``halt`` where an
 axis has no quick stop), committed targets aborted; :attr:`InterventionController.fault` says why. It stays
 tripped until :meth:`InterventionController.reset` (fault reset, enable, homing if needed) succeeds.
+
+Size: the cycle itself — merge, retire, plan, commit, send — with commitment and spray re-timing, which
+share every head's state; the weed map, the commanded motion and the drive port already live apart (DESIGN §9.1).
 """
 
 from __future__ import annotations

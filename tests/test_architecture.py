@@ -1,7 +1,9 @@
-"""The shape of the code base (DESIGN §2, §7): every ``DESIGN §n`` citation points at a heading of docs/design.md."""
+"""The shape of the code base (DESIGN §2, §7): every ``DESIGN §n`` citation points at a heading of docs/design.md;
+only the CLI imports the CLI; no import cycles between project modules."""
 
 from __future__ import annotations
 
+import ast
 import os
 import re
 from pathlib import Path
@@ -53,3 +55,209 @@ def test_every_design_citation_resolves_to_a_heading():
             if number not in sections:
                 dangling.append(f"{path.relative_to(ROOT)}: DESIGN §{number}")
     assert not dangling, "citations with no heading in docs/design.md: " + ", ".join(sorted(set(dangling)))
+
+
+# --------------------------------------------------------------------------- the import graph
+# Source folders → the module prefix they install under (DESIGN §2.1: package-dir mapping).
+_PACKAGE_ROOTS = {
+    "bonnbot_opt": "bonnbot_opt",
+    "formulations": "bonnbot_opt.formulations",
+    "solvers": "bonnbot_opt.solvers",
+    "hardware": "bonnbot_opt.hardware",
+    "benchmarks": "benchmarks",
+}
+CLI_LAYER = ("bonnbot_opt.commands", "bonnbot_opt.cli")
+
+
+def project_modules() -> dict[str, Path]:
+    """``{module name: file}`` for every module of the package (mapped folders included) and the benchmarks."""
+    out = {}
+    for folder, prefix in _PACKAGE_ROOTS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = list(path.relative_to(ROOT / folder).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join([prefix, *parts])] = path
+    return out
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _import_nodes(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement, function-local ones included, except those under ``if TYPE_CHECKING:``."""
+    found: list[ast.Import | ast.ImportFrom] = []
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            found.append(node)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(tree)
+    return found
+
+
+def imports_of(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The project modules that module ``name`` (file ``path``) imports: ``import a.b`` → ``a.b``;
+    ``from a import b`` → ``a.b`` when that is a module, else ``a``; relative imports resolved."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = set()
+    for node in _import_nodes(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        else:
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[: len(anchor) - (node.level - 1)]
+                base = ".".join([*anchor, base] if base else anchor)
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base for a in node.names]
+        for target in targets:
+            while target and target not in modules:  # ``import a.b.c`` where c is an attribute
+                target = target.rpartition(".")[0]
+            if target and target != name:
+                out.add(target)
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    modules = project_modules()
+    return {name: imports_of(name, path, modules) for name, path in modules.items()}
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+    counter = 0
+
+    def connect(v: str) -> None:
+        nonlocal counter
+        index[v] = low[v] = counter
+        counter += 1
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            connect(v)
+    return cycles
+
+
+def _in_cli_layer(module: str) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in CLI_LAYER)
+
+
+def test_import_graph_parser_sees_local_relative_and_submodule_imports(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "b.py").write_text("")
+    (pkg / "a.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import pkg.c\n"
+        "def f():\n    from . import b\n    from pkg import X\n")
+    modules = {"pkg": pkg / "__init__.py", "pkg.a": pkg / "a.py", "pkg.b": pkg / "b.py", "pkg.c": pkg / "b.py"}
+    assert imports_of("pkg.a", pkg / "a.py", modules) == {"pkg.b", "pkg"}
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert import_cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_the_graph_covers_the_mapped_folders():
+    graph = import_graph()
+    assert "bonnbot_opt.solvers.dag_dp" in graph and "bonnbot_opt.hardware.dryve.axis" in graph
+    assert "bonnbot_opt.formulations.route_graph" in graph["bonnbot_opt.solvers.dag_dp"]
+
+
+def test_only_the_cli_imports_the_cli():
+    """Layers point one way (DESIGN §2.2): nothing outside ``bonnbot_opt.commands`` and ``bonnbot_opt.cli`` —
+    library or benchmarks — imports ``bonnbot_opt.commands``."""
+    offenders = sorted(f"{m} imports {t}" for m, targets in import_graph().items() if not _in_cli_layer(m)
+                       for t in targets if _in_cli_layer(t) and t != "bonnbot_opt.cli")
+    assert not offenders, "; ".join(offenders)
+
+
+def test_no_import_cycles_between_project_modules():
+    """No import cycle between project modules (DESIGN §2.2), function-local imports included."""
+    cycles = import_cycles(import_graph())
+    assert not cycles, "import cycles: " + "; ".join(" ↔ ".join(c) for c in cycles)
+
+
+# --------------------------------------------------------------------------- module size
+MAX_MODULE_LINES = 600
+_SIZE_REASON = re.compile(r"^\s*Size: \S.{20,}", re.MULTILINE)
+
+
+def long_modules_without_reason(paths: list[Path], limit: int = MAX_MODULE_LINES) -> list[str]:
+    """Modules over ``limit`` lines whose docstring has no line ``Size: <why it is one module>``."""
+    out = []
+    for path in paths:
+        text = path.read_text(encoding="utf-8")
+        n = text.count("\n") + (not text.endswith("\n") and bool(text))
+        if n > limit and not _SIZE_REASON.search(ast.get_docstring(ast.parse(text)) or ""):
+            out.append(f"{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path} ({n} lines)")
+    return out
+
+
+def test_size_rule_reads_the_reason(tmp_path):
+    short, bare, told = tmp_path / "short.py", tmp_path / "bare.py", tmp_path / "told.py"
+    short.write_text('"""Short."""\n' + "x = 1\n" * 5)
+    bare.write_text('"""Long."""\n' + "x = 1\n" * 10)
+    told.write_text('"""Long.\n\nSize: one state machine; a split scatters its invariants.\n"""\n' + "x = 1\n" * 10)
+    assert long_modules_without_reason([short, bare, told], limit=8) == [f"{bare} (11 lines)"]
+
+
+def test_no_module_over_600_lines_without_a_reason_at_its_top():
+    """A module over ~600 lines says at its top why it is one module (``Size: …`` in its docstring)."""
+    paths = list(project_modules().values()) + sorted((ROOT / "tests").rglob("*.py"))
+    offenders = long_modules_without_reason(paths)
+    assert not offenders, "split these or give the reason at the top (Size: …): " + ", ".join(offenders)
+
+
+# --------------------------------------------------------------------------- the experiment registry
+def test_experiment_registry_fails_loudly_on_a_missing_module(monkeypatch):
+    """A module listed in EXPERIMENT_MODULES that cannot be imported is an error naming it, never skipped."""
+    import pytest
+
+    import bonnbot_opt.experiments as exps
+
+    monkeypatch.setattr(exps, "_loaded", False)
+    monkeypatch.setattr(exps, "EXPERIMENT_MODULES", (*exps.EXPERIMENT_MODULES, "bonnbot_opt.experiments.nowhere"))
+    with pytest.raises(exps.ExperimentModuleError, match="bonnbot_opt.experiments.nowhere"):
+        exps.registry()
+
+
+def test_every_module_that_defines_experiments_is_listed():
+    """The one experiments package: every module with an ``@experiment(...)`` is in EXPERIMENT_MODULES, and no
+    experiment is defined outside the package."""
+    import bonnbot_opt.experiments as exps
+
+    defining = {name for name, path in project_modules().items()
+                if "@experiment(" in path.read_text(encoding="utf-8")}
+    assert defining == set(exps.EXPERIMENT_MODULES)
+    assert all(m.startswith("bonnbot_opt.experiments.") for m in defining)

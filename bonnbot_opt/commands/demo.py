@@ -63,47 +63,6 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
     return rows
 
 
-def lane_demo(density: float, heads: int, model: str, length: float, seed: int) -> tuple[list[dict], dict]:
-    """Each strategy online on one lane, plus the bound; every run's sprays checked by the verifier."""
-    import bonnbot_opt
-    from bonnbot_opt.sim.fields import make_field
-    from bonnbot_opt.sim.metrics import executed_plan, offline_bound, run_metrics
-    from bonnbot_opt.sim.platform import load_config
-    from bonnbot_opt.sim.simulator import simulate
-
-    cfg = load_config(None, {"field.density": density, "platform.heads": heads, "platform.model": model,
-                             "field.length": length, "run.seed": seed})
-    fld = make_field(cfg.field, tuple(cfg.platform.stroke), seed)
-    bound = offline_bound(cfg, fld)
-    names = {"distance": "distance (D)", "static": "static (SD)", "dynamic": "dynamic (DD)", "joint": "joint"}
-    rows: list[dict[str, Any]] = []
-    for a in ("distance", "static", "dynamic", "joint"):
-        result = simulate(cfg, fld, assign=a)
-        m = run_metrics(result, bound)
-        inst, plan = executed_plan(result)
-        rows.append({"strategy": names[a], "loss_%": round(m["loss_pct"], 2),
-                     "bound_%": round(m["bound_loss_pct"], 2), "gap_pp": round(m["gap_pct"], 2),
-                     "sprays": m["sprays"], "crop_hits": m["crop_hits"],
-                     "travel_m": f"{m['travel_mean_m']:.2f}±{m['travel_std_m']:.2f}",
-                     "plan_p95_ms": round(m["plan_time_p95_s"] * 1e3, 3),
-                     "plan_max_ms": round(m["plan_time_max_s"] * 1e3, 3), "run_s": round(m["wall_s"], 3),
-                     "verified": bonnbot_opt.verify(inst, plan).ok})
-    rows.append({"strategy": "offline bound", "loss_%": round(bound.loss_pct, 2), "bound_%": round(bound.loss_pct, 2),
-                 "gap_pp": 0.0, "sprays": bound.plan.sprayed, "crop_hits": bound.crop_hits,
-                 "travel_m": f"{bound.travel.mean():.2f}±{bound.travel.std():.2f}", "plan_p95_ms": None,
-                 "plan_max_ms": round(bound.solve_s * 1e3, 3), "run_s": round(bound.solve_s, 3),
-                 "verified": bonnbot_opt.verify(*_bound_pair(cfg, fld, bound)).ok})
-    info = {"weeds": fld.n_weeds, "crops": len(fld.crops), "lane": f"{cfg.field.rows} rows x {length:g} m",
-            "density": density, "heads": heads, "model": model, "seed": seed}
-    return rows, info
-
-
-def _bound_pair(cfg, fld, bound):
-    from bonnbot_opt.sim.metrics import full_instance
-
-    return full_instance(cfg, fld), bound.plan
-
-
 def _demo(args: argparse.Namespace) -> int:
     if args.solvers:
         rows = solver_comparison(args.weeds, args.heads, args.seed)
@@ -118,6 +77,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     if args.heads < 1:
         raise InvalidInputError("--heads", f"must be >= 1, got {args.heads}")
+    from bonnbot_opt.sim.runs import lane_demo  # lazy: the CLI starts fast
     rows, info = lane_demo(args.density, args.heads, args.model, args.length, args.seed)
     if args.format == "json":
         print(dump_json({**info, "results": rows}), end="")

@@ -112,28 +112,6 @@ def build_config(args: argparse.Namespace):
     return load_config(args.config, over)
 
 
-def simulate_once(cfg, plot: Path | None = None) -> dict[str, Any]:
-    """Run ``cfg`` once; the result object the ``simulate`` command prints."""
-    from bonnbot_opt.sim.fields import make_field
-    from bonnbot_opt.sim.metrics import offline_bound, run_metrics
-    from bonnbot_opt.sim.simulator import simulate
-
-    fld = make_field(cfg.field, tuple(cfg.platform.stroke), cfg.run.seed)
-    bound = offline_bound(cfg, fld) if cfg.run.bound else None
-    result = simulate(cfg, fld)
-    out = run_metrics(result, bound)
-    if bound is None:
-        out["bound_loss_pct"] = None
-    out.update({k: v for k, v in fld.summary().items() if k != "weeds"})
-    out["seed"] = cfg.run.seed
-    out["config"] = cfg.to_dict()
-    if plot is not None:
-        from bonnbot_opt.sim.plots import plot_run
-
-        out["plot"] = str(plot_run(result, plot))
-    return out
-
-
 PERCEPTION_FLAGS = ("detector", "localization", "tracker", "report", "crop")
 
 
@@ -156,27 +134,10 @@ def perception_spec(args: argparse.Namespace):
     return PerceptionSpec(**given).validate()
 
 
-def simulate_perception_once(cfg, spec, plot: Path | None = None) -> dict[str, Any]:
-    """Run ``cfg`` once on the perception chain's weed map; the result object ``simulate --perception`` prints:
-    the ``simulate`` figures plus ``perception`` (:func:`bonnbot_opt.sim.perception_link.run_once`)."""
-    from bonnbot_opt.sim.perception_link import run_once
-
-    out, result, prun = run_once(cfg, spec)
-    if not cfg.run.bound:
-        out["bound_loss_pct"] = None
-    out.update({k: v for k, v in prun.field.summary().items() if k != "weeds"})
-    out["seed"] = cfg.run.seed
-    out["config"] = cfg.to_dict()
-    if plot is not None:
-        from bonnbot_opt.sim.plots import plot_run
-
-        out["plot"] = str(plot_run(result, plot))
-    return out
-
-
 def _simulate(args: argparse.Namespace) -> int:
     spec = perception_spec(args)
     cfg = build_config(args)
+    from bonnbot_opt.sim.runs import simulate_once, simulate_perception_once  # lazy: the CLI starts fast
     out = simulate_once(cfg, args.plot) if spec is None else simulate_perception_once(cfg, spec, args.plot)
     if args.format == "json":
         print(dump_json(out), end="")
@@ -199,7 +160,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from bonnbot_opt.errors import InvalidInputError
-    from bonnbot_opt.sim.sweep import EXAMPLE, check_scheduler, load_sweep, read_rows, run_sweep, summarise
+    from bonnbot_opt.sim.sweep import EXAMPLE, check_scheduler, load_sweep, run_sweep, summarise
+    from bonnbot_opt.sim.sweep_store import read_rows
 
     if args.example:
         sys.stdout.write(EXAMPLE)

@@ -16,5 +16,5 @@ Modules:
 - :mod:`~bonnbot_opt.perception.metrics` — NAE, R², detection precision/recall;
 - :mod:`~bonnbot_opt.perception.pipeline` — :func:`process_row`, :func:`process_dataset`, and
   :func:`detect_weeds_world` (weeds in the world frame with the EKF pose, for the planner);
-- :mod:`~bonnbot_opt.perception.experiments` — the ``monitoring`` experiment.
+- :mod:`~bonnbot_opt.experiments.monitoring` — the ``monitoring`` experiment.
 """

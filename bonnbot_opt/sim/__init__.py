@@ -9,7 +9,7 @@ Modules:
   heads → valves), :func:`~bonnbot_opt.sim.simulator.simulate`;
 * :mod:`~bonnbot_opt.sim.motion` — rest-to-rest axis profiles;
 * :mod:`~bonnbot_opt.sim.metrics` — loss, travel, sprays, crop hits, plan times, the offline bound;
-* :mod:`~bonnbot_opt.sim.experiments` — ``figure`` and ``table`` (``bonnbot-opt experiment NAME``);
+* :mod:`~bonnbot_opt.experiments.planning` — ``figure`` and ``table`` (``bonnbot-opt experiment NAME``);
 * :mod:`~bonnbot_opt.sim.sweep` — grids × seeds on local processes or Dask, resumable row by row;
 * :mod:`~bonnbot_opt.sim.plots` — a run from above, the loss-vs-density figure.
 

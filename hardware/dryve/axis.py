@@ -27,6 +27,10 @@ Accepted profiles (:meth:`Axis.follow`): a :class:`~.setpoints.FollowableProfile
   the drive interpolating linearly over the period (60C2h is set to ``period_s``).
 
 ``t0`` is a ``time.monotonic()`` value (default: the moment :meth:`Axis.follow` is called).
+
+Size: one class, the :class:`Axis` API — bring-up, homing, point-to-point and both follow modes — over one
+transport, one object cache and one follow thread, whose rule of who writes the controlword when a split
+would scatter; the telegram, the object dictionary, CiA 402 and the set-point protocols live apart.
 """
 
 from __future__ import annotations

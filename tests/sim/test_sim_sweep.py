@@ -15,7 +15,8 @@ import pytest
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.sim.metrics import TIMING_KEYS
-from bonnbot_opt.sim.sweep import load_sweep, read_rows, run_sweep
+from bonnbot_opt.sim.sweep import load_sweep, run_sweep
+from bonnbot_opt.sim.sweep_store import read_rows
 
 SWEEP = """
 [field]
@@ -79,7 +80,7 @@ def test_rerun_skips_everything_and_a_cut_line_is_redone(tmp_path, reference):
 def _ref_path(reference, tmp_path: Path) -> Path:
     """Write the reference rows to a CSV with the sweep's columns (used to fake a finished sweep)."""
     spec = load_sweep(_write(tmp_path, name="r.toml"), output=tmp_path / "fake.csv")
-    from bonnbot_opt.sim.sweep import CsvStore
+    from bonnbot_opt.sim.sweep_store import CsvStore
 
     store = CsvStore(tmp_path / "fake.csv", spec.columns)
     for r in reference:

@@ -18,7 +18,8 @@ import pytest
 from bonnbot_opt.cli import main
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.sim.metrics import TIMING_KEYS
-from bonnbot_opt.sim.sweep import QUARANTINE, CsvStore, ParquetStore, load_sweep, read_rows, run_sweep
+from bonnbot_opt.sim.sweep import load_sweep, run_sweep
+from bonnbot_opt.sim.sweep_store import QUARANTINE, CsvStore, ParquetStore, read_rows
 
 SWEEP = """
 [field]

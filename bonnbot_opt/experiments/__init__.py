@@ -1,8 +1,13 @@
-"""Registry of named experiments (``bonnbot-opt experiment NAME``).
+"""The experiments (``bonnbot-opt experiment NAME``): one package, one registry.
 
 An experiment is a function ``fn(options: ExperimentOptions) -> ExperimentResult`` registered with
-:func:`experiment`. Modules that define experiments are listed in ``EXPERIMENT_MODULES`` and are
-imported only when the registry is first read, so the CLI stays fast.
+:func:`experiment`. The modules of this package that define experiments are listed in ``EXPERIMENT_MODULES``
+and imported only when the registry is first read, so the CLI stays fast; a listed module that cannot be
+imported is an error naming it (it is never skipped):
+
+* :mod:`~bonnbot_opt.experiments.planning` — ``figure`` and ``table``, the paper's planning experiments on the
+  simulator;
+* :mod:`~bonnbot_opt.experiments.monitoring` — ``monitoring``, counting with DR/IoU tracking and odometry vs EKF.
 """
 
 from __future__ import annotations
@@ -13,11 +18,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-#: Modules whose import registers experiments. A module that does not exist yet is skipped.
+#: Modules whose import registers experiments (every one must import).
 EXPERIMENT_MODULES = (
-    "bonnbot_opt.sim.experiments",
-    "bonnbot_opt.perception.experiments",
+    "bonnbot_opt.experiments.planning",
+    "bonnbot_opt.experiments.monitoring",
 )
+
+
+class ExperimentModuleError(ImportError):
+    """A module listed in ``EXPERIMENT_MODULES`` cannot be imported."""
 
 
 @dataclass(frozen=True)
@@ -79,8 +88,8 @@ def registry() -> dict[str, Experiment]:
         for mod in EXPERIMENT_MODULES:
             try:
                 importlib.import_module(mod)
-            except ModuleNotFoundError as exc:
-                if exc.name != mod:  # a real missing dependency inside the module: surface it
-                    raise
+            except ImportError as exc:
+                raise ExperimentModuleError(f"experiment module {mod} (EXPERIMENT_MODULES) cannot be imported: "
+                                            f"{exc}") from exc
         _loaded = True
     return dict(_REGISTRY)

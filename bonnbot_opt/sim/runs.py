@@ -1,0 +1,95 @@
+"""Single simulated runs as result rows: what ``simulate`` and ``demo`` print, as library functions.
+
+* :func:`simulate_once`: one configuration on its own field, with the offline bound (``bonnbot-opt simulate``);
+* :func:`simulate_perception_once`: the same on the perception chain's weed map (``simulate --perception``);
+* :func:`lane_demo`: every assignment strategy online on one lane, beside the bound, each run's sprays checked
+  by the independent verifier (``bonnbot-opt demo``).
+
+Units as in :mod:`bonnbot_opt.sim.metrics` (%, m, s); nothing here prints.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def simulate_once(cfg, plot: Path | None = None) -> dict[str, Any]:
+    """Run ``cfg`` once; the result object the ``simulate`` command prints."""
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import offline_bound, run_metrics
+    from bonnbot_opt.sim.simulator import simulate
+
+    fld = make_field(cfg.field, tuple(cfg.platform.stroke), cfg.run.seed)
+    bound = offline_bound(cfg, fld) if cfg.run.bound else None
+    result = simulate(cfg, fld)
+    out = run_metrics(result, bound)
+    if bound is None:
+        out["bound_loss_pct"] = None
+    out.update({k: v for k, v in fld.summary().items() if k != "weeds"})
+    out["seed"] = cfg.run.seed
+    out["config"] = cfg.to_dict()
+    if plot is not None:
+        from bonnbot_opt.sim.plots import plot_run
+
+        out["plot"] = str(plot_run(result, plot))
+    return out
+
+
+def simulate_perception_once(cfg, spec, plot: Path | None = None) -> dict[str, Any]:
+    """Run ``cfg`` once on the perception chain's weed map; the result object ``simulate --perception`` prints:
+    the ``simulate`` figures plus ``perception`` (:func:`bonnbot_opt.sim.perception_link.run_once`)."""
+    from bonnbot_opt.sim.perception_link import run_once
+
+    out, result, prun = run_once(cfg, spec)
+    if not cfg.run.bound:
+        out["bound_loss_pct"] = None
+    out.update({k: v for k, v in prun.field.summary().items() if k != "weeds"})
+    out["seed"] = cfg.run.seed
+    out["config"] = cfg.to_dict()
+    if plot is not None:
+        from bonnbot_opt.sim.plots import plot_run
+
+        out["plot"] = str(plot_run(result, plot))
+    return out
+
+
+def lane_demo(density: float, heads: int, model: str, length: float, seed: int) -> tuple[list[dict], dict]:
+    """Each strategy online on one lane, plus the bound; every run's sprays checked by the verifier."""
+    import bonnbot_opt
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import executed_plan, offline_bound, run_metrics
+    from bonnbot_opt.sim.platform import load_config
+    from bonnbot_opt.sim.simulator import simulate
+
+    cfg = load_config(None, {"field.density": density, "platform.heads": heads, "platform.model": model,
+                             "field.length": length, "run.seed": seed})
+    fld = make_field(cfg.field, tuple(cfg.platform.stroke), seed)
+    bound = offline_bound(cfg, fld)
+    names = {"distance": "distance (D)", "static": "static (SD)", "dynamic": "dynamic (DD)", "joint": "joint"}
+    rows: list[dict[str, Any]] = []
+    for a in ("distance", "static", "dynamic", "joint"):
+        result = simulate(cfg, fld, assign=a)
+        m = run_metrics(result, bound)
+        inst, plan = executed_plan(result)
+        rows.append({"strategy": names[a], "loss_%": round(m["loss_pct"], 2),
+                     "bound_%": round(m["bound_loss_pct"], 2), "gap_pp": round(m["gap_pct"], 2),
+                     "sprays": m["sprays"], "crop_hits": m["crop_hits"],
+                     "travel_m": f"{m['travel_mean_m']:.2f}±{m['travel_std_m']:.2f}",
+                     "plan_p95_ms": round(m["plan_time_p95_s"] * 1e3, 3),
+                     "plan_max_ms": round(m["plan_time_max_s"] * 1e3, 3), "run_s": round(m["wall_s"], 3),
+                     "verified": bonnbot_opt.verify(inst, plan).ok})
+    rows.append({"strategy": "offline bound", "loss_%": round(bound.loss_pct, 2), "bound_%": round(bound.loss_pct, 2),
+                 "gap_pp": 0.0, "sprays": bound.plan.sprayed, "crop_hits": bound.crop_hits,
+                 "travel_m": f"{bound.travel.mean():.2f}±{bound.travel.std():.2f}", "plan_p95_ms": None,
+                 "plan_max_ms": round(bound.solve_s * 1e3, 3), "run_s": round(bound.solve_s, 3),
+                 "verified": bonnbot_opt.verify(*_bound_pair(cfg, fld, bound)).ok})
+    info = {"weeds": fld.n_weeds, "crops": len(fld.crops), "lane": f"{cfg.field.rows} rows x {length:g} m",
+            "density": density, "heads": heads, "model": model, "seed": seed}
+    return rows, info
+
+
+def _bound_pair(cfg, fld, bound):
+    from bonnbot_opt.sim.metrics import full_instance
+
+    return full_instance(cfg, fld), bound.plan
