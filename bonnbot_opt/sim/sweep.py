@@ -42,9 +42,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bonnbot_opt import provenance as prov
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.sim.platform import SECTIONS, _merge, from_dict, read_toml, resolve_key
-from bonnbot_opt.sim.sweep_store import CsvStore, ParquetStore, store_for
+from bonnbot_opt.sim.sweep_store import COMPACTED, CsvStore, ParquetStore, store_for
 from bonnbot_opt.validation import MAX_SEED, MAX_SWEEP_RUNS, MAX_WORKERS, describe, integer
 
 log = logging.getLogger(__name__)
@@ -217,9 +218,9 @@ def run_task(task: Task) -> dict[str, Any]:
     """The sweep row of ``task`` (executed in a worker)."""
     m = run_config(task.config)
     row: dict[str, Any] = {"key": task.key, **task.params, "seed": task.seed}
-    for c in METRIC_COLUMNS:
+    for c in METRIC_COLUMNS:  # lists stay lists: Parquet list columns; the CSV store writes them as JSON
         v = m.get(c)
-        row[c] = json.dumps(v) if isinstance(v, list) else v
+        row[c] = [float(x) for x in v] if isinstance(v, list | tuple) else v
     return row
 
 
@@ -453,15 +454,32 @@ def _run_locked(spec: SweepSpec, store: CsvStore | ParquetStore, workers: int | 
             results = _dask_results(todo, scheduler, dask_local, dask_processes)
         else:
             results = (row for _, row in map_local(run_task, todo, workers or spec.workers))
+        by_key = {t.key: t for t in todo}
+        base = sweep_provenance(spec)
+        if isinstance(store, CsvStore):
+            prov.write_sidecar(spec.output, base)
         for row in results:
-            store.append(row)
+            task = by_key.get(str(row["key"]))
+            if isinstance(store, ParquetStore):
+                store.append(row, base | {"config": task.config, "seed": task.seed} if task else base)
+            else:
+                store.append(row)
             ran += 1
             bar.update(1)
             if on_row is not None:
                 on_row(row)
     finally:
         bar.close()
+    if isinstance(store, ParquetStore) and ran + skipped == len(spec.tasks):
+        n = store.compact(sweep_provenance(spec))  # every run is there: one file (resumable all the same)
+        if n:
+            log.info("%s: %d rows compacted into %s", spec.output, n, COMPACTED)
     return SweepReport(spec.output, len(spec.tasks), skipped, ran, time.perf_counter() - t0, executor)
+
+
+def sweep_provenance(spec: SweepSpec) -> dict[str, Any]:
+    """The sweep's provenance: package, version, git revision, the base config, the grid and the seeds."""
+    return prov.provenance(config=spec.base, grid=spec.grid, seeds=list(spec.seeds))
 
 
 def summarise(rows: Sequence[Mapping[str, Any]], grid: Sequence[str]) -> list[dict[str, Any]]:

@@ -2,7 +2,10 @@
 
 A row is written the moment its run finishes: CSV — one ``write`` of a complete line, then flush and fsync (a
 partial last line left by a kill is cut off on resume); Parquet — one file per row, written to a temporary name
-and renamed (:func:`bonnbot_opt.io.atomic_write`); corrupt parts are moved to ``_quarantine/`` and recomputed.
+and renamed (:func:`bonnbot_opt.io.atomic_write`); corrupt parts are moved to ``_quarantine/`` and recomputed;
+a finished sweep's parts are compacted into one ``compacted.parquet`` (:meth:`ParquetStore.compact`), which a
+resumed or extended sweep reads like the parts. Provenance (:mod:`bonnbot_opt.provenance`): each Parquet part
+and the compacted file in their schema metadata (key ``bonnbot-opt``), a CSV in ``<file>.provenance.json``.
 One sweep at a time per output: an exclusive ``flock`` on it, a second sweep is refused in one line. The sweep
 itself (grid, runs, executors) is :mod:`bonnbot_opt.sim.sweep`.
 """
@@ -11,19 +14,25 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import logging
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from bonnbot_opt import provenance as prov
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.io import atomic_write
 
 log = logging.getLogger(__name__)
 
+#: Parquet schema-metadata key of the provenance JSON (:mod:`bonnbot_opt.provenance`).
+PROVENANCE_KEY = prov.KEY
 _KEY = re.compile(r"^[0-9a-f]{16}$")
+#: The file a finished Parquet sweep's parts are compacted into (not 16 hex digits: never taken for a part).
+COMPACTED = "compacted.parquet"
 _PART_TMP = re.compile(r"^\.[0-9a-f]{16}\.parquet\.[^/]+\.tmp$")  # bonnbot_opt.io.atomic_write's temporaries
 QUARANTINE = "_quarantine"
 
@@ -126,6 +135,8 @@ class CsvStore:
 def _cell(v: Any) -> str:
     if v is None:
         return ""
+    if isinstance(v, list | tuple):
+        return json.dumps(list(v))
     if isinstance(v, float):
         return repr(v)
     return str(v)
@@ -161,6 +172,14 @@ class ParquetStore:
             if _PART_TMP.match(tmp.name):
                 tmp.unlink()
         keys = set()
+        compacted = self.path / COMPACTED
+        if compacted.exists():
+            try:
+                keys.update(pq.read_table(compacted, columns=["key"]).column("key").to_pylist())
+            except Exception as exc:  # noqa: BLE001 - as for a part: quarantined, its runs done again
+                dest = self._quarantine(compacted)
+                log.warning("%s: unreadable (%s); moved to %s, its runs are done again", compacted,
+                            " ".join(str(exc).split())[:120], dest)
         for part in sorted(self.path.glob("*.parquet")):
             if not _KEY.match(part.stem):
                 continue  # not one of ours
@@ -188,13 +207,59 @@ class ParquetStore:
         os.replace(part, dest)
         return dest
 
-    def append(self, row: Mapping[str, Any]) -> None:
+    def append(self, row: Mapping[str, Any], provenance: Mapping[str, Any] | None = None) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         table = pa.Table.from_pylist([{c: row.get(c) for c in self.columns}])
+        if provenance is not None:
+            table = table.replace_schema_metadata({PROVENANCE_KEY: prov.to_json(provenance)})
         with atomic_write(self.path / f"{row['key']}.parquet") as fh:  # temporary .<key>.parquet.*.tmp
             pq.write_table(table, fh)
+
+    def compact(self, provenance: Mapping[str, Any]) -> int:
+        """Put every row (parts and an earlier compacted file) into :data:`COMPACTED` (atomic) with the sweep's
+        ``provenance`` in its schema metadata and each row's own (its config and seed) in a ``provenance``
+        column, then delete the parts. Resuming reads the compacted file's keys like the parts' (a kill between
+        the rename and the deletions leaves rows in both; readers keep one per key). Returns the row count."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        parts = [p for p in sorted(self.path.glob("*.parquet")) if _KEY.match(p.stem)]
+        if not parts:
+            return 0
+        tables = [_read_with_provenance(p) for p in parts]
+        target = self.path / COMPACTED
+        if target.exists():
+            tables.insert(0, pq.read_table(target))
+        table = pa.concat_tables(tables, promote_options="permissive")
+        keep = _last_per_key(table.column("key").to_pylist())
+        table = table.take(pa.array(keep, type=pa.int64()))
+        table = table.replace_schema_metadata({PROVENANCE_KEY: prov.to_json(provenance)})
+        with atomic_write(target) as fh:
+            pq.write_table(table, fh)
+        for p in parts:
+            p.unlink()
+        return int(table.num_rows)
+
+
+def _read_with_provenance(part: Path) -> Any:
+    """A part as a table with its row's provenance (schema metadata) as a ``provenance`` string column."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(part)
+    meta = (t.schema.metadata or {}).get(PROVENANCE_KEY.encode())
+    col = pa.array([meta.decode() if meta else None] * t.num_rows, type=pa.string())
+    return t.replace_schema_metadata(None).append_column("provenance", col)
+
+
+def _last_per_key(keys: Sequence[str]) -> list[int]:
+    """Indices of the last occurrence of each key, in first-occurrence order."""
+    last: dict[str, int] = {}
+    for i, k in enumerate(keys):
+        last[k] = i
+    return sorted(last.values())
 
 
 def store_for(path: Path, columns: list[str]) -> CsvStore | ParquetStore:
@@ -208,11 +273,12 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        files = sorted(path.glob("*.parquet"))
+        files = sorted(f for f in path.glob("*.parquet") if f.name == COMPACTED or _KEY.match(f.stem))
         if not files:
             return []
         table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="permissive")
         rows = table.to_pylist()
+        rows = [rows[i] for i in _last_per_key([r["key"] for r in rows])]
     else:
         with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))

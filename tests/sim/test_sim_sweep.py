@@ -4,6 +4,7 @@ external scheduler given by address; a progress bar with done/total and ETA."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -11,12 +12,16 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
+import bonnbot_opt
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.provenance import sidecar_path
 from bonnbot_opt.sim.metrics import TIMING_KEYS
 from bonnbot_opt.sim.sweep import load_sweep, run_sweep
-from bonnbot_opt.sim.sweep_store import read_rows
+from bonnbot_opt.sim.sweep_store import COMPACTED, PROVENANCE_KEY, read_rows
 
 SWEEP = """
 [field]
@@ -126,6 +131,8 @@ def test_interrupted_sweep_resumes_without_loss_or_duplicates(tmp_path, sig, wor
     ref_out = tmp_path / "ref.csv"
     run_sweep(load_sweep(cfg, output=ref_out), workers=1, progress=False)
     assert _untimed(rows) == _untimed(read_rows(ref_out))
+    side = json.loads(sidecar_path(out).read_text())  # a CSV's provenance lies beside it
+    assert side["package"] == "bonnbot-opt" and side["seeds"] == [0, 1] and "platform.heads" in side["grid"]
 
 
 def test_parquet_store_is_resumable_and_typed(tmp_path, reference):
@@ -141,8 +148,22 @@ def test_parquet_store_is_resumable_and_typed(tmp_path, reference):
     assert (rep.ran, rep.skipped) == (5, 3)
     rows = read_rows(out)
     assert isinstance(rows[0]["loss_pct"], float) and isinstance(rows[0]["weeds"], int)
-    assert _untimed(rows) == _untimed(reference)
+    assert isinstance(rows[0]["travel_per_head_m"], list) and len(rows[0]["travel_per_head_m"]) == rows[0]["heads"]
+    assert _untimed([{k: v for k, v in r.items() if k != "provenance"} for r in rows]) == _untimed(reference)
     assert [p.name for p in out.glob(".*.tmp")] == [".stale.tmp"]
+    # finished: the parts compacted into one file with the sweep's provenance, each row's config and seed kept
+    assert sorted(p.name for p in out.glob("*.parquet")) == [COMPACTED]
+    meta = json.loads(pq.read_schema(out / COMPACTED).metadata[PROVENANCE_KEY.encode()])
+    assert meta["version"] == bonnbot_opt.__version__ and meta["grid"] == spec.grid and meta["seeds"] == spec.seeds
+    per_row = {r["key"]: json.loads(r["provenance"]) for r in rows}
+    assert all(per_row[t.key]["config"] == t.config and per_row[t.key]["seed"] == t.seed for t in spec.tasks)
+    assert len(pd.read_parquet(out)) == len(rows)  # the folder is a dataset pandas reads as is
+    # still resumable: nothing to do again, and a larger grid runs only its new points
+    assert run_sweep(spec, workers=1, progress=False).ran == 0
+    spec_more = load_sweep(_write(tmp_path, seeds=2), output=out)
+    more = run_sweep(spec_more, workers=1, progress=False)
+    assert more.skipped == len(spec.tasks) and more.ran == len(spec_more.tasks) - len(spec.tasks)
+    assert len(read_rows(out)) == len(spec_more.tasks) and sorted(p.name for p in out.glob("*.parquet")) == [COMPACTED]
 
 
 def test_dask_local_cluster_threads_over_tcp_gives_the_same_rows(tmp_path, reference):
