@@ -32,16 +32,19 @@ from typing import Any
 
 import numpy as np
 
+from bonnbot_opt import provenance as prov
+from bonnbot_opt.assignment import PAPER_LABELS
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.experiments import ExperimentOptions, ExperimentResult, experiment
 from bonnbot_opt.io import savefig_atomic, write_dict_rows_atomic
+from bonnbot_opt.sim.metrics import mean_ci95
 from bonnbot_opt.sim.platform import SimConfig, load_config, parse_value
 from bonnbot_opt.sim.sweep import map_local, progress_bar
 
 log = logging.getLogger(__name__)
 
 STRATEGIES = ("distance", "static", "dynamic", "joint")
-PAPER_NAMES = {"static": "SD", "distance": "D", "dynamic": "DD", "joint": "joint", "bound": "bound"}
+PAPER_NAMES = PAPER_LABELS  # the paper's D / SD / DD (one mapping: bonnbot_opt.assignment.PAPER_LABELS)
 DENSITIES = (3.0, 5.0, 10.0, 20.0, 40.0)
 HEADS = (1, 2, 4, 8)
 MODELS = ("paper", "kinematic")
@@ -130,8 +133,13 @@ def _run_cells(tasks: list[dict[str, Any]], workers: int | None, progress: bool,
     return rows
 
 
-def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> Path:
-    return write_dict_rows_atomic(path, rows, columns)
+def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None,
+               record: Mapping[str, Any] | None = None) -> Path:
+    """The CSV, and its provenance beside it (``<file>.provenance.json``)."""
+    out = write_dict_rows_atomic(path, rows, columns)
+    if record is not None:
+        prov.write_sidecar(path, record)
+    return out
 
 
 def _mean_std(vals: Sequence[float]) -> tuple[float, float]:
@@ -166,14 +174,17 @@ def figure(options: ExperimentOptions) -> ExperimentResult:
     rows.sort(key=lambda r: (objectives.index(r["objective"]), MODELS.index(r["model"]), r["heads"],
                              r["density"], r["assign"], r["seed"]))
     out = Path(options.out)
-    files = [_write_csv(out / "figure.csv", rows, _FIGURE_COLUMNS)]
+    record = prov.provenance(config=base.to_dict(), experiment="figure", seeds=seeds, densities=list(densities),
+                             heads=list(heads), lane_m=length, models=list(MODELS), objectives=list(objectives))
+    files = [_write_csv(out / "figure.csv", rows, _FIGURE_COLUMNS, record)]
     summary = _summarise(rows, ("objective", "model", "heads", "assign", "density"))
-    files.append(_write_csv(out / "figure_summary.csv", summary))
+    files.append(_write_csv(out / "figure_summary.csv", summary, record=record))
     from bonnbot_opt.sim.plots import plot_figure
 
     for objective in objectives:
         name = "figure.png" if objective == "targets" else f"figure_{objective}.png"
-        files.append(plot_figure([s for s in summary if s["objective"] == objective], out / name, MODELS))
+        files.extend(plot_figure([s for s in summary if s["objective"] == objective], out / name, MODELS,
+                                 record | {"objective": objective}))
     table = []
     for objective in objectives:
         for model in MODELS:
@@ -205,6 +216,7 @@ def _summarise(rows: Sequence[Mapping[str, Any]], by: Sequence[str]) -> list[dic
     out = []
     for key, rs in groups.items():
         loss, loss_sd = _mean_std([r["loss_pct"] for r in rs])
+        _, loss_ci = mean_ci95([r["loss_pct"] for r in rs])
         tl, _ = _mean_std([r["target_loss_pct"] for r in rs])
         bl, _ = _mean_std([r["bound_loss_pct"] for r in rs])
         btl, _ = _mean_std([r["bound_target_loss_pct"] for r in rs])
@@ -214,7 +226,8 @@ def _summarise(rows: Sequence[Mapping[str, Any]], by: Sequence[str]) -> list[dic
         sph, _ = _mean_std([r.get("sprays_per_hit") or 0.0 for r in rs])
         out.append({**dict(zip(by, key, strict=True)), "seeds": len(rs),
                     "weeds_mean": _mean_std([r["weeds"] for r in rs])[0],
-                    "loss_pct": loss, "loss_std": loss_sd, "target_loss_pct": tl, "bound_loss_pct": bl,
+                    "loss_pct": loss, "loss_std": loss_sd, "loss_ci95": loss_ci, "target_loss_pct": tl,
+                    "bound_loss_pct": bl,
                     "bound_target_loss_pct": btl, "gap_pct": loss - bl, "target_gap_pct": tl - btl,
                     "travel_mean_m": tm, "travel_std_m": ts, "plan_time_p95_max_s": p95,
                     "sprays_mean": _mean_std([r["sprays"] for r in rs])[0], "sprays_per_hit": sph,
@@ -266,8 +279,11 @@ def table(options: ExperimentOptions) -> ExperimentResult:
     rows.sort(key=lambda r: (objectives.index(r["objective"]), MODELS.index(r["model"]),
                              [f[0] for f in TABLE_FIELDS].index(r["field"]), r["assign"], r["seed"]))
     out = Path(options.out)
+    record = prov.provenance(config=base.to_dict(), experiment="table", seeds=seeds, lane_m=length,
+                             fields=[list(f[:2]) + [f[2]] for f in TABLE_FIELDS], models=list(MODELS),
+                             objectives=list(objectives))
     files = [_write_csv(out / "table.csv", rows, ["objective", "model", "field", "stands_in_for", "assign", "seed",
-                                                   *_FIGURE_COLUMNS[6:]])]
+                                                   *_FIGURE_COLUMNS[6:]], record)]
     summary = _summarise(rows, ("objective", "model", "field", "assign"))
     width = float(base.platform.stroke[1] - base.platform.stroke[0])
     table_rows = []
@@ -290,10 +306,11 @@ def table(options: ExperimentOptions) -> ExperimentResult:
                     if a in ("joint", "bound"):
                         row[f"{PAPER_NAMES[a]} sprays/hit"] = round(s["sprays_per_hit"], 3)
                 table_rows.append(row)
-    files.append(_write_csv(out / "table_summary.csv", summary))
+    files.append(_write_csv(out / "table_summary.csv", summary, record=record))
     for objective in objectives:
         name = "table.png" if objective == "targets" else f"table_{objective}.png"
-        files.append(_plot_table([s for s in summary if s["objective"] == objective], out / name, objective))
+        files.append(_plot_table([s for s in summary if s["objective"] == objective], out / name, objective,
+                                 record | {"objective": objective}))
     cols = ["objective", "model", "field", "λ", "chi2 p (median)", "non-uniform"] + [
         f"{PAPER_NAMES[a]} {u}" for a in ("static", "distance", "dynamic", "joint", "bound") for u in ("%", "m")] + [
         "joint sprays/hit", "bound sprays/hit"]
@@ -301,7 +318,8 @@ def table(options: ExperimentOptions) -> ExperimentResult:
                                                           "note": "synthetic stand-ins, not the CN20/SB20 rows"}, cols)
 
 
-def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path, objective: str = "targets") -> Path:
+def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path, objective: str = "targets",
+                record: Mapping[str, Any] | None = None) -> Path:
     from bonnbot_opt.sim.plots import _plt
 
     plt = _plt()
@@ -322,6 +340,6 @@ def _plot_table(summary: Sequence[Mapping[str, Any]], path: Path, objective: str
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     try:
-        return savefig_atomic(fig, path, dpi=120)
+        return savefig_atomic(fig, path, dpi=120, metadata=prov.figure_metadata(path, record or prov.provenance()))
     finally:
         plt.close(fig)

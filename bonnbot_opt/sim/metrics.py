@@ -30,6 +30,7 @@ frames it only checks that nothing new arrived (see :mod:`bonnbot_opt.sim.simula
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -179,3 +180,13 @@ def run_metrics(result: RunResult, bound: Bound | None = None) -> dict[str, Any]
         out["gap_pct"] = out["loss_pct"] - bound.loss_pct
         out["target_gap_pct"] = out["target_loss_pct"] - bound.target_loss_pct
     return out
+
+
+def mean_ci95(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and half-width of its 95 % confidence interval (Student's t, n − 1 degrees of freedom; 0 for n < 2)."""
+    from scipy.stats import t as student_t
+
+    v = np.asarray(values, dtype=float)
+    if len(v) < 2:
+        return (float(v.mean()) if len(v) else float("nan")), 0.0
+    return float(v.mean()), float(student_t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))

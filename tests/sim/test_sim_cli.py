@@ -65,6 +65,16 @@ def test_quick_experiments_write_csv_png_and_print_a_table(tmp_path, capsys, nam
     assert {r["model"] for r in rows} == {"paper", "kinematic"}
     assert {r["objective"] for r in rows} == {"targets", "hits"}
     assert "joint" in text and "bound" in text
+    # provenance beside every CSV and inside the figures; the figure also as PDF and SVG
+    side = json.loads((tmp_path / f"{name}.csv.provenance.json").read_text())
+    assert side["experiment"] == name and side["lane_m"] == 2.0 and "platform" in side["config"]
+    assert "git_revision" in side
+    from PIL import Image
+
+    png = json.loads(Image.open(tmp_path / f"{name}.png").text["bonnbot-opt"])
+    assert png["experiment"] == name and png["version"] == side["version"]
+    if name == "figure":
+        assert (tmp_path / "figure.pdf").stat().st_size > 0 and b"<svg" in (tmp_path / "figure.svg").read_bytes()
 
 
 def test_figure_json_rows_cover_the_grid(tmp_path, capsys):
