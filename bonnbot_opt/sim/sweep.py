@@ -411,8 +411,9 @@ def _dask_results(tasks: Sequence[Task], scheduler: str | None, dask_local: int 
 
 def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
               dask_local: int | None = None, dask_processes: bool = True, progress: bool = True,
-              on_row: Callable[[dict[str, Any]], None] | None = None) -> SweepReport:
-    """Run every task of ``spec`` whose row is not yet in the output; append each row as it finishes."""
+              on_row: Callable[[dict[str, Any]], None] | None = None, compact: bool = True) -> SweepReport:
+    """Run every task of ``spec`` whose row is not yet in the output; append each row as it finishes; once every
+    task's row is there, a Parquet output's parts are compacted into one file (unless ``compact`` is false)."""
     if scheduler is not None and dask_local is not None:
         raise InvalidInputError("--scheduler", "give either --scheduler or --dask-local, not both")
     if dask_local is not None:
@@ -425,14 +426,14 @@ def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | N
     store = store_for(spec.output, spec.columns)
     lock = store.lock()  # a second sweep on the same output is refused here, before anything is read or written
     try:
-        return _run_locked(spec, store, workers, scheduler, dask_local, dask_processes, progress, on_row)
+        return _run_locked(spec, store, workers, scheduler, dask_local, dask_processes, progress, on_row, compact)
     finally:
         lock.release()
 
 
 def _run_locked(spec: SweepSpec, store: CsvStore | ParquetStore, workers: int | None, scheduler: str | None,
                 dask_local: int | None, dask_processes: bool, progress: bool,
-                on_row: Callable[[dict[str, Any]], None] | None) -> SweepReport:
+                on_row: Callable[[dict[str, Any]], None] | None, compact: bool = True) -> SweepReport:
     done = store.existing_keys()
     foreign = done - {t.key for t in spec.tasks}
     if foreign:
@@ -470,7 +471,7 @@ def _run_locked(spec: SweepSpec, store: CsvStore | ParquetStore, workers: int | 
                 on_row(row)
     finally:
         bar.close()
-    if isinstance(store, ParquetStore) and ran + skipped == len(spec.tasks):
+    if compact and isinstance(store, ParquetStore) and ran + skipped == len(spec.tasks):
         n = store.compact(sweep_provenance(spec))  # every run is there: one file (resumable all the same)
         if n:
             log.info("%s: %d rows compacted into %s", spec.output, n, COMPACTED)

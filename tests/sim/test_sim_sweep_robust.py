@@ -39,7 +39,7 @@ def _write(tmp_path: Path, length: float = 2.0, seeds: int = 1) -> Path:
 
 
 def _untimed(rows):
-    return [{k: str(v) for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
+    return [{k: str(v) for k, v in r.items() if k not in TIMING_KEYS and k != "provenance"} for r in rows]
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +100,7 @@ def test_a_corrupt_parquet_part_is_quarantined_and_recomputed(tmp_path, referenc
     spec = load_sweep(_write(tmp_path), output=out)
     half = load_sweep(_write(tmp_path), output=out)
     half.tasks = half.tasks[:3]
-    run_sweep(half, workers=1, progress=False)
+    run_sweep(half, workers=1, progress=False, compact=False)  # parts left as an interrupted sweep leaves them
     bad = out / f"{half.tasks[1].key}.parquet"
     bad.write_bytes(bad.read_bytes()[:40])  # truncated: no footer
     user = {"notes.txt": b"mine", ".stale.tmp": b"also mine", "README": b"x"}
