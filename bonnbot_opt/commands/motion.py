@@ -72,6 +72,11 @@ def _profile(args: argparse.Namespace) -> int:
     for name, val in (("--tolerance", args.tolerance), ("--dt", args.dt), ("--budget", args.budget)):
         if not (math.isfinite(val) and val > 0):
             raise InvalidInputError(name, f"must be > 0, got {val}")
+    from bonnbot_opt.validation import number
+
+    number(args.dt, "--dt", lo=1e-4, hi=1.0, unit="s")  # finer grids only grow the QP, never its accuracy
+    number(args.tolerance, "--tolerance", hi=1.0, unit="m")
+    number(args.budget, "--budget", hi=3600.0, unit="s")
     inst = bonnbot_opt.load_instance(read_json(args.instance, "instance"))
     if args.plan:
         plan = bonnbot_opt.load_plan(read_json(args.plan, "plan"))
@@ -121,7 +126,9 @@ def _run(args: argparse.Namespace) -> int:
     gc.collect()
     gc.freeze()  # a real-time loop: full collections of the start-up heap would stall cycles (ros/_node.spin)
     from bonnbot_opt.field_run import run_field
+    from bonnbot_opt.validation import number
 
+    number(args.period, "--period", lo=1e-3, hi=1.0, unit="s")  # a control cycle between 1 ms and 1 s
     res = run_field(emulate=args.emulate, length=args.length, density=args.density, heads=args.heads,
                     speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
                     axis_mode=args.mode, footprint=args.footprint)

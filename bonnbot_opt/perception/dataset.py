@@ -39,12 +39,13 @@ import yaml
 from pycocotools import mask as mask_utils
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.io import write_bytes_atomic, write_csv_atomic, write_text_atomic
+from bonnbot_opt.io import parse_json, write_bytes_atomic, write_csv_atomic, write_text_atomic
 from bonnbot_opt.localization.nmea import LocalTangentPlane, read_nmea, write_nmea
 from bonnbot_opt.localization.sensors import GnssLog, OdometryLog
 from bonnbot_opt.perception.camera import PinholeCamera
 from bonnbot_opt.perception.synth import CATEGORIES, SyntheticRow
 from bonnbot_opt.perception.types import check_image
+from bonnbot_opt.validation import MAX_NESTING
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +158,8 @@ def read_pose_csv(path: Path) -> OdometryLog:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InvalidInputError(str(path), "missing file (poseDict.csv)") from None
+    except UnicodeDecodeError as exc:
+        raise InvalidInputError(str(path), f"is not UTF-8 text (offset {exc.start})") from None
     reader = csv.reader(io.StringIO(text))
     try:
         header = [h.strip() for h in next(reader)]
@@ -195,6 +198,10 @@ def _read_yaml(path: Path, what: str) -> Any:
         raise InvalidInputError(str(path), f"missing file ({what})") from None
     except yaml.YAMLError as exc:
         raise InvalidInputError(str(path), f"not valid YAML ({type(exc).__name__})") from None
+    except UnicodeDecodeError as exc:
+        raise InvalidInputError(str(path), f"is not UTF-8 text (offset {exc.start})") from None
+    except RecursionError:
+        raise InvalidInputError(str(path), f"must nest at most {MAX_NESTING} levels deep") from None
 
 
 @dataclass
@@ -299,11 +306,11 @@ def load_dataset(path: str | os.PathLike[str]) -> Sb20Dataset:
     name = p.name
     jp = p / f"{name}.json"
     try:
-        coco = json.loads(jp.read_text(encoding="utf-8"))
+        coco = parse_json(jp.read_text(encoding="utf-8"), str(jp))
     except FileNotFoundError:
         raise InvalidInputError(str(jp), "missing file (COCO annotations <name>.json)") from None
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(str(jp), f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except UnicodeDecodeError as exc:
+        raise InvalidInputError(str(jp), f"is not UTF-8 text (offset {exc.start})") from None
     if not isinstance(coco, dict) or not isinstance(coco.get("images"), list):
         raise InvalidInputError(str(jp), "COCO file needs an 'images' list")
     for k, im in enumerate(coco["images"]):

@@ -155,6 +155,9 @@ def cases() -> list[dict[str, Any]]:
     for sched in ("tcp://h:notaport", "tcp://h:0", "tcp://:8786", "http://h:8786"):
         case(f"sweep --scheduler {sched}", "--scheduler", "sweep", "{data}/sweep_ok.toml", "--scheduler", sched,
              "--output", "{out}.csv", "--no-progress")
+    case("profile --dt subnormal", "--dt", "profile", "{data}/instance_ok.json", "--dt", "1e-320", "--plot", "{out}")
+    case("run --period subnormal", "--period", "run", "--period", "1e-320")
+    case("emulator --max-connections 0", "--max-connections", "emulator", "--port", "0", "--max-connections", "0")
     case("gen-instance --weeds bigint", "--weeds", "gen-instance", "--weeds", BIG, "-o", "{out}")
     case("gen-instance --heads 1e6", "--heads", "gen-instance", "--heads", "1000000", "-o", "{out}")
     case("gen-instance --density inf", "--density", "gen-instance", "--density", "1e400", "-o", "{out}")
