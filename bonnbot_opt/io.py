@@ -165,7 +165,10 @@ def read_text(path: PathLike, what: str = "file") -> str:
     """The UTF-8 text of ``path`` (``-``: stdin); missing, a folder, unreadable or not UTF-8 → one-line error."""
     try:
         if str(path) == "-":
-            data = sys.stdin.buffer.read()
+            stream = getattr(sys.stdin, "buffer", None)  # a replaced sys.stdin (tests) may be text only
+            if stream is None:
+                return sys.stdin.read()
+            data = stream.read()
             path = "<stdin>"
         else:
             data = Path(path).read_bytes()
