@@ -67,9 +67,10 @@ kept; earlier times are refused. :attr:`InterventionController.revision` counts 
 motion: a cycle whose profile of a head equals the one before (the same motion from its start on) keeps it.
 
 Trip (any fault): all valves closed and pending sprays cancelled, every axis stopped at once (its follow
-cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop deceleration; ``halt`` where an
-axis has no quick stop), committed targets aborted; :attr:`InterventionController.fault` says why. It stays
-tripped until :meth:`InterventionController.reset` (fault reset, enable, homing if needed) succeeds.
+cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop deceleration; every
+:class:`~bonnbot_opt.drive_link.AxisPort` has one), committed targets aborted;
+:attr:`InterventionController.fault` says why. It stays tripped until :meth:`InterventionController.reset`
+(fault reset, enable, homing if needed) succeeds.
 
 Size: the cycle itself — merge, retire, plan, commit, send — with commitment and spray re-timing, which
 share every head's state; the weed map, the commanded motion and the drive port already live apart (DESIGN §9.1).
@@ -360,7 +361,7 @@ class InterventionController:
                 if axis.fault() is not None:
                     axis.fault_reset()
                 axis.enable()
-                if home and not getattr(axis, "homed", True):
+                if home and not axis.homed:
                     a = self.config.axis.a_max
                     axis.home(speed_mps=home_speed_mps, acceleration_mps2=5.0 if a is None else min(5.0, float(a)))
                 at.append(self._clamp_y(float(axis.position())))
@@ -747,7 +748,7 @@ class InterventionController:
         problems = []
         for i, axis in enumerate(self.axes):
             handle = self.heads[i].handle
-            if handle is not None and handle.done() and getattr(handle, "error", None) is not None:
+            if handle is not None and handle.done() and handle.error is not None:
                 problems.append(f"axis {i}: {type(handle.error).__name__}: {handle.error}")
                 continue
             try:
@@ -791,7 +792,7 @@ class InterventionController:
         for i, axis in enumerate(self.axes):
             # quick stop (controlword 02h) brakes with the quick-stop deceleration 6085h at once; a halt (bit 8)
             # would brake with the profile deceleration of the last set-point, which a smooth profile keeps low
-            stop = getattr(axis, "quick_stop", None) or axis.halt
+            stop = axis.quick_stop
             try:
                 stop()
             except Exception as exc:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
+from bonnbot_opt.hardware.dryve.setpoints import FollowableProfile, segment_of
 from bonnbot_opt.phases import rest_to_rest_phases
 
 #: How long (s) a kinematic axis keeps its motion for :meth:`KinematicAxis.position_at`.
@@ -133,13 +134,14 @@ class KinematicAxis:
 
     quick_stop = halt
 
-    def follow(self, profile: Any, *, t0: float | None = None, mode: str | None = None, wait: bool = True,
-               start_tolerance_m: float = 0.005, **kwargs: Any) -> KinematicHandle:
+    def follow(self, profile: FollowableProfile, *, t0: float | None = None, mode: str | None = None,
+               wait: bool = True, start_tolerance_m: float = 0.005, **kwargs: Any) -> KinematicHandle:
         """Take set-points (``profile.segments``, mode ``pp``) or samples (``profile.t``/``.p``, mode ``csp``), at
         ``t0 + `` their times (clock s); future motion is replaced. See the module docstring."""
         now = self.clock()
         t0 = now if t0 is None else float(t0)
-        segments = list(getattr(profile, "segments", None) or [])
+        raw = profile.segments
+        segments = [] if raw is None else [segment_of(s) for s in raw]  # SetPoints, as the dryve driver takes them
         if mode is None:
             mode = "pp" if segments else "csp"
         if mode not in ("pp", "csp"):
@@ -148,8 +150,8 @@ class KinematicAxis:
         if self.stalled:
             return KinematicHandle()
         if mode == "csp":
-            ts = np.asarray(getattr(profile, "t", None), dtype=float) + t0
-            ps = np.asarray(getattr(profile, "p", None), dtype=float)
+            ts = np.asarray(profile.t, dtype=float) + t0
+            ps = np.asarray(profile.p, dtype=float)
             if ts.ndim != 1 or ps.shape != ts.shape or ts.size < 1:
                 raise InvalidInputError("profile", "needs 1-d arrays .t and .p of equal length")
             p_first, p_now = float(np.interp(now, ts, ps)), self.position_at(now)
@@ -159,18 +161,19 @@ class KinematicAxis:
             self._drop_after(t_eff)
             self._append(_Leg(t_eff, self.position_at(t_eff), "csp", ts=ts, ps=ps))
             return KinematicHandle()
-        segs = sorted((replace(s, t_start=s.t_start + t0) for s in segments), key=lambda s: s.t_start)
+        segs = sorted((replace(s, t_start_s=s.t_start_s + t0) for s in segments), key=lambda s: s.t_start_s)
         # set-points that have started stay (they say where the axis is); one re-sent while under way is not
         # taken twice; future set-points are replaced
         self._drop_after(now)
         kept = self._legs[-1].kind != "hold"  # a set-point has started since the axis last came to a stop
         for s in segs:
-            if s.t_start <= now and kept:
+            if s.t_start_s <= now and kept:
                 continue
-            t_eff = max(s.t_start, self._legs[-1].t_start)
+            t_eff = max(s.t_start_s, self._legs[-1].t_start)
             p0 = self.position_at(t_eff)
-            a = s.a if math.isfinite(s.a) else None
-            self._append(_Leg(t_eff, p0, "seg", float(s.p_target), rest_to_rest_phases(p0, s.p_target, t_eff, s.v, a)))
+            a = s.a_mps2 if math.isfinite(s.a_mps2) else None
+            self._append(_Leg(t_eff, p0, "seg", float(s.p_target_m),
+                              rest_to_rest_phases(p0, s.p_target_m, t_eff, s.v_mps, a)))
         return KinematicHandle()
 
     def position(self) -> float:

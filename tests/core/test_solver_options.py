@@ -1,5 +1,6 @@
-"""``plan()``'s limits and options (issue 12): time limits return a status instead of raising, options reach
-the back-ends or are refused in one line, timings split into build/setup/solve, per-head stats."""
+"""``plan()``'s limits and options (DESIGN §11.1: a study must bound and time every call): time limits return a
+status instead of raising, options reach the back-ends or are refused in one line, timings split into
+build/setup/solve, per-head stats."""
 
 from __future__ import annotations
 
