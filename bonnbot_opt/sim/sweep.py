@@ -382,8 +382,10 @@ class SweepReport:
                 "wall_s": self.wall_s, "executor": self.executor}
 
 
-def _dask_results(tasks: Sequence[Task], scheduler: str | None, dask_local: int | None,
-                  dask_processes: bool) -> Iterator[dict[str, Any]]:
+def _dask_results(tasks: Sequence[Any], scheduler: str | None, dask_local: int | None,
+                  dask_processes: bool, fn: Callable[[Any], Any] = run_task,
+                  prefix: str = "bonnbot-sim") -> Iterator[Any]:
+    """``fn(task)`` for every task (each with a ``key``), in completion order, on Dask (also used by studies)."""
     from distributed import Client, LocalCluster, as_completed
 
     # distributed logs every connection at INFO; keep it at the level the caller chose (WARNING by default)
@@ -397,7 +399,7 @@ def _dask_results(tasks: Sequence[Task], scheduler: str | None, dask_local: int 
         client = Client(scheduler, timeout="20s")
     futures = []
     try:
-        futures = client.map(run_task, list(tasks), key=[f"bonnbot-sim-{t.key}" for t in tasks], pure=False)
+        futures = client.map(fn, list(tasks), key=[f"{prefix}-{t.key}" for t in tasks], pure=False)
         for fut in as_completed(futures):
             yield fut.result()
     finally:

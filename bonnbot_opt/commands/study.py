@@ -1,0 +1,58 @@
+"""``study``: solvers × instances × repetitions from a TOML file, timed, verified, cross-checked (resumable)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bonnbot_opt.commands._common import add_format_argument, format_table
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "study", help="compare solvers on a grid of instances (timed, verified, cross-checked; resumable)",
+        description="Run every solver of CONFIG.toml's [study] table on every instance (n x heads x density x "
+                    "model x seeds), warmed up, repeated, each plan verified and compared with the reference "
+                    "solver; write Parquet + CSV with provenance, a time-vs-n plot and an agreement table. Started "
+                    "again, it runs only the instances whose rows are missing.")
+    p.add_argument("config", type=Path, nargs="?", help="study file (TOML with a [study] table)")
+    p.add_argument("--example", action="store_true", help="print an example study file and exit")
+    p.add_argument("-o", "--output", default=None, help="output .parquet or .csv (default: [study] output); the "
+                   "other format, <stem>_time.png, <stem>_agreement.csv and <stem>.provenance.json go beside it")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: [study] workers, else 1)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
+    p.add_argument("--dask-local", type=int, default=None, metavar="N",
+                   help="start a Dask LocalCluster of N workers on 127.0.0.1 and run on it")
+    p.add_argument("--dask-threads", action="store_true",
+                   help="with --dask-local: thread workers in this process instead of worker processes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_format_argument(p)
+    p.set_defaults(func=_study)
+
+
+def _study(args: argparse.Namespace) -> int:
+    from bonnbot_opt.study import EXAMPLE, agreement_table, load_study, run_study, time_table
+
+    if args.example:
+        sys.stdout.write(EXAMPLE)
+        return 0
+    spec = load_study(args.config, output=args.output)
+    report, rows = run_study(spec, workers=args.workers, scheduler=args.scheduler, dask_local=args.dask_local,
+                             dask_processes=not args.dask_threads, progress=not args.no_progress)
+    times, agreement = time_table(rows), agreement_table(rows)
+    if args.format == "json":
+        print(json.dumps({"report": report.to_dict(), "times": times, "agreement": agreement}, indent=2,
+                         default=str))
+        return 0
+    sys.stdout.write(format_table(times, ["solver", "assign", "heads", "n", "plans", "solve_ms_median", "solve_ms_p25",
+                                          "solve_ms_p75", "total_ms_median", "verified", "agrees", "statuses"]))
+    print()
+    sys.stdout.write(format_table(agreement))
+    print(f"\n{report.rows} rows ({report.ran_tasks} instances run, {report.skipped_tasks} already there) in "
+          f"{report.wall_s:.1f} s on {report.executor}; wrote {', '.join(report.files)}")
+    bad = [a for a in agreement if a["verified_pct"] not in (None, 100.0) or a["agrees_pct"] not in (None, 100.0)]
+    if bad:
+        print("disagreement or failed verification: " + ", ".join(f"{a['solver']} (H={a['heads']})" for a in bad))
+    return 0
