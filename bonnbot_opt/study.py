@@ -25,7 +25,8 @@ with ``canonical``), ``cost_ratio``. A solver that cannot take the instance (siz
 ``skipped`` row with the reason. Rows go, as each task ends, to a resumable store beside the output
 (``<output>.parts/``, a Parquet part per row, the same store as ``sweep``'s); started again, a study runs only
 the tasks whose rows are missing. At the end the whole table is written as Parquet and CSV (provenance: package
-version, resolved config, platform, in the Parquet metadata and ``<stem>.provenance.json``), with the time plot
+version, git revision, resolved config: :mod:`bonnbot_opt.provenance`, in the Parquet metadata, beside the CSV
+as ``<stem>.csv.provenance.json`` and in the PNG), with the time plot
 ``<stem>_time.png`` (median ``solve_s`` against ``n`` per solver, log–log, fitted exponent in the legend) and the
 agreement/ratio table ``<stem>_agreement.csv``.
 
@@ -41,7 +42,6 @@ import logging
 import math
 import platform as _platform
 import statistics
-import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -55,7 +55,6 @@ from bonnbot_opt.io import (
     savefig_atomic,
     write_bytes_atomic,
     write_dict_rows_atomic,
-    write_json_atomic,
 )
 from bonnbot_opt.validation import MAX_WORKERS, integer, number
 
@@ -333,7 +332,8 @@ def run_study(spec: StudySpec, *, workers: int | None = None, scheduler: str | N
               dask_local: int | None = None, dask_processes: bool = True,
               progress: bool = True) -> tuple[StudyReport, list[dict[str, Any]]]:
     """Run the tasks of ``spec`` whose rows are missing, then write the table, plot and agreement table."""
-    from bonnbot_opt.sim.sweep import ParquetStore, _dask_results, check_scheduler, map_local, progress_bar
+    from bonnbot_opt.sim.sweep import _dask_results, check_scheduler, map_local, progress_bar
+    from bonnbot_opt.sim.sweep_store import ParquetStore
 
     if scheduler is not None and dask_local is not None:
         raise InvalidInputError("--scheduler", "give either --scheduler or --dask-local, not both")
@@ -394,34 +394,36 @@ def _read_parts(folder: Path) -> list[dict[str, Any]]:
 
 
 def provenance(spec: StudySpec) -> dict[str, Any]:
-    """Where a study's numbers come from: package version, resolved config, interpreter, machine, time (UTC)."""
-    import numpy
+    """Where a study's numbers come from (:mod:`bonnbot_opt.provenance`: package version, git revision, Python,
+    time, the resolved config) plus the platform and the config's key."""
+    from bonnbot_opt import provenance as prov
 
-    return {"bonnbot_opt_version": _version(), "config": spec.config, "config_key": _hash(spec.config),
-            "python": sys.version.split()[0], "numpy": numpy.__version__, "platform": _platform.platform(),
-            "machine": _platform.machine(), "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    return prov.provenance(spec.config, config_key=_hash(spec.config), platform=_platform.platform(),
+                           machine=_platform.machine())
 
 
 def write_outputs(spec: StudySpec, rows: list[dict[str, Any]]) -> list[str]:
-    """The table as Parquet and CSV (with provenance), the time plot and the agreement table; returns the paths."""
+    """The table as Parquet (provenance in its schema metadata) and CSV (provenance beside it), the time plot (in its
+    PNG metadata) and the agreement table; returns the paths."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    out = spec.output
-    stem = out.with_suffix("")
-    prov = provenance(spec)
+    from bonnbot_opt import provenance as prov
+
+    stem = spec.output.with_suffix("")
+    record = provenance(spec)
     table = pa.Table.from_pylist([{c: r.get(c) for c in COLUMNS} for r in rows], schema=_schema())
-    table = table.replace_schema_metadata({b"bonnbot_opt.provenance": json.dumps(prov).encode()})
+    table = table.replace_schema_metadata({prov.KEY.encode(): prov.to_json(record).encode()})
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
-    paths = [stem.with_suffix(".parquet"), stem.with_suffix(".csv"), Path(f"{stem}.provenance.json"),
-             Path(f"{stem}_agreement.csv"), Path(f"{stem}_time.png")]
-    write_bytes_atomic(paths[0], sink.getvalue().to_pybytes())
-    write_dict_rows_atomic(paths[1], rows, COLUMNS)
-    write_json_atomic(paths[2], prov)
-    write_dict_rows_atomic(paths[3], agreement_table(rows), AGREEMENT_COLUMNS)
-    plot_times(rows, paths[4])
-    return [str(p) for p in paths]
+    parquet, csv, agreement, plot = (stem.with_suffix(".parquet"), stem.with_suffix(".csv"),
+                                     Path(f"{stem}_agreement.csv"), Path(f"{stem}_time.png"))
+    write_bytes_atomic(parquet, sink.getvalue().to_pybytes())
+    write_dict_rows_atomic(csv, rows, COLUMNS)
+    write_dict_rows_atomic(agreement, agreement_table(rows), AGREEMENT_COLUMNS)
+    sidecars = [prov.write_sidecar(csv, record), prov.write_sidecar(agreement, record)]
+    plot_times(rows, plot, prov.figure_metadata(plot, record))
+    return [str(p) for p in (parquet, csv, agreement, plot, *sidecars)]
 
 
 def _schema() -> Any:
@@ -515,7 +517,7 @@ def agreement_table(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def plot_times(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+def plot_times(rows: Sequence[Mapping[str, Any]], path: Path, metadata: Mapping[str, str] | None = None) -> Path:
     """Median ``solve_s`` against ``n`` per solver, log–log, one panel per (strategy, heads); bars: interquartile
     range; legend: the fitted exponent."""
     import matplotlib
@@ -556,6 +558,6 @@ def plot_times(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("solve time (s, median, IQR)")
     fig.tight_layout()
-    savefig_atomic(fig, path, dpi=150)
+    savefig_atomic(fig, path, dpi=150, metadata=dict(metadata or {}))
     plt.close(fig)
     return path

@@ -57,9 +57,9 @@ def test_study_writes_one_verified_agreeing_row_per_solver_instance_and_repetiti
     assert all(r["verified"] and r["agrees"] and r["routes_agree"] for r in ran)
     assert len({(r["solver"], r["task"], r["rep"]) for r in ran}) == len(ran)
     assert not any(r["cold"] for r in ran)  # warmed up before timing
-    prov = json.loads(table.schema.metadata[b"bonnbot_opt.provenance"])
-    assert prov["bonnbot_opt_version"] and prov["config"]["repetitions"] == 2
-    for name in ("out.csv", "out.provenance.json", "out_agreement.csv", "out_time.png"):
+    prov = json.loads(table.schema.metadata[b"bonnbot-opt"])
+    assert prov["version"] and prov["config"]["repetitions"] == 2
+    for name in ("out.csv", "out.csv.provenance.json", "out_agreement.csv", "out_time.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert out["report"]["ran"] == 4 and {a["solver"] for a in out["agreement"]} == {"flow", "dag-dp", "brute",
                                                                                      "milp-highs"}
