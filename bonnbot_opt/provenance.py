@@ -1,7 +1,7 @@
 """Where a result came from: package version, git revision (when the package runs from a checkout), Python,
 time, and what the caller adds (resolved config, seed).
 
-Result files carry it (DESIGN §8, results): Parquet in its schema metadata under :data:`KEY`, JSON reports as a
+Result files carry it (DESIGN §10.5): Parquet in its schema metadata under :data:`KEY`, JSON reports as a
 ``provenance`` object, CSV files beside them as ``<file>.provenance.json`` (a CSV has no place for it that every
 reader skips), figures in their PNG/PDF/SVG metadata.
 """

@@ -199,7 +199,8 @@ def check_size(info: SolverInfo, graph: RoutingGraph) -> None:
         )
     if graph.n_heads > 1 and not info.joint:
         raise InvalidInputError(
-            "solver", f"{info.name} routes one head only; the joint problem with {graph.n_heads} heads needs "
+            "solver", f"{info.name} is a route-only solver (one head); the joint problem with {graph.n_heads} heads "
+            "needs "
             "one of: " + ", ".join(s.name for s in available_solvers() if s.joint)
         )
 

@@ -63,6 +63,15 @@ from bonnbot_opt.phases import evaluate_phases, rest_to_rest_phases, stop_phases
 log = logging.getLogger(__name__)
 
 BACKENDS = ("qpoases", "osqp")
+
+
+def _clip_words(msg: str, n: int = 120) -> str:
+    """The last ``n`` characters of a back-end's message, starting at a word (``…`` marks the cut)."""
+    if len(msg) <= n:
+        return msg
+    tail = msg[-n:]
+    cut = tail.find(" ")
+    return "…" + (tail[cut + 1:] if 0 <= cut < len(tail) - 1 else tail)
 _Rows = tuple[tuple[int, ...], tuple[int, ...]]  # a relaxation: (p_rows, v_rows), see window_rows
 DEFAULT_BACKEND = "osqp"
 #: Default time budget (s) for one axis profile; past it the solver falls back.
@@ -330,7 +339,7 @@ class ProfileSolver:
         except RuntimeError as exc:  # CasADi raises when the plugin reports failure
             self.counters["qp_failures"] += 1
             msg = " ".join(str(exc).split())
-            return None, f"{self.backend} found no solution ({msg[-120:]})"
+            return None, f"{self.backend} found no solution ({_clip_words(msg)})"
         self.counters["qp_solves"] += 1
         if not np.all(np.isfinite(u)):
             return None, f"{self.backend} returned a non-finite solution"
@@ -426,7 +435,10 @@ class ProfileSolver:
                     if isinstance(res, str) and self._rescue is not None:
                         # an iterative solver can give up on a hard but feasible move: ask the other one
                         rescued += 1
+                        first = res
                         res = self._rescue._checked(grid, problem.a_ref, None, ax)
+                        if isinstance(res, str):  # both said why: the default back-end first
+                            res = f"{self.backend}: {first}; rescue: {res}"
                     if isinstance(res, str):
                         return f"move to target {mv.index}: {res}"
                     c, p, v, a = res
@@ -445,7 +457,10 @@ class ProfileSolver:
             grid = horizon_grid(problem)
             res = self._checked(grid, problem.a_ref, None, ax)
             if isinstance(res, str) and self._rescue is not None:
+                first = res
                 res = self._rescue._checked(grid, problem.a_ref, None, ax)
+                if isinstance(res, str):
+                    res = f"{self.backend}: {first}; rescue: {res}"
             if isinstance(res, str):
                 return res
             t, (_, p, v, a) = grid.t, res

@@ -52,7 +52,8 @@ def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
                     bonnbot_opt.plan(case_inst, assign=assign, solver=info.name, objective=obj)
                     plan = bonnbot_opt.plan(case_inst, assign=assign, solver=info.name, objective=obj)
                 except bonnbot_opt.SolverLimitError as exc:
-                    rows.append({"model": model, "assign": assign, "solver": info.name, "note": str(exc)})
+                    rows.append({"model": model, "assign": assign, "solver": info.name,
+                                 "note": f"skipped: {str(exc).removeprefix('solver: ')}"})
                     continue
                 ok = bonnbot_opt.verify(case_inst, plan).ok
                 rows.append({"model": model, "assign": assign, "solver": info.name, "objective": obj,
@@ -70,8 +71,9 @@ def _demo(args: argparse.Namespace) -> int:
         if args.format == "json":
             print(dump_json({"results": rows}), end="")
         else:
+            # a row without figures is a solver that does not take this size: its note says why
             sys.stdout.write(format_table(rows, ["model", "assign", "solver", "sprayed", "weeds", "cost_m2",
-                                                 "travel_m", "time_ms", "solve_ms", "verified"]))
+                                                 "travel_m", "time_ms", "solve_ms", "verified", "note"]))
         return 0
     from bonnbot_opt.errors import InvalidInputError
 

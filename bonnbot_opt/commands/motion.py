@@ -16,6 +16,7 @@ import argparse
 import logging
 import math
 import sys
+from typing import Any
 
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table, plot_path, read_json
 
@@ -129,9 +130,23 @@ def _run(args: argparse.Namespace) -> int:
     from bonnbot_opt.validation import number
 
     number(args.period, "--period", lo=1e-3, hi=1.0, unit="s")  # a control cycle between 1 ms and 1 s
-    res = run_field(emulate=args.emulate, length=args.length, density=args.density, heads=args.heads,
-                    speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
-                    axis_mode=args.mode, footprint=args.footprint)
+    bar: Any = None
+    on_cycle = None
+    if args.emulate and args.format != "json":  # real time: a bar (on stderr) in simulated seconds
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(args.length / args.speed, 1), desc="run --emulate", unit="s",
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s", leave=False)
+
+        def on_cycle(_ctl: Any, t: float, _emu: Any = None) -> None:
+            bar.update(max(0.0, min(float(t), bar.total) - bar.n))
+    try:
+        res = run_field(emulate=args.emulate, length=args.length, density=args.density, heads=args.heads,
+                        speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
+                        axis_mode=args.mode, footprint=args.footprint, on_cycle=on_cycle)
+    finally:
+        if bar is not None:
+            bar.close()
     if args.format == "json":
         print(dump_json(res.to_dict()), end="")
     else:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
@@ -17,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("out", type=Path, help="root folder; the data set goes to OUT/NAME")
     p.add_argument("--name", default=None, help="data set name (default: synth_<crop>_s<seed>)")
-    p.add_argument("--crop", choices=["corn", "sugar_beet"], default="corn")
+    p.add_argument("--crop", choices=["corn", "sugar_beet"], default="sugar_beet",
+                   help="the row's crop (default sugar_beet, as simulate's perception run: the paper's SB20 crop)")
     p.add_argument("--length", type=float, default=10.0, help="row length in m (default 10)")
     p.add_argument("--weed-density", type=float, default=10.0, help="weeds per m² (default 10)")
     p.add_argument("--wind", type=float, default=0.5, help="0 (calm) .. 1 (strong); default 0.5")
@@ -97,8 +99,14 @@ def _train(args: argparse.Namespace) -> int:
     ds_path = args.dataset.parent if args.dataset.suffix == ".json" else args.dataset
     out = args.out or (ds_path / "fcn.pt")
     it = 20 if args.quick else args.iterations
+    progress = None
+    if args.format != "json":  # like synth-dataset: a bar (on stderr) unless the output is JSON
+        from tqdm import tqdm
+
+        def progress(its: range) -> Any:
+            return tqdm(its, desc="training", unit="it", leave=False)
     res = train_fcn(ds_path, out, iterations=it, batch=args.batch, crop=args.crop_size, lr=args.lr, seed=args.seed,
-                    max_images=8 if args.quick else None)
+                    max_images=8 if args.quick else None, progress=progress)
     if args.format == "json":
         print(dump_json(res), end="")
     else:

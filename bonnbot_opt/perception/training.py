@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +45,10 @@ def label_map(ds: Any, i: int) -> np.ndarray:
 
 def train_fcn(dataset: Any, out: str | os.PathLike[str], *, iterations: int = 400, batch: int = 8, crop: int = 128,
               lr: float = 3e-3, width: int = 16, seed: int = 0, max_images: int | None = None,
-              threads: int | None = None) -> dict[str, Any]:
-    """Train :class:`SmallFCN` on ``dataset`` (a path or a loaded data set); save to ``out``.
+              threads: int | None = None,
+              progress: Callable[[range], Iterable[int]] | None = None) -> dict[str, Any]:
+    """Train :class:`SmallFCN` on ``dataset`` (a path or a loaded data set); save to ``out``. ``progress`` wraps
+    the iteration range (a progress bar, from the CLI).
 
     Returns the training summary: final loss, per-class pixel IoU on ``valid`` (or ``train`` when the
     valid split is empty), iterations and seconds."""
@@ -87,7 +90,7 @@ def train_fcn(dataset: Any, out: str | os.PathLike[str], *, iterations: int = 40
     loss_fn = nn.CrossEntropyLoss(weight=weights)
     model.train()
     loss_v = float("nan")
-    for it in range(iterations):
+    for it in (progress(range(iterations)) if progress is not None else range(iterations)):
         ii = rng.integers(0, n, batch)
         oy = rng.integers(0, h - c + 1, batch)
         ox = rng.integers(0, w - c + 1, batch)

@@ -118,7 +118,7 @@ def test_unknown_solver_and_assignment_and_size_limit() -> None:
         bonnbot_opt.plan(inst, solver="gurobi")
     with pytest.raises(InvalidInputError, match="^assign: must be one of"):
         bonnbot_opt.plan(inst, assign="nearest")
-    with pytest.raises(InvalidInputError, match="routes one head only"):
+    with pytest.raises(InvalidInputError, match="is a route-only solver"):
         bonnbot_opt.plan(inst, assign="joint", solver="dag-dp")
     from bonnbot_opt.generate import random_instance
 
