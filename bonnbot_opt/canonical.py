@@ -11,10 +11,10 @@ anything physical and far above float noise; solvers cannot tell such plans apar
 
 **How any optimal plan is mapped to it** (DESIGN §11.2 has the proof):
 
-1. The plan is a flow in the network of :mod:`bonnbot_opt.formulations.milp` (arc costs: movement cost;
-   ``-M`` on each spray arc, ``M`` larger than any plan's movement, so the lexicographic objective is one
-   linear cost). Shortest distances in its residual network (Bellman–Ford, vectorised) give node potentials
-   ``π``; an optimal plan has no negative residual cycle, so every residual arc has reduced cost ≥ 0.
+1. The plan is a flow in the network of :mod:`bonnbot_opt.formulations.milp`; the lexicographic objective is
+   handled in two levels (count: −1 per spray arc; then cost on the count-optimal arcs). Shortest distances in
+   its residual network (Bellman–Ford, vectorised) give node potentials ``π``; an optimal plan has no negative
+   residual cycle, so every residual arc has reduced cost ≥ 0.
 2. Complementary slackness: a feasible flow is optimal exactly when it uses no arc of positive reduced cost
    and every arc of negative reduced cost. So the tied plans are the flows on the *allowed* arcs (reduced
    cost within the tolerance of 0, or used with a negative one, which they must keep). This set does not
@@ -95,24 +95,26 @@ def canonical_paths(graph: RoutingGraph, paths: list[list[int]]) -> list[list[in
 def _potentials(tail: np.ndarray, head: np.ndarray, cost: np.ndarray, used: np.ndarray, n_nodes: int,
                 fixed: np.ndarray | None = None) -> np.ndarray:
     """Shortest distances from a virtual root (0 to every node) in the residual network of ``used`` (the used
-    arcs in ``fixed`` cannot be reversed), by scipy's Bellman–Ford; a negative cycle means the plan is not
-    optimal for ``cost``."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import NegativeCycleError, bellman_ford
+    arcs in ``fixed`` cannot be reversed); a negative cycle means the plan is not optimal for ``cost``.
 
+    Bellman–Ford, each round relaxing every arc at once (numpy) until no distance improves: as many rounds as
+    the most arcs on a shortest path, measured 0–7 for the count level and 55–145 for the cost level at
+    100–300 weeds (scipy's ``bellman_ford`` always does O(V·E) work: 4× slower here).
+    """
     if fixed is not None:
-        tail, head, cost, used = tail[~fixed], head[~fixed], cost[~fixed], used[~fixed]
-    root = n_nodes
-    rt = np.concatenate((np.where(used, head, tail), np.full(n_nodes, root)))
-    rh = np.concatenate((np.where(used, tail, head), np.arange(n_nodes)))
-    rc = np.concatenate((np.where(used, -cost, cost), np.zeros(n_nodes)))
-    rc = np.where(rc == 0.0, 1e-300, rc)  # a sparse matrix would drop explicit zeros: keep them as arcs
-    g = sp.csr_matrix((rc, (rt, rh)), shape=(n_nodes + 1, n_nodes + 1))
-    try:
-        dist = bellman_ford(g, directed=True, indices=root)
-    except NegativeCycleError:
-        raise SolverError("canonical: the plan is not optimal (its residual network has a negative cycle)") from None
-    return np.asarray(dist[:n_nodes])
+        keep = ~fixed
+        tail, head, cost, used = tail[keep], head[keep], cost[keep], used[keep]
+    rt = np.where(used, head, tail)
+    rh = np.where(used, tail, head)
+    rc = np.where(used, -cost, cost)
+    dist = np.zeros(n_nodes)
+    for _ in range(n_nodes + 1):
+        new = dist.copy()
+        np.minimum.at(new, rh, dist[rt] + rc)
+        if not (new < dist).any():
+            return dist
+        dist = new
+    raise SolverError("canonical: the plan is not optimal (its residual network has a negative cycle)")
 
 
 def _greedy(tail: np.ndarray, head: np.ndarray, used: np.ndarray, allowed: np.ndarray, forced: np.ndarray,
