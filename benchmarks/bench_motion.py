@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 
@@ -160,5 +161,32 @@ def smoothness(quick: bool) -> list[Row]:
     return rows
 
 
+def trip_latency(quick: bool) -> list[Row]:
+    """Fault → valves closed over repeated injections of every kind into the emulated drives (real time), with the
+    drive watchdog (DESIGN §9.3) against the same run polling the axes once a cycle, one after another."""
+    from bonnbot_opt.field_run import run_field
+    from bonnbot_opt.hardware.dryve.injection import KINDS
+
+    n = 7 if quick else 21
+    injections = [f"{KINDS[k % len(KINDS)]}@{1.0 + 0.9 * k:.2f}" + ("" if KINDS[k % len(KINDS)] == "delay-all"
+                                                                     else f":{k % 4}") for k in range(n)]
+    length = max(1.5, 0.5 * (1.0 + 0.9 * n) - 1.2)
+    lat: dict[bool, list[float]] = {}
+    opens: dict[bool, int] = {}
+    for wd in (True, False):
+        res = run_field(emulate=True, length=length, density=10.0, seed=4, inject=injections, watchdog=wd)
+        lat[wd] = [r["trip_latency_s"] if r["trip_latency_s"] is not None else math.inf for r in res.injections]
+        opens[wd] = sum(r["opens_after_trip"] for r in res.injections)
+    p50, p99 = percentile(lat[True], 50) * 1e3, percentile(lat[True], 99) * 1e3
+    b50, b99 = percentile(lat[False], 50) * 1e3, percentile(lat[False], 99) * 1e3
+    kinds = f"{n} injections of {len(KINDS)} kinds"
+    return [
+        Row(TOPIC, f"fault → valves closed, p50 ({kinds}, emulator)", p50, "ms", b50, "poll per cycle", b50 / p50,
+            "", None, f"openings after the valves closed: {opens[True]} (baseline {opens[False]})"),
+        Row(TOPIC, f"fault → valves closed, p99 ({kinds}, emulator)", p99, "ms", b99, "poll per cycle", b99 / p99,
+            "≤ 50 ms (one cycle)", p99 <= 50.0, f"max {max(lat[True]) * 1e3:.1f} ms"),
+    ]
+
+
 def run(quick: bool) -> list[Row]:
-    return profile_qp(quick) + controller_cycle(quick) + smoothness(quick)
+    return profile_qp(quick) + controller_cycle(quick) + smoothness(quick) + trip_latency(quick)

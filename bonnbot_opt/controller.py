@@ -80,7 +80,9 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -89,7 +91,7 @@ from typing import Any, cast
 import numpy as np
 
 from bonnbot_opt.commanded_motion import CommandedMotion
-from bonnbot_opt.drive_link import AxisPort, FollowRequest
+from bonnbot_opt.drive_link import AxisPort, DriveMonitor, FollowRequest
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
 from bonnbot_opt.formulations.axis_profile import AxisProfile, ProfileSegment
 from bonnbot_opt.formulations.profile_problem import (
@@ -146,6 +148,16 @@ class ControllerConfig:
     ``retime_margin_s``: how far (s) a committed spray may be re-timed each way, planned into every window;
     ``retime_late_s``: how much later still (s) while the head waits over the weed anyway (module docstring;
     both 0: never re-timed).
+
+    Safety (DESIGN §9.3, §9.4): ``drive_poll_s``: how often (s) each axis is asked for its state and position,
+    concurrently; ``drive_stale_s``: an axis silent this long (s) holds the valves (closed, opens refused) until it
+    answers; ``drive_trip_s``: silent this long (s), it trips; ``spray_guard_m``: a scheduled spray opens only when
+    the head's measured position is within this (m) of the spray's target; ``following_trip_m``/``following_trip_s``:
+    a head more than ``following_trip_m`` (m) off its commanded motion for ``following_persist_s`` (s), or off a
+    commanded rest for ``following_trip_s`` (s), trips. Speed
+    (:meth:`InterventionController.step` without ``speed``): estimated from the poses of the last
+    ``speed_window_s`` (s); an estimate off the configured ``robot_speed`` by more than ``speed_flag_ratio`` is
+    flagged in the cycle report and logged.
     """
 
     head_offsets: tuple[float, ...] = (0.0, 0.12, 0.24, 0.36)
@@ -172,6 +184,15 @@ class ControllerConfig:
     refine_budget_s: float = 0.005
     retime_margin_s: float = 0.0
     retime_late_s: float = 0.03
+    drive_poll_s: float = 0.02
+    drive_stale_s: float = 0.045
+    drive_trip_s: float = 0.25
+    spray_guard_m: float = 0.015
+    following_trip_m: float = 0.1
+    following_trip_s: float = 0.1
+    following_persist_s: float = 0.5
+    speed_window_s: float = 0.5
+    speed_flag_ratio: float = 0.2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "head_offsets", tuple(float(d) for d in self.head_offsets))
@@ -196,6 +217,14 @@ class ControllerConfig:
             raise InvalidInputError("refine_budget_s", f"must be >= 0 s, got {self.refine_budget_s!r}")
         if not (math.isfinite(self.quick_lead_s) and self.quick_lead_s >= 0):
             raise InvalidInputError("quick_lead_s", f"must be >= 0 s, got {self.quick_lead_s!r}")
+        for name in ("drive_poll_s", "drive_stale_s", "drive_trip_s", "spray_guard_m", "following_trip_m",
+                     "following_trip_s", "following_persist_s", "speed_window_s", "speed_flag_ratio"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InvalidInputError(name, f"must be > 0, got {v!r}")
+        if not (self.drive_poll_s < self.drive_stale_s < self.drive_trip_s):
+            raise InvalidInputError("drive_stale_s", f"must lie between drive_poll_s ({self.drive_poll_s} s) and "
+                                                     f"drive_trip_s ({self.drive_trip_s} s), got {self.drive_stale_s}")
         if self.deadline_s >= self.commit_horizon_s:
             raise InvalidInputError("deadline_s", f"must be shorter than commit_horizon_s ({self.commit_horizon_s} s)"
                                     f", got {self.deadline_s}")
@@ -239,6 +268,10 @@ class CycleReport:
     deferred: int = 0
     retimed: int = 0
     fault: str | None = None
+    holding: str | None = None
+    speed: float = math.nan
+    speed_source: str = ""
+    speed_note: str | None = None
 
 
 @dataclass
@@ -251,6 +284,7 @@ class _Commit:
     t_nominal: float = math.nan  # the spray's planned start (the window's middle less half the spray)
     t_spray: float = math.nan  # its scheduled start (re-timed: module docstring, "Spray re-timing")
     ticket: Any = None  # the valve bank's ticket of the scheduled pulse
+    fixed: bool = False  # its open went out (or cannot be taken back): no more re-timing
 
 
 @dataclass
@@ -290,11 +324,14 @@ class InterventionController:
 
     ``valves``: a :class:`~bonnbot_opt.hardware.valves.ValveBank` with at least as many valves as heads;
     ``clock``: monotonic seconds (the clock of the valve bank and of the axes' follow threads too);
-    ``profile_solver``: a :class:`~bonnbot_opt.solvers.profile_qp.ProfileSolver` (default: a new one).
+    ``profile_solver``: a :class:`~bonnbot_opt.solvers.profile_qp.ProfileSolver` (default: a new one);
+    ``watchdog``: watch the drives on threads of their own (:class:`~bonnbot_opt.drive_link.DriveMonitor`; default:
+    when ``clock`` is ``time.monotonic``) or inline, in every :meth:`step` and :meth:`watch` (simulated clocks).
     """
 
     def __init__(self, axes: Sequence[AxisPort], valves: Any, config: ControllerConfig | None = None, *,
-                 clock: Callable[[], float] = time.monotonic, profile_solver: ProfileSolver | None = None) -> None:
+                 clock: Callable[[], float] = time.monotonic, profile_solver: ProfileSolver | None = None,
+                 watchdog: bool | None = None) -> None:
         self.config = config or ControllerConfig()
         n = len(self.config.head_offsets)
         if len(axes) != n:
@@ -319,6 +356,30 @@ class InterventionController:
         self.cycles = 0
         #: Counts the changes of the commanded motion (:meth:`commanded`); unchanged, so is the motion.
         self.revision = 0
+        cfg = self.config
+        self.threaded = (clock is time.monotonic) if watchdog is None else bool(watchdog)
+        self.monitor = DriveMonitor(self.axes, poll_s=cfg.drive_poll_s, stale_s=cfg.drive_stale_s,
+                                    trip_s=cfg.drive_trip_s, clock=clock, on_hold=self._on_hold,
+                                    on_trip=self._on_trip, on_clear=self._on_clear)
+        #: Why the valves are held now (an axis late or just reconnected), ``None`` when they are not.
+        self.holding: str | None = None
+        #: ``(clock s, reason)`` of every hold (valves closed and opens refused while the controller runs on).
+        self.holds: list[tuple[float, str]] = []
+        #: ``(clock s, "released" | "reset")``: when the valves were allowed to open again after a hold or a trip.
+        self.resumes: list[tuple[float, str]] = []
+        #: ``(clock s, message)`` of notable events: speed disagreements, reconnects, refused sprays.
+        self.notes: list[tuple[float, str]] = []
+        self._trip_lock = threading.RLock()
+        self._pending_trip: tuple[float, str] | None = None  # a trip the watchdog started, not yet booked
+        self._pulse_y: dict[Any, tuple[int, float]] = {}  # valve ticket → (head index, target y)
+        self._refused_tickets: set[Any] = set()
+        self._refused_seen = 0
+        self._deviation_since: list[float | None] = [None] * n
+        self._far_since: list[float | None] = [None] * n
+        self._poses: deque[tuple[float, float, float, float]] = deque()
+        self._speed_flagged = False
+        if hasattr(valves, "permit"):
+            valves.permit = self._permit
 
     @property
     def targets(self) -> dict[Any, TargetRecord]:
@@ -349,9 +410,25 @@ class InterventionController:
                             (Head(self.heads[0].id, self.config.axis.stroke_lo, 0.0, 0.0),),
                             (Weed(0, 1.0, self.config.axis.stroke_lo),))
             plan_instance(inst, assign=self.config.assign, solver=self.config.solver)
+        self._arm()
         self.state = ControllerState.RUNNING
         self.fault = None
-        log.info("intervention controller running: %d heads", len(self.heads))
+        log.info("intervention controller running: %d heads (drive watchdog %s)", len(self.heads),
+                 "on threads" if self.threaded else "inline")
+
+    def _arm(self) -> None:
+        """Fresh readings of every axis, then the watchdog judges (and, threaded, polls on its own)."""
+        self.monitor.armed = False
+        self.monitor.poll_all()
+        self._pending_trip = None
+        self.holding = None
+        if hasattr(self.valves, "release"):
+            self.valves.release()
+        self._deviation_since = [None] * len(self.heads)
+        self._far_since = [None] * len(self.heads)
+        self.monitor.armed = True
+        if self.threaded:
+            self.monitor.start()
 
     def _bring_up(self, *, home: bool, home_speed_mps: float) -> list[float]:
         """Fault reset where an axis reports a problem, enable, home if not homed; where each head is (m)."""
@@ -380,11 +457,15 @@ class InterventionController:
             return
         try:
             self._wait_standstill()
-            at = self._bring_up(home=True, home_speed_mps=home_speed_mps)
-        except ControllerFaultError as exc:
-            self.fault = str(exc)
+            self._bring_up(home=True, home_speed_mps=home_speed_mps)
+            self._wait_standstill()  # a drive leaving quick stop may finish its last set-point: read it at rest
+            at = [self._clamp_y(float(axis.position())) for axis in self.axes]
+        except Exception as exc:
+            self.fault = str(exc) if isinstance(exc, ControllerFaultError) else f"reset failed: {exc}"
             self.state = ControllerState.FAULTED
-            raise
+            if isinstance(exc, ControllerFaultError):
+                raise
+            raise ControllerFaultError(self.fault) from exc
         now = self.clock()
         for h, y in zip(self.heads, at, strict=True):
             h.drop_commitments(y, now)
@@ -396,6 +477,8 @@ class InterventionController:
         for rec in self.map.with_status(TargetStatus.ABORTED):
             rec.status, rec.head, rec.t_spray, rec.y_tool = TargetStatus.PENDING, None, None, None
         log.info("intervention controller reset (was: %s)", self.fault)
+        self._arm()
+        self.resumes.append((self.clock(), "reset"))
         self.fault = None
         self.state = ControllerState.RUNNING
 
@@ -426,8 +509,10 @@ class InterventionController:
                 return
 
     def shutdown(self) -> None:
-        """Close every valve, stop every axis (best effort); state IDLE."""
+        """Close every valve, stop every axis (best effort), stop watching the drives; state IDLE."""
+        self.monitor.armed = False
         self._stop_everything()
+        self.monitor.stop()
         self.state = ControllerState.IDLE
 
     # -- the target map -----------------------------------------------------------------------------
@@ -458,25 +543,31 @@ class InterventionController:
         ``pose``: world ``(x, y, yaw)`` (m, m, rad) at ``now`` (default: the clock); ``speed``: the measured
         forward speed (m/s; default the configured); ``quick``: answer sooner, leaving far moves' QPs to the
         next full cycle (module docstring, step 5)."""
+        if self.state is ControllerState.IDLE:
+            raise ControllerFaultError("step() before start() (or after shutdown()): the axes are not enabled and "
+                                       "nothing would be planned or sprayed; call start() first")
         now = self.clock() if now is None else float(now)
         t_clock = time.perf_counter()
         self.cycles += 1
         self.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
+        self._remember_pose(now)
         self.map.add(detections)  # merge
         rep = CycleReport(now, str(self.state))
         self.last_report = rep
         if self.state is not ControllerState.RUNNING:
             rep.fault = self.fault
             return rep
-        why = self._health()
+        if speed is not None and not (math.isfinite(float(speed)) and float(speed) > 0):
+            raise InvalidInputError("speed", f"must be > 0 m/s, got {speed!r}")
+        why = self._health(now)
         if why:
             self.trip(why, now=now)
             rep.state, rep.fault = str(self.state), self.fault
             rep.elapsed_s = time.perf_counter() - t_clock
             return rep
-        gamma = self.config.robot_speed if speed is None else float(speed)
-        if not (math.isfinite(gamma) and gamma > 0):
-            raise InvalidInputError("speed", f"must be > 0 m/s, got {speed!r}")
+        rep.holding = self.holding
+        gamma, rep.speed_source, rep.speed_note = self._speed(now, speed)
+        rep.speed = gamma
         self._retire(now)
         if self.config.retime_margin_s > 0 or self.config.retime_late_s > 0:
             rep.retimed = self._retime(now, gamma)
@@ -546,12 +637,18 @@ class InterventionController:
 
     def _retire(self, now: float) -> None:
         """Committed targets whose spray ended → sprayed; pending targets behind the last head → missed."""
+        refused = getattr(self.valves, "refused", ())
+        for _, _, ticket, _ in refused[self._refused_seen:]:
+            if ticket is not None:
+                self._refused_tickets.add(ticket)
+        self._refused_seen = len(refused)
         for h in self.heads:
             while h.committed and h.committed[0].t_end <= now:
                 c = h.committed.pop(0)
                 rec = self.targets.get(c.target)
                 if rec is not None and rec.status == TargetStatus.COMMITTED:
-                    rec.status = TargetStatus.SPRAYED
+                    rec.status = TargetStatus.REFUSED if c.ticket in self._refused_tickets else TargetStatus.SPRAYED
+                self._pulse_y.pop(c.ticket, None)
                 h.rest_y = c.y
             h.committed_segments = [(s, ta) for s, ta in h.committed_segments if ta > now - 5.0]
             if h.committed_t.size:
@@ -565,7 +662,7 @@ class InterventionController:
             for rec, x in zip(pend, np.atleast_1d(xs), strict=True):
                 if x < -last - 0.05:
                     rec.status = TargetStatus.MISSED
-        done = self.map.with_status(TargetStatus.SPRAYED, TargetStatus.MISSED)
+        done = self.map.with_status(TargetStatus.SPRAYED, TargetStatus.MISSED, TargetStatus.REFUSED)
         if done and math.isfinite(self.config.forget_behind_m):
             xs, _ = self.to_tool(np.array([r.x for r in done]), np.array([r.y for r in done]))
             for rec, x in zip(done, np.atleast_1d(xs), strict=True):
@@ -605,7 +702,7 @@ class InterventionController:
         moved = 0
         for h in self.heads:
             for k, c in enumerate(h.committed):
-                if c.ticket is None or c.t_spray - guard <= now:
+                if c.ticket is None or c.fixed or c.t_spray - guard <= now:
                     continue
                 rec = self.targets.get(c.target)
                 if rec is None or rec.status != TargetStatus.COMMITTED:
@@ -619,9 +716,11 @@ class InterventionController:
                     continue
                 cancel = getattr(self.valves, "cancel", None)
                 if cancel is None or not cancel(c.ticket):
-                    c.ticket = None  # its open command went out meanwhile (or cannot be taken back): it stays
+                    c.fixed = True  # its open command went out meanwhile (or cannot be taken back): it stays
                     continue
+                self._pulse_y.pop(c.ticket, None)
                 c.ticket = self.valves.schedule(h.index, t_new, t_new + pulse)
+                self._pulse_y[c.ticket] = (h.index, c.y)
                 c.t_spray = rec.t_spray = t_new
                 if t_new + pulse > c.t_end:  # later than planned: the head stays (its next move is not committed)
                     c.t_end = t_new + pulse
@@ -646,6 +745,7 @@ class InterventionController:
             t_end = tg.t + self.config.plan_spray_time
             rec.status, rec.head, rec.t_spray, rec.y_tool = TargetStatus.COMMITTED, h.id, t_spray, tg.y
             ticket = self.valves.schedule(h.index, t_spray, t_spray + pulse)
+            self._pulse_y[ticket] = (h.index, tg.y)
             h.committed.append(_Commit(tid, tg.y, mv.t_start, tg.t, t_end, t_spray, t_spray, ticket))
             h.commit_end = max(h.commit_end, t_end)
             done.append(tid)
@@ -729,6 +829,15 @@ class InterventionController:
                 if key == h.sent_key:
                     continue
                 body = FollowRequest(t=t, p=p)
+                measured = self.monitor.position(h.index, now) if self.threaded else None
+                old = h.handle
+                if (measured is not None and old is not None and not old.done()
+                        and abs(float(np.interp(now, t, p)) - measured) > 0.8 * self.config.csp_start_tolerance_m):
+                    # the axis lags its stream (a starved follow thread): a re-send would be refused and cancel
+                    # the stream; keep streaming the samples it has (the same motion) and re-send next cycle
+                    continue
+            if self._pending_trip is not None:  # the watchdog stopped the axes: send nothing more
+                return sent
             old = h.handle
             if old is not None and not old.done():
                 old.cancel(wait=True)
@@ -737,68 +846,275 @@ class InterventionController:
                                                      start_tolerance_m=self.config.csp_start_tolerance_m)
             else:
                 h.handle = self.axes[h.index].follow(body, t0=0.0, mode="pp", wait=False)
+            if self._pending_trip is not None:  # tripped while this was sent: stop it again
+                self._stop_axes()
+                return sent
             h.sent_key = key
             sent += 1
         return sent
 
     # -- faults -------------------------------------------------------------------------------------
-    def _health(self) -> str:
-        """Empty when every axis answers and reports nothing wrong (:meth:`AxisPort.fault`) and no follow ended in
-        an error; otherwise why not, per axis."""
+    def _health(self, now: float) -> str:
+        """Empty when every axis answers in time and reports nothing wrong, no follow ended in an error and no head
+        stays off its commanded rest; otherwise why not, per axis. Inline (no watchdog threads) it polls first."""
+        if not self.threaded:
+            self.monitor.poll_all()
+        self.monitor.check(now)
+        with self._trip_lock:
+            if self._pending_trip is not None:
+                return self._pending_trip[1]
         problems = []
-        for i, axis in enumerate(self.axes):
+        for i in range(len(self.axes)):
             handle = self.heads[i].handle
             if handle is not None and handle.done() and handle.error is not None:
                 problems.append(f"axis {i}: {type(handle.error).__name__}: {handle.error}")
-                continue
-            try:
-                why = axis.fault()
-            except Exception as exc:  # lost connection, timeout, protocol error
-                problems.append(f"axis {i}: no answer ({type(exc).__name__}: {exc})")
-                continue
-            if why is not None:
-                problems.append(f"axis {i}: {why}")
+        problems += self._following(now)
         return "; ".join(problems)
+
+    def watch(self, now: float | None = None) -> None:
+        """Between cycles, inline: poll every axis and act on what it says (hold, trip). Threaded, the watchdog does
+        this by itself every ``drive_poll_s / 2``."""
+        if self.state is not ControllerState.RUNNING:
+            return
+        if not self.threaded:
+            self.monitor.poll_all()
+        self.monitor.check(now)
+        why = "; ".join(self._following(self.clock() if now is None else now))
+        if why:
+            self._on_trip(why)
+
+    def _following(self, now: float) -> list[str]:
+        """Heads that do not follow (a jammed carriage, a slipping belt, an axis that ignores set-points): more than
+        ``following_trip_m`` off the commanded position for ``following_persist_s``, or off a commanded rest for
+        ``following_trip_s``. (A profile-position drive runs up to ~7 cm ahead of or behind the smooth commanded
+        profile mid-move, and a starved follow thread sends set-points late: short deviations do not count.)"""
+        cfg = self.config
+        out = []
+        for h in self.heads:
+            r = self.monitor.readings[h.index]
+            p_meas = self.monitor.position(h.index, now)
+            if p_meas is None:
+                continue
+            t_a = max(r.t - 0.03, h.motion.since)
+            try:
+                P, V, _ = h.motion.at([t_a, max(t_a, r.t)])
+            except InvalidInputError:
+                continue
+            c_now = self._clamp_y(float(P[1]))
+            dev = abs(p_meas - c_now)
+            far = self._far_since
+            if dev > cfg.following_trip_m:
+                if far[h.index] is None:
+                    far[h.index] = r.t
+                if r.t - far[h.index] >= cfg.following_persist_s - 1e-9:
+                    out.append(f"axis {h.index}: following error: measured {p_meas:.4f} m, commanded {c_now:.4f} m; "
+                               f"more than {cfg.following_trip_m * 1e3:.0f} mm off for "
+                               f"{(r.t - far[h.index]) * 1e3:.0f} ms")
+                    continue
+            else:
+                far[h.index] = None
+            if V[0] == 0.0 and V[1] == 0.0 and dev > cfg.following_trip_m:
+                first = self._deviation_since[h.index]
+                if first is None:
+                    self._deviation_since[h.index] = first = r.t
+                if r.t - first >= cfg.following_trip_s - 1e-9:
+                    out.append(f"axis {h.index}: following error: measured {p_meas:.4f} m, commanded {c_now:.4f}"
+                               f" m at rest, {dev * 1e3:.0f} mm off for {(r.t - first) * 1e3:.0f} ms")
+            else:
+                self._deviation_since[h.index] = None
+        return out
+
+    def _permit(self, i: int, ticket: Any, now: float) -> str | None:
+        """Asked by the valve bank before a scheduled open: refuse it (with a reason) when the head is not where the
+        spray needs it — both its measured position off the spray's target and off its commanded position at the
+        measurement by more than ``spray_guard_m`` — or when no fresh position is known."""
+        entry = self._pulse_y.get(ticket)
+        if entry is None:
+            return None
+        _, y = entry
+        guard = self.config.spray_guard_m
+        if self.threaded:
+            p_meas = self.monitor.position(i, now)
+            t_meas = self.monitor.readings[i].t
+        else:
+            try:
+                p_meas, t_meas = float(self.axes[i].position()), now
+            except Exception:  # noqa: BLE001 - no answer: no spray
+                p_meas = None
+        if p_meas is None:
+            return f"head {i}: no fresh position"
+        if abs(p_meas - y) <= guard:
+            return None
+        try:
+            p_cmd = float(self.heads[i].motion.at([t_meas])[0][0])
+        except InvalidInputError:
+            p_cmd = math.inf
+        if abs(p_meas - p_cmd) <= guard:
+            return None
+        return (f"head {i} at {p_meas:.4f} m, the spray needs {y:.4f} m and it was told {p_cmd:.4f} m "
+                f"(guard {guard * 1e3:.0f} mm)")
+
+    # -- the watchdog's callbacks (its thread, or inline from step/watch) ----------------------------
+    def _on_hold(self, reason: str) -> None:
+        if self.holding is None:
+            t = self.clock()
+            self.holds.append((t, reason))
+            log.warning("valves held: %s", reason)
+        self.holding = reason
+        if hasattr(self.valves, "inhibit"):
+            self.valves.inhibit(reason)
+        else:
+            self.valves.stop()
+
+    def _on_clear(self) -> None:
+        if self.holding is None:
+            return
+        with self._trip_lock:
+            if self._pending_trip is not None or self.state is not ControllerState.RUNNING:
+                return
+            log.info("valves released (was held: %s)", self.holding)
+            self.holding = None
+            self.resumes.append((self.clock(), "released"))
+            if hasattr(self.valves, "release"):
+                self.valves.release()
+
+    def _on_trip(self, reason: str) -> None:
+        """The fast half of a trip: valves closed and opens refused first, then every axis stopped (concurrently);
+        the next :meth:`step` books it (:meth:`trip`)."""
+        if self.state is not ControllerState.RUNNING or self._pending_trip is not None:
+            return
+        t = self.clock()
+        self._close_valves(reason)
+        with self._trip_lock:
+            if self._pending_trip is not None:
+                return
+            self.monitor.armed = False
+            self._pending_trip = (t, reason)
+        notes = self._stop_axes()
+        if notes:
+            self._pending_trip = (t, reason + f" [{'; '.join(notes)}]")
+        log.error("drive watchdog: %s", reason)
+
+    def _close_valves(self, reason: str) -> list[str]:
+        try:
+            if hasattr(self.valves, "inhibit"):
+                self.valves.inhibit(reason)
+            self.valves.stop()
+        except Exception as exc:  # pragma: no cover - a bank that cannot close is reported
+            return [f"valves: {exc}"]
+        return []
 
     def trip(self, reason: str, *, now: float | None = None) -> None:
         """Close every valve and cancel pending sprays, stop every axis (quick stop), abort the committed
-        targets; FAULTED (with ``reason``) until :meth:`reset`."""
+        targets; FAULTED (with ``reason``) until :meth:`reset`. Books a trip the watchdog already started."""
         now = self.clock() if now is None else now
-        held, _, _ = self.commanded([now])  # before the stop: where the heads were told to be
-        notes = self._stop_everything()
-        full = reason + (f" [{'; '.join(notes)}]" if notes else "")
+        with self._trip_lock:
+            pending, self._pending_trip = self._pending_trip, None
+            self.monitor.armed = False
+        if pending is not None:
+            t_trip, full = pending
+            self._close_valves(full)
+        else:
+            t_trip = now
+            notes = self._close_valves(reason)
+            notes += self._stop_axes()
+            full = reason + (f" [{'; '.join(notes)}]" if notes else "")
+        held, _, _ = self.commanded([t_trip])  # where the heads were told to be
         for rec in self.map.with_status(TargetStatus.COMMITTED):
             rec.status = TargetStatus.ABORTED
         for h in self.heads:
-            h.drop_commitments(float(held[h.index, 0]), now)
+            h.drop_commitments(float(held[h.index, 0]), t_trip)
         self.revision += 1
         self.state = ControllerState.FAULTED
         self.fault = full
-        self.faults.append((now, full))
+        self.faults.append((t_trip, full))
         log.error("intervention controller tripped: %s", full)
 
     def _stop_everything(self) -> list[str]:
+        return self._close_valves("stopped") + self._stop_axes()
+
+    def _stop_axes(self) -> list[str]:
+        """Cancel every follow and stop every axis at once (threaded: all axes concurrently, so that a late one
+        delays no other); what failed."""
         notes: list[str] = []
-        try:
-            self.valves.stop()
-        except Exception as exc:  # pragma: no cover - a bank that cannot close is reported
-            notes.append(f"valves: {exc}")
         for h in self.heads:
             if h.handle is not None:
                 try:
                     h.handle.cancel(wait=False)
                 except Exception:  # pragma: no cover
                     pass
-        for i, axis in enumerate(self.axes):
+
+        def stop_one(i: int) -> None:
             # quick stop (controlword 02h) brakes with the quick-stop deceleration 6085h at once; a halt (bit 8)
             # would brake with the profile deceleration of the last set-point, which a smooth profile keeps low
+            axis = self.axes[i]
             stop = axis.quick_stop
             try:
                 stop()
             except Exception as exc:
                 notes.append(f"axis {i} not stopped: {type(exc).__name__}: {exc}")
+
+        if not self.threaded:
+            for i in range(len(self.axes)):
+                stop_one(i)
+            return notes
+        threads = [threading.Thread(target=stop_one, args=(i,), name=f"stop-{i}", daemon=True)
+                   for i in range(len(self.axes))]
+        for t in threads:
+            t.start()
+        deadline = time.monotonic() + 0.5
+        for i, t in enumerate(threads):
+            t.join(max(0.0, deadline - time.monotonic()))
+            if t.is_alive():
+                notes.append(f"axis {i} not stopped within 0.5 s")
         return notes
 
+    # -- speed --------------------------------------------------------------------------------------
+    def _remember_pose(self, now: float) -> None:
+        assert self.pose is not None
+        poses = self._poses
+        if poses and now <= poses[-1][0]:
+            if now == poses[-1][0]:
+                poses[-1] = (now, *self.pose)
+            return
+        poses.append((now, *self.pose))
+        while poses and poses[0][0] < now - self.config.speed_window_s:
+            poses.popleft()
+
+    def estimated_speed(self) -> float | None:
+        """The forward speed (m/s) the poses of the last ``speed_window_s`` show — the median of consecutive
+        poses' speeds along the heading, robust to one bad pose — or ``None`` with fewer than three poses or a
+        span under 0.1 s."""
+        poses = list(self._poses)
+        if len(poses) < 3 or poses[-1][0] - poses[0][0] < 0.1:
+            return None
+        v = []
+        for (t0, x0, y0, _), (t1, x1, y1, yaw) in zip(poses, poses[1:], strict=False):
+            v.append(((x1 - x0) * math.cos(yaw) + (y1 - y0) * math.sin(yaw)) / (t1 - t0))
+        return float(np.median(v))
+
+    def _speed(self, now: float, given: float | None) -> tuple[float, str, str | None]:
+        """The speed this cycle plans with (m/s), where it came from, and a note when the poses disagree."""
+        cfg = self.config
+        est = self.estimated_speed()
+        if given is not None:
+            gamma, source, ref_name = float(given), "given", "given"
+        elif est is not None:
+            gamma, source, ref_name = max(est, 1e-3), "estimated", "configured"  # stopped: nothing passes
+        else:
+            gamma, source, ref_name = cfg.robot_speed, "configured", "configured"
+        ref = gamma if given is not None else cfg.robot_speed
+        note = None
+        if est is not None and abs(est - ref) > cfg.speed_flag_ratio * ref:
+            note = (f"robot speed from the poses {est:.3f} m/s disagrees with the {ref_name} {ref:.3f} m/s by more "
+                    f"than {cfg.speed_flag_ratio:.0%}")
+            if not self._speed_flagged:
+                self.notes.append((now, note))
+                log.warning(note)
+            self._speed_flagged = True
+        else:
+            self._speed_flagged = False
+        return gamma, source, note
 
 __all__ = [
     "AxisPort",

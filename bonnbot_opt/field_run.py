@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+from bonnbot_opt.hardware.dryve.injection import Injection, InjectionSchedule, parse_injection
 
 
 @dataclass
@@ -34,6 +37,7 @@ class FieldRunResult:
     emulated: bool = False
     duration_s: float = 0.0
     late_valve_commands: int = 0
+    injections: list[dict[str, Any]] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -45,17 +49,29 @@ class FieldRunResult:
                 "hit_rate": self.hit_rate, "missed": self.missed, "cycles": self.cycles, "overruns": self.overruns,
                 "fallbacks": self.fallbacks, "cycle_p95_ms": self.cycle_p95_ms, "faults": self.faults,
                 "unhit_planned": [str(x) for x in self.unhit_planned], "emulated": self.emulated,
-                "duration_s": self.duration_s, "late_valve_commands": self.late_valve_commands, **self.extra}
+                "duration_s": self.duration_s, "late_valve_commands": self.late_valve_commands,
+                "hit_pct": 100.0 * self.hit_rate, "injections": self.injections, **self.extra}
 
 
 def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10.0, heads: int = 4,
               speed: float = 0.5, seed: int = 0, period_s: float = 0.05, profile_method: str = "qp",
               axis_mode: str = "pp", footprint: float = 0.05, camera: tuple[float, float] = (0.3, 1.1),
-              on_cycle: Any = None) -> FieldRunResult:
+              on_cycle: Any = None, inject: Sequence[str | Injection] = (),
+              inject_duration_s: float = 0.3, watchdog: bool | None = None) -> FieldRunResult:
     """Drive a uniform field (``length`` m × the 1.3 m stroke, ``density`` weeds/m²) under the robot at
     ``speed`` through the intervention controller; the camera sees weeds ``camera`` = (near, far) m ahead of
     the first axis. ``emulate``: dryve emulator on 127.0.0.1 in real time; otherwise kinematic axes on a
-    simulated clock. ``on_cycle(controller, t)`` is called after every cycle (tests inject faults there)."""
+    simulated clock. ``on_cycle(controller, t)`` is called after every cycle (tests inject faults there).
+
+    ``inject``: faults ``KIND@SECONDS[:AXIS]`` (:mod:`bonnbot_opt.hardware.dryve.injection`; seconds from the
+    run's start), each cleared ``inject_duration_s`` later, after which the run resets the controller (once a
+    cycle until it succeeds). With the emulator they act on the emulated drives, on a thread of their own; on
+    the simulated clock on the kinematic stand-ins, with the drive watchdog run every ``drive_poll_s``. The result's
+    ``injections`` say, per injection, how long the valves took to close (``trip_latency_s``) and how many valve
+    openings were commanded after the fault (``opens_after_fault``) and after the valves closed
+    (``opens_after_trip``), both until the controller ran again. ``watchdog``: the controller's (default: on threads
+    with the emulator, inline on the simulated clock; ``False`` with the emulator polls the axes in each cycle,
+    one after another — the design before the watchdog, kept as the benchmark's baseline)."""
     import numpy as np
 
     from bonnbot_opt.controller import ControllerConfig, InterventionController
@@ -73,6 +89,10 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             raise InvalidInputError(f"--{name}", f"must be > 0, got {val}")
     if not 1 <= heads <= 8:
         raise InvalidInputError("--heads", f"must be 1..8, got {heads}")
+    injections = sorted((i if isinstance(i, Injection) else parse_injection(i, heads) for i in inject),
+                        key=lambda i: i.t_s)
+    if not (math.isfinite(inject_duration_s) and 0 < inject_duration_s <= 10):
+        raise InvalidInputError("--inject-duration", f"must be in (0, 10] s, got {inject_duration_s}")
     axis = AxisLimits(0.0, 1.3, 5.0, 10.0)
     fld = make_field(FieldSpec(kind="uniform", density=density, length=length), (0.0, 1.3), seed)
     weeds = np.asarray(fld.weeds, dtype=float).reshape(-1, 2)
@@ -94,11 +114,15 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
                       for k, port in enumerate(emu.ports)]
             valves = SimulatedValveBank(heads)
-            ctl = InterventionController(drives, valves, cfg)
+            ctl = InterventionController(drives, valves, cfg, watchdog=watchdog)
+            schedule = InjectionSchedule(emu, injections, inject_duration_s)
             try:
                 ctl.start(home=True, home_speed_mps=0.5)
                 t0 = time.monotonic()
                 trace_since = t0
+                injector = _Injector(ctl, injections, inject_duration_s, t0)
+                if injections:
+                    schedule.start()
                 k = 0
                 while True:
                     now = time.monotonic()
@@ -113,11 +137,14 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                     fallbacks += rep.fallbacks
                     if on_cycle is not None:
                         on_cycle(ctl, t_rel, emu)
+                    injector.after_cycle(time.monotonic())
                     k += 1
                     time.sleep(max(0.0, t0 + k * period_s - time.monotonic()))
                 time.sleep(0.05)
                 traces = [emu.trace(i, since=trace_since) for i in range(heads)]
             finally:
+                schedule.stop()
+                injector.applied = [(j, ta) for j, ta, _ in schedule.log]
                 ctl.shutdown()
                 for d in drives:
                     d.close()
@@ -131,12 +158,15 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             return x_start + speed * (np.asarray(t) - t0)
 
         late = valves.late_commands
+        t_base = t0
     else:
         clock = _SimClock()
         stand_ins = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
         valves = SimulatedValveBank(heads, clock=clock, threaded=False)
         ctl = InterventionController(stand_ins, valves, cfg, clock=clock)
         ctl.start(home=True)
+        injector = _Injector(ctl, injections, inject_duration_s, 0.0, axes=drives)
+        watch_every = 5 if injections else 0  # the watchdog judges every 5 ms (inline: it polls then too)
         tick = 0.001
         n_ticks = int(t_total / tick) + 1
         per = max(1, round(period_s / tick))
@@ -144,6 +174,10 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         pos = np.zeros((heads, n_ticks))
         for k in range(n_ticks):
             clock.t = float(ts[k])
+            if injections:
+                injector.tick(clock.t)
+                if k % watch_every == 0 and k % per != 0:
+                    ctl.watch()
             if k % per == 0:
                 pose = (x_start + speed * clock.t, 0.0, 0.0)
                 dets = _visible(weeds, pose[0], camera)
@@ -153,6 +187,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                 fallbacks += rep.fallbacks
                 if on_cycle is not None:
                     on_cycle(ctl, clock.t, None)
+                injector.after_cycle(clock.t)
             valves.run_pending(clock.t)
             for i, stand_in in enumerate(stand_ins):
                 pos[i, k] = stand_in.position_at(clock.t)
@@ -165,6 +200,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             return x_start + speed * np.asarray(t)
 
         late = valves.late_commands
+        t_base = 0.0
     # which weeds were sprayed within the footprint
     hit = np.zeros(len(weeds), dtype=bool)
     for i in range(heads):
@@ -186,8 +222,10 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         missed=sum(1 for r in recs.values() if r.status == "missed"), cycles=len(cycle_ms), overruns=int(overruns),
         fallbacks=int(fallbacks), cycle_p95_ms=float(np.percentile(cycle_ms, 95)) if cycle_ms else 0.0,
         faults=[f for _, f in ctl.faults], unhit_planned=unhit, emulated=emulate, duration_s=t_total,
-        late_valve_commands=int(late),
-        extra={"never_seen": int(len(weeds) - len(recs)), "profile_fallbacks_solver": ctl.solver.counters["fallbacks"]},
+        late_valve_commands=int(late), injections=injector.report(valves, period_s),
+        extra={"never_seen": int(len(weeds) - len(recs)), "profile_fallbacks_solver": ctl.solver.counters["fallbacks"],
+               "refused_opens": len(valves.refused), "holds": [f"{t - t_base:.3f}: {r}" for t, r in ctl.holds],
+               "notes": [f"{t - t_base:.3f}: {r}" for t, r in ctl.notes]},
     )
 
 
@@ -206,3 +244,75 @@ def _visible(weeds: Any, x_robot: float, camera: tuple[float, float]) -> list[tu
     dx = weeds[:, 0] - x_robot
     idx = [int(i) for i in range(len(weeds)) if near <= dx[i] <= far]
     return [(i, float(weeds[i, 0]), float(weeds[i, 1])) for i in idx]
+
+
+class _Injector:
+    """Applies injections on the simulated clock (``axes``: kinematic stand-ins; the emulator's schedule runs on a
+    thread of its own), resets the controller once a cycle after each injection is cleared, notes when it runs
+    again, and reports per injection (:func:`run_field`)."""
+
+    def __init__(self, ctl: Any, injections: list[Injection], duration_s: float, t0: float,
+                 axes: Sequence[Any] | None = None) -> None:
+        self.ctl, self.injections, self.duration_s, self.t0, self.axes = ctl, injections, duration_s, t0, axes
+        self.applied: list[tuple[Injection, float]] = []  # (injection, clock time applied)
+        self.recovered: dict[int, float] = {}  # injection index → clock time the controller ran again
+        self._next = 0
+        self._cleared: list[Injection] = []
+
+    def tick(self, now: float) -> None:
+        """Apply the injections due at clock ``now`` to the stand-ins; end those whose duration is over."""
+        assert self.axes is not None
+        while self._next < len(self.injections) and self.t0 + self.injections[self._next].t_s <= now + 1e-12:
+            inj = self.injections[self._next]
+            self._next += 1
+            targets = range(len(self.axes)) if inj.axis is None else (inj.axis,)
+            for k in targets:
+                self.axes[k].inject("delay" if inj.kind == "delay-all" else inj.kind, self.duration_s)
+            self.applied.append((inj, now))
+        for inj, ta in self.applied:
+            if inj.kind == "remote-off" and now >= ta + self.duration_s and inj not in self._cleared:
+                self.axes[inj.axis if inj.axis is not None else 0].remote = True
+                self._cleared.append(inj)
+
+    def after_cycle(self, now: float) -> None:
+        """After each injection's duration: reset a tripped controller; note when it runs (and sprays) again."""
+        from bonnbot_opt.controller import ControllerFaultError, ControllerState
+
+        for k, inj in enumerate(self.injections):
+            if k in self.recovered or now < self.t0 + inj.t_s + self.duration_s:
+                continue
+            if self.ctl.state is ControllerState.FAULTED:
+                try:
+                    self.ctl.reset()
+                except ControllerFaultError:
+                    return
+            if self.ctl.state is ControllerState.RUNNING and self.ctl.holding is None:
+                self.recovered[k] = self.ctl.clock()
+
+    def report(self, valves: Any, period_s: float) -> list[dict[str, Any]]:
+        """Per injection: when applied (s from the start), the first hold or trip after it, how long that took,
+        and the valve openings commanded after the fault and after the valves closed, until the run recovered."""
+        actions = sorted([(t, "hold", r) for t, r in self.ctl.holds] + [(t, "trip", r) for t, r in self.ctl.faults])
+        opens = sorted(e.commanded_t for e in getattr(valves, "events", ()) if e.action == "open")
+        out = []
+        times = [ta for _, ta in self.applied]
+        for k, (inj, ta) in enumerate(self.applied):
+            t_next = times[k + 1] if k + 1 < len(times) else math.inf
+            idx = self.injections.index(inj)
+            first = next(((t, a, r) for t, a, r in actions if ta - 1e-9 <= t < t_next), None)
+            t_closed = first[0] if first is not None else math.inf
+            # until the valves may open again (a hold released, a reset): openings then are the run going on
+            t_resume = next((t for t, _ in self.ctl.resumes if t >= t_closed), math.inf)
+            t_rec = min(self.recovered.get(idx, math.inf), t_resume, t_next)
+            row: dict[str, Any] = {
+                "injection": str(inj), "kind": inj.kind, "axis": inj.axis, "t_s": round(ta - self.t0, 4),
+                "action": first[1] if first else None, "reason": first[2] if first else None,
+                "trip_latency_s": (t_closed - ta) if first else None,
+                "within_one_cycle": bool(first is not None and t_closed - ta <= period_s + 1e-9),
+                "opens_after_fault": sum(1 for t in opens if ta <= t < t_rec),
+                "opens_after_trip": sum(1 for t in opens if t_closed <= t < t_rec),
+                "recovered_after_s": (t_rec - ta) if math.isfinite(t_rec) else None,
+            }
+            out.append(row)
+        return out
+

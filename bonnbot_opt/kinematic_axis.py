@@ -8,8 +8,11 @@ simplification). Cyclic synchronous position (``follow`` with samples ``t``/``p`
 ``start_tolerance_m`` from where the axis is is refused, as the dryve driver refuses it.
 
 :meth:`KinematicAxis.halt` (and ``quick_stop``) stop it at once; :meth:`KinematicAxis.trip` makes it report a drive
-fault; :meth:`KinematicAxis.stall` makes it stop following while reporting nothing wrong (a jammed carriage or a
-slipping belt: only a following-error check sees it).
+fault (or a following error); :meth:`KinematicAxis.stall` makes it stop following while reporting nothing wrong (a
+jammed carriage or a slipping belt: only a following-error check sees it). Link faults, for fault-injection runs on
+a simulated clock (:meth:`KinematicAxis.inject`): ``remote-off`` (DI7 off), ``refuse`` (requests fail with
+``ConnectionRefusedError``), ``delay`` (no answer yet: :class:`~bonnbot_opt.drive_link.AnswerPending`), ``drop``
+(the connection re-opens: :attr:`KinematicAxis.reconnects` counts up once).
 
 History: the motion of the last ``history_s`` seconds (default 60 s) is kept; :meth:`KinematicAxis.position_at` and
 :meth:`KinematicAxis.trace` refuse times before :attr:`KinematicAxis.since` (an
@@ -29,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from bonnbot_opt.drive_link import AnswerPending
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
 from bonnbot_opt.hardware.dryve.setpoints import FollowableProfile, segment_of
 from bonnbot_opt.phases import rest_to_rest_phases
@@ -95,27 +99,67 @@ class KinematicAxis:
         self._legs: list[_Leg] = [_Leg(-math.inf, float(position))]
         self._starts: list[float] = [-math.inf]
         self.since = -math.inf
-        self.faulted = False
+        self.faulted: str | None = None
         self.stalled = False
+        self.remote = True
+        self.reconnects = 0
+        self._refuse_until = -math.inf
+        self._late_until = -math.inf
         self.homed = True
         self.halts = 0
         self.follows = 0
 
     # -- the port -----------------------------------------------------------------------------------
+    def _answer(self) -> None:
+        now = self.clock()
+        if now < self._refuse_until:
+            raise ConnectionRefusedError("kinematic stand-in: connection refused (injected)")
+        if now < self._late_until:
+            raise AnswerPending("kinematic stand-in: answer delayed (injected)")
+
     def fault(self) -> str | None:
-        return "drive fault (kinematic stand-in tripped)" if self.faulted else None
+        self._answer()
+        if self.faulted:
+            return self.faulted
+        if not self.remote:
+            return "enable input DI7 off (kinematic stand-in)"
+        return None
 
     def enable(self) -> None:
+        self._answer()
         if self.faulted:
-            raise KinematicAxisFaultError("kinematic axis in fault")
+            raise KinematicAxisFaultError(f"kinematic axis in fault: {self.faulted}")
+        if not self.remote:
+            raise KinematicAxisFaultError("kinematic axis: DI7 off, cannot enable")
 
     def fault_reset(self) -> None:
-        self.faulted = False
+        self._answer()
+        self.faulted = None
 
-    def trip(self) -> None:
-        """Stop at once and report a drive fault until :meth:`fault_reset`."""
+    def trip(self, reason: str = "drive fault (kinematic stand-in tripped)") -> None:
+        """Stop at once and report ``reason`` (a drive fault) until :meth:`fault_reset`."""
         self._hold(self.position_at(self.clock()), self.clock())
-        self.faulted = True
+        self.faulted = reason
+
+    def inject(self, kind: str, duration_s: float = math.inf) -> None:
+        """Inject a fault (module docstring) from now for ``duration_s`` (link faults; ``fault``, ``following`` and
+        ``remote-off`` stay until cleared: :meth:`fault_reset`, ``remote = True``)."""
+        now = self.clock()
+        if kind == "fault":
+            self.trip()
+        elif kind == "following":
+            self.trip("drive fault: following error (kinematic stand-in)")
+        elif kind == "remote-off":
+            self._hold(self.position_at(now), now)
+            self.remote = False
+        elif kind == "refuse":
+            self._refuse_until = now + duration_s
+        elif kind == "delay":
+            self._late_until = now + duration_s
+        elif kind == "drop":
+            self.reconnects += 1
+        else:
+            raise InvalidInputError("kind", f"unknown fault {kind!r}")
 
     def stall(self, stalled: bool = True) -> None:
         """Stop following (the carriage stays where it is) without reporting anything; ``False`` frees it."""
@@ -177,6 +221,7 @@ class KinematicAxis:
         return KinematicHandle()
 
     def position(self) -> float:
+        self._answer()
         return self.position_at(self.clock())
 
     # -- history ------------------------------------------------------------------------------------

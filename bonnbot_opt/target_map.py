@@ -24,13 +24,15 @@ class TargetStatus(StrEnum):
     """Where a target stands. ``pending``: known, not committed; ``committed``: its move has started (or starts
     within the commit horizon) and its spray is scheduled; ``sprayed``: its spray window has passed; ``missed``:
     it passed the last head uncommitted; ``aborted``: its commitment was cancelled by a trip (pending again after
-    a reset). A :class:`~enum.StrEnum`: it compares equal to its string value."""
+    a reset); ``refused``: its spray window passed with the valve's open refused (the head was not where the spray
+    needed it, or the valves were held). A :class:`~enum.StrEnum`: it compares equal to its string value."""
 
     PENDING = "pending"
     COMMITTED = "committed"
     SPRAYED = "sprayed"
     MISSED = "missed"
     ABORTED = "aborted"
+    REFUSED = "refused"
 
     def __str__(self) -> str:
         return self.value
@@ -88,7 +90,8 @@ class TargetMap:
             raise InvalidInputError("merge_radius_m", f"must be >= 0 m, got {merge_radius_m!r}")
         self.merge_radius_m = float(merge_radius_m)
         self.records: dict[Any, TargetRecord] = {}
-        self.forgotten: dict[str, int] = {TargetStatus.SPRAYED.value: 0, TargetStatus.MISSED.value: 0}
+        self.forgotten: dict[str, int] = {s.value: 0 for s in (TargetStatus.SPRAYED, TargetStatus.MISSED,
+                                                                TargetStatus.REFUSED)}
         self._cell = max(self.merge_radius_m, 1e-3)
         self._index: dict[tuple[int, int], list[Any]] = {}
         self._next_id = 0
@@ -164,9 +167,9 @@ class TargetMap:
         self._index.setdefault(self._key(rec), []).append(rec.id)
 
     def forget(self, rec: TargetRecord) -> None:
-        """Remove a sprayed or missed target from the map; :meth:`counts` still counts it."""
-        if rec.status not in (TargetStatus.SPRAYED, TargetStatus.MISSED):
-            raise InvalidInputError("status", f"only sprayed or missed targets are forgotten, got {rec.status}")
+        """Remove a sprayed, missed or refused target from the map; :meth:`counts` still counts it."""
+        if rec.status not in (TargetStatus.SPRAYED, TargetStatus.MISSED, TargetStatus.REFUSED):
+            raise InvalidInputError("status", f"only sprayed, missed or refused targets go, got {rec.status}")
         self._unindex(rec)
         del self.records[rec.id]
         self.forgotten[str(rec.status)] += 1

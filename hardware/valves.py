@@ -9,6 +9,11 @@ time has already passed is issued at once (and counted in :attr:`ValveBank.late_
 :meth:`ValveBank.schedule` returns a ticket; :meth:`ValveBank.cancel` takes a pulse back as long as its open
 command has not been issued (a controller re-times a spray that way when a newer pose estimate moves it).
 
+Fail-closed interlocks (DESIGN §9.3): :meth:`ValveBank.inhibit` closes every valve at once and refuses every
+open — immediate or scheduled — until :meth:`ValveBank.release`; a ``permit(valve, ticket, now)`` callback, when
+set, is asked before each scheduled open is issued and refuses it by returning a reason (e.g. the head is not where
+the spray needs it). Refused opens are recorded in :attr:`ValveBank.refused` (their closes still run).
+
 Scheduled commands run on a background thread (``threaded=True``, the default) or, for
 deterministic tests, when the caller calls :meth:`ValveBank.run_pending` with its own clock.
 
@@ -86,6 +91,12 @@ class ValveBank(ABC):
         self._closed = False
         #: Scheduled commands issued after their compensated time (the schedule came too late).
         self.late_commands = 0
+        #: Why opens are refused now (:meth:`inhibit`), ``None`` when they are not.
+        self.inhibited: str | None = None
+        #: ``permit(valve, ticket, now) -> reason | None``, asked before each scheduled open (``None``: no check).
+        self.permit: Callable[[int, int, float], str | None] | None = None
+        #: ``(clock s, valve, ticket or None, reason)`` of every open refused (inhibited or not permitted).
+        self.refused: list[tuple[float, int, int | None, str]] = []
         self._thread: threading.Thread | None = None
         if threaded:
             self._thread = threading.Thread(target=self._worker, name=type(self).__name__, daemon=True)
@@ -109,9 +120,28 @@ class ValveBank(ABC):
             self._set(i, on, self.clock(), scheduled)
 
     def open(self, i: int) -> None:
-        """Open valve ``i`` now (no compensation: the spray starts ``latency_s`` later)."""
+        """Open valve ``i`` now (no compensation: the spray starts ``latency_s`` later); refused while
+        :meth:`inhibit` holds."""
         self._check(i)
-        self._command(i, True)
+        with self._cond:
+            if self.inhibited is not None:
+                self.refused.append((self.clock(), i, None, f"valves held: {self.inhibited}"))
+                return
+            self._command(i, True)
+
+    def inhibit(self, reason: str) -> None:
+        """Close every valve now and refuse every open (immediate or scheduled) until :meth:`release`; pending
+        scheduled commands stay (their opens are refused when due, their closes run)."""
+        with self._cond:
+            self.inhibited = str(reason)
+            for i in range(self.n):  # close even valves believed closed: the command is what counts
+                if self._open[i]:
+                    self._command(i, False)
+
+    def release(self) -> None:
+        """Allow opens again (after :meth:`inhibit`)."""
+        with self._cond:
+            self.inhibited = None
 
     def close(self, i: int) -> None:
         """Close valve ``i`` now."""
@@ -187,6 +217,12 @@ class ValveBank(ABC):
                     self._dropped.discard(seq)
                     continue
                 self._tickets.pop(seq, None)  # an open issued: its pulse can no longer be cancelled
+                if on:
+                    why = (f"valves held: {self.inhibited}" if self.inhibited is not None
+                           else self.permit(i, seq, now) if self.permit is not None else None)
+                    if why is not None:
+                        self.refused.append((now, i, seq, why))
+                        continue
                 if now - t_cmd > 0.002:
                     self.late_commands += 1
                 self._open[i] = on

@@ -31,6 +31,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-remote", action="store_true", help="start with DI7 (remote) at 0")
     p.add_argument(
+        "--inject",
+        action="append",
+        default=[],
+        metavar="KIND@SECONDS[:AXIS]",
+        help="inject a fault SECONDS after start (repeatable; fault, following, remote-off, drop, refuse, delay, "
+        "delay-all) to test a client's fault handling",
+    )
+    p.add_argument(
+        "--inject-duration",
+        type=float,
+        default=0.3,
+        metavar="S",
+        help="how long remote-off, refuse and delay injections last (s, default 0.3)",
+    )
+    p.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -73,6 +88,8 @@ def _check(args: argparse.Namespace) -> None:
     number(args.frame_timeout, "--frame-timeout", lo=0.0, strict=True, unit="s")
     if args.idle_timeout is not None:
         number(args.idle_timeout, "--idle-timeout", lo=0.0, strict=True, unit="s")
+    if not (math.isfinite(args.inject_duration) and 0 < args.inject_duration <= 3600):
+        raise InvalidInputError("--inject-duration", f"must be in (0, 3600] s, got {args.inject_duration}")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -83,6 +100,9 @@ def _run(args: argparse.Namespace) -> int:
 
     from bonnbot_opt.hardware.dryve.drive_model import AxisConfig
     from bonnbot_opt.hardware.dryve.emulator import DryveEmulator
+    from bonnbot_opt.hardware.dryve.injection import parse_injection
+
+    injections = [parse_injection(text, args.axes) for text in args.inject]
 
     config = AxisConfig(
         stroke_m=args.stroke,
@@ -107,6 +127,9 @@ def _run(args: argparse.Namespace) -> int:
             f"a_max {args.a_max:g} m/s²; Ctrl-C stops",
             flush=True,
         )
+        loop = asyncio.get_running_loop()
+        for inj in injections:  # on the emulator's loop, as EmulatorThread's injection methods run
+            loop.call_later(inj.t_s, _inject, emu, inj, args.inject_duration)
         stop = asyncio.Event()
         with contextlib.suppress(NotImplementedError, RuntimeError):  # SIGTERM stops cleanly too
             asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
@@ -122,3 +145,13 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("dryve D1 emulator stopped", flush=True)
     return 0
+
+
+def _inject(emu: object, inj: object, duration_s: float) -> None:
+    import asyncio
+
+    from bonnbot_opt.hardware.dryve.injection import apply_to_emulator, clear_on_emulator
+
+    apply_to_emulator(emu, inj, duration_s)  # type: ignore[arg-type]
+    print(f"injected {inj}", flush=True)
+    asyncio.get_running_loop().call_later(duration_s, clear_on_emulator, emu, inj)

@@ -59,6 +59,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--mode", default="pp", choices=["pp", "csp"], help="drive mode: profile position or cyclic "
                                                                        "synchronous position (default pp)")
     r.add_argument("--footprint", type=float, default=0.05, help="spray footprint diameter (m, default 0.05)")
+    r.add_argument("--inject", action="append", default=[], metavar="KIND@SECONDS[:AXIS]",
+                   help="inject a fault at SECONDS from the start (repeatable): fault, following, remote-off, drop, "
+                        "refuse, delay, delay-all; the report gives each one's trip latency and valve openings")
+    r.add_argument("--inject-duration", type=float, default=0.3, metavar="S",
+                   help="how long each injected fault lasts before it is cleared and the run resets (s, default 0.3)")
     add_format_argument(r)
     r.set_defaults(func=_run)
 
@@ -143,7 +148,8 @@ def _run(args: argparse.Namespace) -> int:
     try:
         res = run_field(emulate=args.emulate, length=args.length, density=args.density, heads=args.heads,
                         speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
-                        axis_mode=args.mode, footprint=args.footprint, on_cycle=on_cycle)
+                        axis_mode=args.mode, footprint=args.footprint, on_cycle=on_cycle,
+                        inject=args.inject, inject_duration_s=args.inject_duration)
     finally:
         if bar is not None:
             bar.close()
@@ -159,4 +165,13 @@ def _run(args: argparse.Namespace) -> int:
         print(f"hit rate: {100 * res.hit_rate:.1f} %")
         for f in res.faults:
             print(f"fault: {f}")
+        for row in res.injections:
+            lat = row["trip_latency_s"]
+            print(f"injected {row['injection']}: {row['action'] or 'NOT CAUGHT'}"
+                  + (f" after {lat * 1e3:.1f} ms" if lat is not None else "")
+                  + f", valve openings after it {row['opens_after_fault']} (after the valves closed "
+                    f"{row['opens_after_trip']})")
+    if res.injections:  # faults are expected: the run fails when one was not caught in a cycle or a valve opened
+        caught = all(r["within_one_cycle"] and r["opens_after_trip"] == 0 for r in res.injections)
+        return 0 if caught else 1
     return 0 if not res.faults else 1

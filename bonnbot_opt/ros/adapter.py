@@ -36,7 +36,7 @@ from bonnbot_opt.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 
-STATUS_CODES = {"pending": 1, "committed": 2, "sprayed": 3, "missed": 4, "aborted": 5}
+STATUS_CODES = {"pending": 1, "committed": 2, "sprayed": 3, "missed": 4, "aborted": 5, "refused": 6}
 
 
 class ControllerAdapter:

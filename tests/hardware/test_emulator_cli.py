@@ -87,3 +87,29 @@ def test_emulator_command_bad_input(argv: list[str], field: str, capsys: pytest.
     assert main(["emulator", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("bonnbot-opt: error: " + field) and "\n" not in err
+
+
+def test_emulator_command_injects_scheduled_faults() -> None:
+    """``emulator --inject fault@0.5:0``: a client sees the drive fault it scheduled, and the emulator says so."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bonnbot_opt.cli", "emulator", "--axes", "1", "--port", "0", "--inject", "fault@0.5:0",
+         "--duration", "4"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    try:
+        assert proc.stdout is not None
+        m = re.match(r"axis 0: 127\.0\.0\.1:(\d+)", proc.stdout.readline())
+        assert m, proc.stderr.read() if proc.poll() is not None else "no port printed"
+        with Axis("127.0.0.1", int(m.group(1))) as ax:
+            ax.enable()
+            assert ax.fault() is None
+            lines = [proc.stdout.readline() for _ in range(2)]
+            assert any("injected fault@0.5:0" in line for line in lines), lines
+            assert "drive fault" in (ax.fault() or "")
+        out, _err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert main(["emulator", "--inject", "fault@-1"]) == 2

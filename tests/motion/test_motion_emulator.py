@@ -46,6 +46,12 @@ def test_a_profile_is_followed_and_every_target_is_met_at_its_time(mode):
             assert abs(np.interp(t0 + tt, t, p) - tg.y) < POS_TOL, (mode, tg, np.interp(t0 + tt, t, p))
 
 
+def _one_cycle(rig, period: float = 0.05) -> None:
+    """One cycle later: the drive watchdog has acted (it polls every 20 ms, judges every 5 ms), the next step books the trip."""
+    time.sleep(period)
+    rig.ctl.step([], rig.pose(time.monotonic()))
+
+
 def _tripped(rig, reason_part: str) -> None:
     """The controller faulted, names the axis and the reason, and left valves closed and nothing committed.
 
@@ -87,7 +93,7 @@ def test_drive_faults_close_valves_and_halt_axes_within_one_cycle(fault):
             rig.emu.trigger_fault(1)
         else:
             rig.emu.inject_following_error(1, 0.05)
-        rig.ctl.step([], rig.pose(time.monotonic()))  # one cycle
+        _one_cycle(rig)
         _tripped(rig, "axis 1: drive fault")
         assert all(_halted(rig, k) for k in range(4))
         assert all(stopped(rig, k) for k in (0, 2, 3))
@@ -98,7 +104,7 @@ def test_lost_connection_trips_and_resumes_after_reset():
     with emu_rig() as rig:
         rig.cycles(15)
         rig.emu.drop_connections(2, refuse_s=60.0)  # refused until told otherwise below
-        rig.ctl.step([], rig.pose(time.monotonic()))
+        _one_cycle(rig)
         _tripped(rig, "axis 2: DryveConnectionError")  # "no answer (…)" from the poll, or the follow thread's error
         assert all(_halted(rig, k) for k in (0, 1, 3))
         with pytest.raises(ControllerFaultError, match="axis 2"):  # still refused
@@ -112,8 +118,13 @@ def test_late_answers_trip_and_resume_after_reset():
     with emu_rig() as rig:
         rig.cycles(15)
         rig.emu.set_delay(3, 0.6)  # beyond the driver's 0.25 s answer timeout
+        _one_cycle(rig)  # within a cycle: valves held (closed, opens refused) while the axis is silent ...
+        if rig.ctl.state is ControllerState.RUNNING:  # (a starved machine may already have tripped)
+            assert rig.ctl.holding is not None and "axis 3" in rig.ctl.holding, rig.ctl.holding
+            assert not any(rig.valves.is_open(i) for i in range(4))
+        time.sleep(0.35)  # ... and tripped once it stays silent for drive_trip_s (0.25 s)
         rig.ctl.step([], rig.pose(time.monotonic()))
-        _tripped(rig, "axis 3: DryveTimeoutError")
+        _tripped(rig, "axis 3: no answer")
         assert all(_halted(rig, k) for k in (0, 1, 2))
         rig.emu.set_delay(3, 0.0)
         time.sleep(0.7)  # the late answers in flight drain
@@ -124,7 +135,7 @@ def test_enable_input_off_trips_and_needs_it_back():
     with emu_rig() as rig:
         rig.cycles(15)
         rig.emu.set_remote(0, False)
-        rig.ctl.step([], rig.pose(time.monotonic()))
+        _one_cycle(rig)
         _tripped(rig, "axis 0: enable input DI7 off")
         with pytest.raises(ControllerFaultError, match="axis 0"):
             rig.ctl.reset()
@@ -136,7 +147,7 @@ def test_a_persistent_fault_blocks_reset_until_cleared():
     with emu_rig(n=2) as rig:
         rig.cycles(10)
         rig.emu.trigger_fault(0, persistent=True)
-        rig.ctl.step([], rig.pose(time.monotonic()))
+        _one_cycle(rig)
         _tripped(rig, "axis 0: drive fault")
         with pytest.raises(ControllerFaultError, match="axis 0"):
             rig.ctl.reset()
@@ -149,15 +160,35 @@ def test_a_persistent_fault_blocks_reset_until_cleared():
 def test_end_to_end_every_planned_weed_is_sprayed_within_the_footprint(mode, length):
     """Simulated field → controller → 4 emulated dryve D1 axes (Modbus TCP, 127.0.0.1) → simulated valves.
 
-    The run is real time. When the shared CPU starves it (a cycle overran its deadline or a valve command
-    went out late, both counted by the run), the run says nothing about the stack and is repeated, up to
+    The run is real time. When the shared CPU starves it (a cycle overran its deadline, a valve command
+    went out late, or the drive watchdog held the valves because a poll came late, all counted by the run), the
+    run says nothing about the stack and is repeated, up to
     three times; the assertions hold for the first undisturbed run.
     """
     for _ in range(3):
         res = run_field(emulate=True, length=length, density=12.0, seed=2, footprint=0.05, axis_mode=mode)
-        if res.overruns == 0 and res.late_valve_commands == 0:
+        if res.overruns == 0 and res.late_valve_commands == 0 and not res.extra["holds"]:
             break
     assert res.planned >= 6, res.to_dict()
     assert res.planned_hit == res.planned, res.to_dict()
     assert not res.faults
     assert res.hit_rate > 0.5
+
+
+def test_injected_faults_close_the_valves_within_one_cycle_on_the_emulator():
+    """``run --emulate --inject``'s loop: drive fault, DI7 off, a dropped connection (silent reconnect), one axis
+    late and all late, injected into the emulated drives on their own timer. Every one is caught (a trip, or a hold
+    for silence and reconnects) and no valve opens after the valves closed, in every attempt; within one 50 ms cycle
+    in the first attempt the shared CPU did not starve (repeated up to three times, like the end-to-end run)."""
+    inject = ["fault@1.0:1", "remote-off@1.8:0", "drop@2.6:3", "delay@3.4:2", "delay-all@4.4"]
+    for _ in range(3):
+        res = run_field(emulate=True, length=1.5, density=10.0, seed=3, inject=inject)
+        rows = res.injections
+        assert [r["injection"] for r in rows] == ["fault@1:1", "remote-off@1.8:0", "drop@2.6:3", "delay@3.4:2",
+                                                  "delay-all@4.4"]
+        for r in rows:
+            assert r["action"] is not None and r["opens_after_trip"] == 0, r
+        if all(r["within_one_cycle"] for r in rows):
+            break
+    assert all(r["trip_latency_s"] <= 0.05 for r in rows), rows
+    assert [r["action"] for r in rows] == ["trip", "trip", "hold", "hold", "hold"]
