@@ -904,12 +904,12 @@ class InterventionController:
             dev = abs(p_meas - c_now)
             far = self._far_since
             if dev > cfg.following_trip_m:
-                if far[h.index] is None:
-                    far[h.index] = r.t
-                if r.t - far[h.index] >= cfg.following_persist_s - 1e-9:
+                since = far[h.index]
+                if since is None:
+                    far[h.index] = since = r.t
+                if r.t - since >= cfg.following_persist_s - 1e-9:
                     out.append(f"axis {h.index}: following error: measured {p_meas:.4f} m, commanded {c_now:.4f} m; "
-                               f"more than {cfg.following_trip_m * 1e3:.0f} mm off for "
-                               f"{(r.t - far[h.index]) * 1e3:.0f} ms")
+                               f"more than {cfg.following_trip_m * 1e3:.0f} mm off for {(r.t - since) * 1e3:.0f} ms")
                     continue
             else:
                 far[h.index] = None

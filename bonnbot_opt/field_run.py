@@ -165,7 +165,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         valves = SimulatedValveBank(heads, clock=clock, threaded=False)
         ctl = InterventionController(stand_ins, valves, cfg, clock=clock)
         ctl.start(home=True)
-        injector = _Injector(ctl, injections, inject_duration_s, 0.0, axes=drives)
+        injector = _Injector(ctl, injections, inject_duration_s, 0.0, axes=stand_ins)
         watch_every = 5 if injections else 0  # the watchdog judges every 5 ms (inline: it polls then too)
         tick = 0.001
         n_ticks = int(t_total / tick) + 1

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -147,11 +148,11 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _inject(emu: object, inj: object, duration_s: float) -> None:
+def _inject(emu: Any, inj: Any, duration_s: float) -> None:
     import asyncio
 
     from bonnbot_opt.hardware.dryve.injection import apply_to_emulator, clear_on_emulator
 
-    apply_to_emulator(emu, inj, duration_s)  # type: ignore[arg-type]
+    apply_to_emulator(emu, inj, duration_s)
     print(f"injected {inj}", flush=True)
     asyncio.get_running_loop().call_later(duration_s, clear_on_emulator, emu, inj)

@@ -47,7 +47,7 @@ def test_a_profile_is_followed_and_every_target_is_met_at_its_time(mode):
 
 
 def _one_cycle(rig, period: float = 0.05) -> None:
-    """One cycle later: the drive watchdog has acted (it polls every 20 ms, judges every 5 ms), the next step books the trip."""
+    """One cycle later: the drive watchdog has acted (it polls every 20 ms, judges every 5 ms); the step books it."""
     time.sleep(period)
     rig.ctl.step([], rig.pose(time.monotonic()))
 
@@ -71,12 +71,16 @@ def _resumes(rig) -> None:
     ctl = rig.ctl
     ctl.reset()
     assert ctl.state is ControllerState.RUNNING
-    n_events = len(rig.valves.events)
+    n_opens = sum(e.action == "open" for e in rig.valves.events)
     reps = rig.cycles(20)
+    for _ in range(2):  # a starved machine may hold the valves a while (DESIGN §9.3): give it up to 2 s more
+        if sum(e.action == "open" for e in rig.valves.events) > n_opens:
+            break
+        reps += rig.cycles(20)
     assert all(r.state == "running" for r in reps), [r.fault for r in reps if r.fault]
     assert sum(len(r.committed) for r in reps) > 0
     time.sleep(0.3)
-    assert len(rig.valves.events) > n_events  # sprays again
+    assert sum(e.action == "open" for e in rig.valves.events) > n_opens  # sprays again
 
 
 def _halted(rig, k: int) -> bool:
