@@ -86,12 +86,14 @@ def test_dividing_strategies_hits_verify(inst: Instance, assign: str) -> None:
 
 @settings(max_examples=300)
 @given(st.floats(0.0, 2 * math.pi), st.lists(st.tuples(st.floats(0, 1), st.floats(0, 2 * math.pi)), min_size=1,
-                                            max_size=6))
-def test_candidates_hit_every_hittable_set(phi: float, polar: list[tuple[float, float]]) -> None:
-    """Covering property: weeds all within r of some point p are all hit by one candidate of their set."""
+                                            max_size=6), st.booleans())
+def test_candidates_hit_every_hittable_set(phi: float, polar: list[tuple[float, float]], rim: bool) -> None:
+    """Covering property: weeds all within r of some point p are all hit by one candidate of their set (``rim``:
+    all of them almost exactly r from p, so that the points hitting them all form a tiny region around p)."""
     r = FOOTPRINT / 2
     p = np.array([0.5 + 0.01 * math.cos(phi), 0.6])
-    xy = np.array([p + r * math.sqrt(u) * np.array([math.cos(t), math.sin(t)]) for u, t in polar])
+    xy = np.array([p + r * (1 - 1e-6 * u if rim else math.sqrt(u)) * np.array([math.cos(t), math.sin(t)])
+                   for u, t in polar])
     inst = Instance(0.5, axis_for("paper")[0], 0.0, tuple(default_heads(1)),
                     tuple(Weed(j, float(x), float(y)) for j, (x, y) in enumerate(xy)), FOOTPRINT)
     cands = candidate_points(inst)
