@@ -160,6 +160,8 @@ def check_profiles(instance: Instance, plan: Plan, profiles: Mapping[Any, Any], 
             out.errors.append(f"head {route.head!r}: no profile")
             continue
         targets = [((weeds[w].x + head.offset) / instance.robot_speed, weeds[w].y) for w in route.weeds]
+        if not route.weeds:  # a route of spray points (objective hits): be at each point when it passes
+            targets = [((sp.x + head.offset) / instance.robot_speed, sp.y) for sp in route.sprays]
         rep = check_samples(prof.t, prof.p, stroke=(ax.stroke_lo, ax.stroke_hi), v_max=ax.v_max, a_max=ax.a_max,
                             targets=targets, spray_time=instance.spray_time, tolerance=tolerance,
                             start=(head.t_free, head.y))

@@ -147,13 +147,19 @@ class ProfileProblem:
     def for_route(cls, instance: Instance, route: Route, *, t0: float | None = None, p0: float | None = None,
                   v0: float = 0.0, **options: object) -> ProfileProblem:
         """The problem of one head's route: from rest at the head's ``y`` at ``t_free`` (defaults) through
-        every weed of the route at its passing time ``t_ij = (x_j + d_i) / γ``."""
+        every weed of the route at its passing time ``t_ij = (x_j + d_i) / γ`` — or, for a route of spray points
+        (objective ``hits``: sprays, no weeds), through every spray point at ``(x + d_i) / γ`` (its id: the first
+        weed it hits)."""
         head = instance.heads[instance.head_index[route.head]]
         targets = []
         for k, wid in enumerate(route.weeds):
             w = instance.weeds[instance.weed_index[wid]]
             t = route.times[k] if route.times else (w.x + head.offset) / instance.robot_speed
             targets.append(Target(float(t), float(w.y), wid))
+        if not route.weeds:
+            for sp in route.sprays:
+                t = (sp.x + head.offset) / instance.robot_speed
+                targets.append(Target(float(t), float(sp.y), sp.covers[0] if sp.covers else None))
         return cls(
             t0=head.t_free if t0 is None else float(t0),
             p0=head.y if p0 is None else float(p0),

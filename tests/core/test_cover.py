@@ -193,3 +193,14 @@ def test_instance_without_footprint_is_unchanged() -> None:
     d2 = bonnbot_opt.plan(with_fp).to_dict()  # targets plan with a footprint: one spray per weed, and hits
     assert d2["objective"] == "targets" and d2["hits"] >= d2["sprayed"]
     assert bonnbot_opt.verify(with_fp, bonnbot_opt.load_plan(d2)).ok
+
+
+def test_axis_profiles_of_a_hits_plan_pass_through_every_spray_point() -> None:
+    """A route of spray points becomes an axis profile through each point at its time, checked from the samples."""
+    from bonnbot_opt.profile_check import check_profiles
+
+    inst = random_instance(40, 2, 100.0, "kinematic", 3).with_footprint(0.05)
+    plan = bonnbot_opt.plan(inst, "joint", objective="hits")
+    assert sum(len(r.sprays) for r in plan.routes) >= 4
+    prof = bonnbot_opt.profiles(inst, plan, method="analytic")
+    assert check_profiles(inst, plan, prof, tolerance=1e-3).ok
