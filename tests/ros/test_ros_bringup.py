@@ -26,8 +26,10 @@ def test_bringup_starts_both_nodes_and_sigint_closes_the_valves_first(ros) -> No
     assert pr.wait_matched(weeds, 60.0) and pr.wait_matched(wheel, 30.0), ros.logs()
     odom.start()
     assert pr.spin_until(lambda: len(valves) > 3, 20.0), ros.logs()
-    names = {n for n, _ns in pr.node.get_node_names_and_namespaces()}
-    assert {"controller", "localization"} <= names, names
+    def names() -> set[str]:  # the graph's node list arrives after the topics' matching (discovery info)
+        return {n for n, _ns in pr.node.get_node_names_and_namespaces()}
+
+    assert pr.spin_until(lambda: {"controller", "localization"} <= names(), 30.0), names()
     up.signal(signal.SIGINT)
     assert up.wait(40.0) == 130, ros.logs()
     pr.spin_for(0.3)

@@ -389,3 +389,18 @@ def test_controller_section_is_derived_from_controller_config_and_checked_by_its
         assert ad.config.merge_radius_m == 0.03 and ad.config.solver == "flow"
     finally:
         ad.shutdown()
+
+
+def test_twist_covariance_comes_from_the_filter() -> None:
+    """The published twist variance grows with the scale's variance and the odometry noise model, and falls with
+    a longer increment; not a constant."""
+    from bonnbot_opt.localization.ekf import EkfConfig
+    from bonnbot_opt.ros.localization_node import twist_variance
+
+    cfg = EkfConfig()
+    v0, w0 = twist_variance(cfg, 1.0, 0.0, 0.01, 0.02)
+    v1, _ = twist_variance(cfg, 1.0, 0.01, 0.01, 0.02)
+    sd = cfg.sigma_ds_frac * 0.01 + cfg.sigma_ds_min
+    assert v0 == pytest.approx((sd / 0.02) ** 2) and v1 == pytest.approx(v0 + 0.25 * 0.01)
+    assert w0 == pytest.approx(cfg.sigma_dtheta ** 2 / 0.02)
+    assert twist_variance(cfg, 1.0, 0.0, 0.02, 0.04)[1] < w0
