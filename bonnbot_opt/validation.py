@@ -159,6 +159,8 @@ def coerce_field(cls: type, section: str, key: str, value: Any) -> Any:
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise InvalidInputError(where, f"must be an integer, got {describe(value)}")
+        if abs(value) > MAX_SEED:  # every integer setting fits in 63 bits (counts, seeds, sizes)
+            raise InvalidInputError(where, f"must be an integer within ±(2**63 - 1), got {describe(value)}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
