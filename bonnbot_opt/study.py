@@ -168,7 +168,10 @@ def load_study(path: str | Path | None = None, *, text: str | None = None,
     def solver(v: Any, name: str) -> str:
         if not isinstance(v, str):
             raise InvalidInputError(name, f"must be a solver name, got {v!r}")
-        get_solver(v)
+        objective = get_solver(v).info.objective
+        if objective != "targets":
+            raise InvalidInputError(name, f"{v} solves objective {objective!r}; a study compares route solvers "
+                                    "of the objective 'targets'")
         return v
 
     def strategy(v: Any, name: str) -> str:

@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objective", default="targets", choices=["targets", "hits"],
                    help="targets: one spray per weed (default); hits: spray points that hit the most weeds within the "
                    "instance's footprint, then the fewest sprays")
+    p.add_argument("--canonical", action="store_true",
+                   help="among tied optimal plans return the canonical one (the same routes from every exact solver)")
     p.add_argument("-o", "--output", default=None, help="also write the plan JSON to this file")
     p.add_argument("--no-verify", action="store_true", help="skip the independent check of the plan")
     add_format_argument(p, default="json")
@@ -60,7 +62,7 @@ def _plan(args: argparse.Namespace) -> int:
     inst = bonnbot_opt.load_instance(read_json(args.instance, "instance"))
     result = bonnbot_opt.plan(inst, assign=args.assign, solver=args.solver, time_limit_s=args.time_limit,
                               mip_gap=args.mip_gap, solver_options=parse_solver_options(args.solver_option),
-                              objective=args.objective)
+                              objective=args.objective, canonical=args.canonical)
     if not args.no_verify:
         bonnbot_opt.verify(inst, result).raise_if_invalid()
     text = dump_json(result.to_dict())

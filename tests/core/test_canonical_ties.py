@@ -49,6 +49,20 @@ def test_the_issues_two_ties_get_one_answer_from_every_solver() -> None:
             assert _routes(bonnbot_opt.plan(inst, solver=solver, canonical=True)) == want, solver
 
 
+def test_plan_cli_canonical_flag(tmp_path, capsys) -> None:
+    import json
+
+    from bonnbot_opt.cli import main
+
+    axis = AxisLimits(0.0, 1.3, 5.0, None)
+    inst = Instance(0.5, axis, 0.0, (Head(0, 0.5),), (Weed("b", 0.3, 0.4), Weed("a", 0.3, 0.6)))
+    path = tmp_path / "tie.json"
+    path.write_text(inst.to_json())
+    for solver in ("flow", "milp-highs"):
+        assert main(["plan", str(path), "--solver", solver, "--canonical"]) == 0
+        assert json.loads(capsys.readouterr().out)["routes"][0]["weeds"] == ["b"], solver  # index 0 passes first
+
+
 @settings(max_examples=200)
 @given(instances(max_weeds=9, max_heads=3, ties=True))
 def test_every_exact_solver_returns_identical_routes_on_tie_instances(inst: Instance) -> None:

@@ -90,6 +90,7 @@ def test_a_time_limit_is_recorded_not_raised(tmp_path, capsys) -> None:
 
 @pytest.mark.parametrize(("text", "field"), [
     ("[study]\nsolvers = ['nope']\n", "solver"),
+    ("[study]\nsolvers = ['flow', 'cover-milp']\n", "study.solvers[1]"),
     ("[study]\nrepetitons = 3\n", "study.repetitons"),
     ("[study]\nn = []\n", "study.n"),
     ("[study]\nmodel = ['paper', 'paper']\n", "study.model"),
