@@ -111,3 +111,23 @@ def test_status_and_timings_survive_the_plan_json() -> None:
     assert back.status == plan.status == "time_limit"
     assert (back.build_s, back.setup_s, back.solve_s) == (plan.build_s, plan.setup_s, plan.solve_s)
     assert Plan.from_dict({"routes": []}).status == "optimal"
+
+
+def test_highs_reports_gap_limit_when_it_stops_within_the_gap() -> None:
+    """The routing phases are integral at the root (no gap to stop in), so a 60-item knapsack stands in."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from bonnbot_opt.formulations.milp import StandardFormMILP
+    from bonnbot_opt.solvers.milp import solve_highs
+
+    rng = np.random.default_rng(0)
+    v = rng.integers(50, 100, 60).astype(float)
+    w = v + rng.integers(-5, 6, 60)
+    model = StandardFormMILP(-v, sp.csr_matrix((0, 60)), np.zeros(0), sp.csr_matrix(w[None, :]),
+                             np.array([w.sum() / 2 + 0.5]), np.zeros(60), np.ones(60), np.ones(60, dtype=bool))
+    proven = solve_highs(model, None, 0.0, {})
+    early = solve_highs(model, None, 0.05, {})
+    assert proven.status == "optimal" and proven.objective == proven.bound
+    assert early.status == "gap_limit" and early.x is not None
+    assert early.bound <= proven.objective <= early.objective <= early.bound * (1 - 0.05)
