@@ -4,6 +4,7 @@ only the CLI imports the CLI; no import cycles between project modules."""
 from __future__ import annotations
 
 import ast
+import functools
 import os
 import re
 from pathlib import Path
@@ -127,7 +128,9 @@ def imports_of(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
     return out
 
 
+@functools.cache
 def import_graph() -> dict[str, set[str]]:
+    """``{module: the project modules it imports}`` (parsed once per test session; do not mutate)."""
     modules = project_modules()
     return {name: imports_of(name, path, modules) for name, path in modules.items()}
 
@@ -247,7 +250,7 @@ def test_experiment_registry_fails_loudly_on_a_missing_module(monkeypatch):
     import bonnbot_opt.experiments as exps
 
     monkeypatch.setattr(exps, "_loaded", False)
-    monkeypatch.setattr(exps, "EXPERIMENT_MODULES", (*exps.EXPERIMENT_MODULES, "bonnbot_opt.experiments.nowhere"))
+    monkeypatch.setattr(exps, "EXPERIMENT_MODULES", ("bonnbot_opt.experiments.nowhere",))
     with pytest.raises(exps.ExperimentModuleError, match="bonnbot_opt.experiments.nowhere"):
         exps.registry()
 
