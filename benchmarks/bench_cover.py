@@ -1,4 +1,4 @@
-"""Cover-aware planning benchmarks (issue 11): the fast coverage solver on a full lane, the exact MILP's time,
+"""Cover-aware planning benchmarks (DESIGN §13): the fast coverage solver on a full lane, the exact MILP's time,
 the fast solver against the greedy disc cover + weighted flow baseline and its gap to the MILP on clustered
 lanes, online against offline under ``hits``, and loss / sprays per hit for both objectives.
 

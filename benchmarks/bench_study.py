@@ -1,4 +1,4 @@
-"""Study/testing benchmarks (issue 12): warm vs cold plan(), the cost of canonical ties, a MILP time limit.
+"""Study/testing benchmarks (DESIGN §11): warm vs cold plan(), the cost of canonical ties, a MILP time limit.
 
 Each row's baseline is measured in the same run: a fresh process's first call (cold), ``plan`` without
 ``canonical``, the same MILP without a time limit.
