@@ -1,5 +1,6 @@
 """Perception and localisation throughput: exg detector + DR tracker FPS at 640×360 (target ≥ 30),
-fcn inference FPS, synthetic frame rendering FPS, EKF updates per second (target ≥ 10⁴).
+fcn inference FPS, the stems detector FPS (target ≥ 15, beside exg), visual odometry FPS on one core (target ≥ 100),
+synthetic frame rendering FPS, EKF updates per second (target ≥ 10⁴; with the camera's motion update too).
 
 Units are rates (higher is better), so here ``ratio = value / baseline``: the fraction of the
 baseline's throughput (the baseline is a trivially cheap operation on the same data, measured in the
@@ -93,6 +94,40 @@ def run(quick: bool) -> list[Row]:
     rows.append(_rate_row("perception", "fcn inference + components, 640x360 (net at 320x180)", t_fcn, t_blur,
                           "cv2 blur 5x5", "fps", extra=f"torch CPU, {_threads()} threads"))
 
+    from bonnbot_opt.perception.stems import StemNetDetector
+
+    stems = StemNetDetector.load(camera=cam)
+
+    def stems_all() -> None:
+        for im in sub:
+            stems.detect(im)
+
+    t_stems = median_time(stems_all, repeat=3, min_time=0.1) / len(sub)
+    rows.append(_rate_row("perception", "stems detector (keypoints + class), 640x360 (net at 320x180)", t_stems,
+                          t_blur, "cv2 blur 5x5", "fps", 15.0, f"torch CPU, {_threads()} threads; exg above"))
+
+    import torch
+
+    from bonnbot_opt.localization.visual_odometry import VisualOdometry
+
+    depth_frames = [row.render(k, depth=True) for k in range(len(sub))]
+    vo = VisualOdometry(cam)
+    threads = torch.get_num_threads()
+    cv_threads = cv2.getNumThreads()
+
+    def vo_all() -> None:
+        vo.reset()
+        for f in depth_frames:
+            vo.step(f.rgb, f.depth)
+
+    cv2.setNumThreads(1)
+    try:
+        t_vo = median_time(vo_all, repeat=3, min_time=0.1) / len(depth_frames)
+    finally:
+        cv2.setNumThreads(cv_threads)
+    rows.append(_rate_row("perception", "visual odometry (depth plane + phase correlation), 640x360, one core",
+                          t_vo, t_blur, "cv2 blur 5x5", "fps", 100.0, f"cv2 1 thread (torch {threads})"))
+
     def render_all() -> None:
         for k in range(len(sub)):
             row.render(k)
@@ -139,6 +174,23 @@ def run(quick: bool) -> list[Row]:
         rows.append(_rate_row("localize", f"EKF predict + gated GNSS update ({backend})", t, t_bare,
                               "numpy P predict", "upd/s", 1e4,
                               "reference, used by experiments" if backend == "filterpy" else "same maths, no copies"))
+    # EKF with the camera: odometry predict + gated GNSS update + visual-odometry motion update + re-clone
+    def ekf_vo_cycles() -> float:
+        f = PoseEKF(cfg, backend="fast")
+        f.clone()
+        Rv = np.diag([4e-4 ** 2, 4e-4 ** 2, 4e-4 ** 2])
+
+        def go() -> None:
+            for i in range(m):
+                f.predict(float(ds[i]), 0.0, 1 / 15)
+                f.update_position(float(zs[i, 0]), float(zs[i, 1]))
+                f.update_motion(np.array([float(ds[i]), 0.0, 0.0]), Rv)
+                f.clone()
+
+        return median_time(go, repeat=3, min_time=0.05) / m
+
+    rows.append(_rate_row("localize", "EKF predict + GNSS + visual-odometry update (fast, cloned)", ekf_vo_cycles(),
+                          t_bare, "numpy P predict", "upd/s", 1e4, "one cycle = 1 predict + 2 updates + clone"))
     return rows
 
 

@@ -59,6 +59,7 @@ def test_wheel_contains_mapped_packages_and_imports_from_them(tmp_path: Path) ->
     tops = {n.split("/")[0] for n in names}
     assert {"solvers", "formulations", "hardware"}.isdisjoint(tops), tops  # nothing generic in site-packages
     assert "bonnbot_opt/solvers/dag_dp.py" in names and "bonnbot_opt/formulations/route_graph.py" in names
+    assert "bonnbot_opt/perception/weights/stems.pt" in names  # the stems detector's committed weights
     site = tmp_path / "site"
     code = (
         f"import sys; sys.path.insert(0, {str(site)!r}); import bonnbot_opt, bonnbot_opt.solvers.flow as f; "

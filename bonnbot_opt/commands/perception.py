@@ -1,4 +1,5 @@
-"""``bonnbot-opt synth-dataset`` and ``bonnbot-opt train-detector``: synthetic SB20-layout rows, FCN training."""
+"""``bonnbot-opt synth-dataset``, ``train-detector`` and ``train-stems``: synthetic SB20-layout rows, FCN training,
+the learned stem detector's training."""
 
 from __future__ import annotations
 
@@ -48,6 +49,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--quick", action="store_true", help="20 iterations on at most 8 images (a smoke run)")
     add_format_argument(t)
     t.set_defaults(func=_train)
+
+    from bonnbot_opt.perception.stems_recipe import TRAINING
+
+    st = sub.add_parser(
+        "train-stems",
+        help="train the stems detector (stem keypoints + class) on synthetic rows (CPU)",
+        description="Train the stems detector on freshly rendered synthetic rows and save the weights. With the "
+                    "defaults this is the exact recipe of the committed weights (bonnbot_opt/perception/weights/"
+                    "stems.pt).")
+    st.add_argument("--out", type=Path, default=Path("stems.pt"), help="weights file (default stems.pt)")
+    for name, v in (("rows", TRAINING.rows), ("length", TRAINING.length_m), ("frame-stride", TRAINING.frame_stride),
+                    ("iterations", TRAINING.iterations), ("batch", TRAINING.batch), ("crop-size", TRAINING.crop),
+                    ("lr", TRAINING.lr), ("seed", TRAINING.seed)):
+        st.add_argument(f"--{name}", type=type(v), default=v, help=f"(default {v})")
+    add_format_argument(st)
+    st.set_defaults(func=_train_stems)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -113,4 +130,31 @@ def _train(args: argparse.Namespace) -> int:
         flat = {k: v for k, v in res.items() if k != "valid_iou"}
         flat.update({f"iou_{k}": v for k, v in res["valid_iou"].items()})
         print(format_table([flat]), end="")
+    return 0
+
+
+def _train_stems(args: argparse.Namespace) -> int:
+    import sys
+    from dataclasses import replace
+
+    from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.perception.stems import TRAINING, train_stems
+
+    for name in ("rows", "frame_stride", "iterations", "batch", "crop_size"):
+        if getattr(args, name) < 1:
+            raise InvalidInputError(f"--{name.replace('_', '-')}", "must be >= 1")
+    if args.crop_size % 4 or args.crop_size > 176:
+        raise InvalidInputError("--crop-size", f"must be a multiple of 4 and at most 176, got {args.crop_size}")
+    if not (args.length > 0 and args.lr > 0):
+        raise InvalidInputError("--length/--lr", "must be > 0")
+    recipe = replace(TRAINING, rows=args.rows, length_m=args.length, frame_stride=args.frame_stride,
+                     iterations=args.iterations, batch=args.batch, crop=args.crop_size, lr=args.lr, seed=args.seed)
+
+    def progress(msg: str) -> None:
+        if args.format != "json":
+            print(msg, file=sys.stderr, flush=True)
+
+    res = train_stems(args.out, recipe, progress=progress)
+    res = {"weights": str(args.out), **{k: v for k, v in res.items() if k != "recipe"}, **res["recipe"]}
+    print(dump_json(res) if args.format == "json" else format_table([res]), end="")
     return 0

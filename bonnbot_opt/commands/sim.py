@@ -43,9 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "test uses the true stems, so detection and localisation error show up as loss "
         "(bonnbot_opt.sim.perception_link)")
     g.add_argument("--perception", action="store_true", help="run on the perception chain's weed map")
-    g.add_argument("--detector", default=None, choices=["truth", "boxes", "oracle", "exg"],
+    g.add_argument("--detector", default=None, choices=["truth", "boxes", "oracle", "exg", "stems"],
                    help="truth: every visible plant at its stem; boxes: ground-truth boxes; oracle: the simulated "
-                        "detector (default); exg: excess green")
+                        "detector (default); exg: excess green; stems: the learned stem-keypoint net")
     g.add_argument("--localization", default=None, choices=["vo", "ekf", "ekf-local", "odometry", "truth"],
                    help="pose of the tracker, the map and the sprays: vo (wheel odometry + the camera's visual "
                         "odometry, GNSS for the world map; default), ekf (GNSS + odometry), ekf-local "

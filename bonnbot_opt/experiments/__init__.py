@@ -22,6 +22,7 @@ from typing import Any
 EXPERIMENT_MODULES = (
     "bonnbot_opt.experiments.planning",
     "bonnbot_opt.experiments.monitoring",
+    "bonnbot_opt.experiments.weeding",
 )
 
 

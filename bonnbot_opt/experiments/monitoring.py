@@ -10,7 +10,8 @@ beside ours with the gap; nothing here is fitted to them.
 
 Detectors: ``oracle`` — the :class:`~bonnbot_opt.perception.detectors.SimulatedDetector` (ground truth
 through an instance-segmentation error model; the stand-in for the paper's Mask R-CNN) and ``exg``
-(the classical detector). Overrides (``--set``): ``detectors=oracle,exg``, ``length_m=``, ``rows=``,
+(the classical detector) and ``stems`` (the learned stem-keypoint net, :mod:`~bonnbot_opt.perception.stems`).
+Overrides (``--set``): ``detectors=oracle,exg,stems``, ``length_m=``, ``rows=``,
 ``wind=``, ``max_age=``, ``min_hits=``.
 
 Outputs in ``options.out``: ``monitoring.csv`` (the table), ``monitoring_rows.csv`` (per row and
@@ -66,10 +67,10 @@ def _float(overrides: dict[str, Any], key: str, default: float | None) -> float 
 @experiment("monitoring", help="field monitoring: DR/IoU tracking counts with odometry vs EKF (NAE, R²)")
 def monitoring(options: ExperimentOptions) -> ExperimentResult:
     ov = dict(options.overrides)
-    detectors = [d.strip() for d in str(ov.get("detectors", "oracle,exg")).split(",") if d.strip()]
+    detectors = [d.strip() for d in str(ov.get("detectors", "oracle,exg,stems")).split(",") if d.strip()]
     for d in detectors:
-        if d not in ("oracle", "exg", "fcn"):
-            raise InvalidInputError("--set detectors", f"unknown detector {d!r} (oracle, exg, fcn)")
+        if d not in ("oracle", "exg", "stems", "fcn"):
+            raise InvalidInputError("--set detectors", f"unknown detector {d!r} (oracle, exg, stems, fcn)")
     n_rows = int(_float(ov, "rows", 3) or 3)
     length = _float(ov, "length_m", None)
     row_kw: dict[str, Any] = {}
@@ -96,10 +97,10 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
         for det in detectors:
             hook = _FigureHook(row) if (r_i == 0 and det == detectors[0]) else None
             detector: Any = det
-            if det == "fcn":
+            if det in ("fcn", "stems"):
                 from bonnbot_opt.perception.detectors import make_detector
 
-                detector = make_detector("fcn", row.camera, weights=str(ov.get("weights", "")) or None)
+                detector = make_detector(det, row.camera, weights=str(ov.get("weights", "")) or None)
             run = process_row(row, detector, trackers=TRACKERS, localizations=locs, tracker_kw=tracker_kw,
                               on_frame=hook)
             det_scores.setdefault(det, []).extend([run.detection.precision, run.detection.recall])

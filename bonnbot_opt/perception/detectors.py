@@ -199,6 +199,13 @@ def _make_fcn(camera: PinholeCamera | None = None, weights: str | None = None, *
     return FcnDetector.load(weights, camera=camera, **kw)
 
 
+@register_detector("stems")
+def _make_stems(camera: PinholeCamera | None = None, weights: str | None = None, **kw: Any) -> Detector:
+    from bonnbot_opt.perception.stems import StemNetDetector
+
+    return StemNetDetector.load(weights, camera=camera, **kw)
+
+
 @register_detector("maskrcnn")
 def _make_maskrcnn(camera: PinholeCamera | None = None, weights: str | None = None, **kw: Any) -> Detector:
     try:
@@ -215,7 +222,7 @@ def available_detectors() -> list[str]:
 
 
 def make_detector(name: str, camera: PinholeCamera | None = None, **kw: Any) -> Detector:
-    """A detector by name (``exg``, ``fcn``, ``maskrcnn``); ``kw`` go to its constructor."""
+    """A detector by name (``exg``, ``fcn``, ``stems``, ``maskrcnn``); ``kw`` go to its constructor."""
     if name not in _REGISTRY:
         raise InvalidInputError("detector", f"unknown detector {name!r}; known: {', '.join(available_detectors())}")
     return _REGISTRY[name](camera, **kw)

@@ -102,7 +102,7 @@ from bonnbot_opt.sim.simulator import Detections, RunResult, Simulator
 
 log = logging.getLogger(__name__)
 
-DETECTORS = ("truth", "boxes", "oracle", "exg")
+DETECTORS = ("truth", "boxes", "oracle", "exg", "stems")
 LOCALIZATIONS = ("vo", "ekf", "ekf-local", "odometry", "truth")
 TRACKERS = ("dr", "iou")
 REPORTS = ("end", "confirmed")
@@ -115,7 +115,8 @@ class PerceptionSpec:
 
     ``detector``: ``truth`` (every visible plant at its stem, :class:`StemDetector`), ``boxes`` (ground-truth
     boxes of the visible plants), ``oracle`` (the simulated detector with misses, box jitter, label flips and
-    spurious boxes) or ``exg``; ``localization``: the pose the tracker, the map and the controller use (``vo``,
+    spurious boxes), ``exg`` or ``stems`` (the learned stem detector); ``localization``: the pose the tracker, the
+    map and the controller use (``vo``,
     ``ekf``, ``ekf-local``, ``odometry``, ``truth``; module docstring); ``tracker``: ``dr``/``iou``; ``report``:
     ``end``/``confirmed`` (module docstring); ``crop``: the row's crop; ``run_in_m``: lane start beyond the first
     frame's view; ``match_radius_m``: gate of the target-to-weed matching of the metrics; ``last_obs``: a target's

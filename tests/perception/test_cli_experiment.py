@@ -22,12 +22,13 @@ def test_synth_dataset_cli(tmp_path, capsys):
 
 def test_monitoring_experiment_json(tmp_path, capsys):
     rc = main(["experiment", "monitoring", "--quick", "--format", "json", "--out", str(tmp_path),
-               "--set", "length_m=2", "--set", "detectors=oracle"])
+               "--set", "length_m=2", "--set", "detectors=oracle,stems"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     res = out["results"]
-    assert {(r["tracker"], r["localization"]) for r in res} == {(t, loc) for t in ("dr", "iou")
-                                                               for loc in ("odometry", "ekf", "vo")}
+    assert {(r["detector"], r["tracker"], r["localization"]) for r in res} == {
+        (d, t, loc) for d in ("oracle", "stems") for t in ("dr", "iou") for loc in ("odometry", "ekf", "vo")}
+    assert set(out["summary"]["direction"]) == {"oracle", "stems"}
     for r in res:
         assert r["nae_pct"] >= 0 and "r2" in r and r["paper_nae_pct"] > 0
     for f in ("monitoring.csv", "monitoring_rows.csv", "monitoring_tracks.png"):
