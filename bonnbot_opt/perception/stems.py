@@ -7,10 +7,10 @@ stem, more than the 2.5 cm footprint radius), so the net predicts stem *keypoint
 - a 3-level encoder (strides 2, 4, 8 of the input; dilated context at the deepest) and a decoder with skips back
   to 1/2 of the input (1/4 of the frame: 160×90, 8.8 mm per cell at 0.78 m);
 - 6 output channels per cell: two stem heatmaps (crop, weed; sigmoid), the stem's sub-cell offset (2) and the
-  plant's visible box size (log w, log h in frame pixels; 2). About 25 k parameters.
+  plant's visible box size (log w, log h in frame pixels; 2). About 100 k parameters (width 16).
 
-Decoding: a cell is a stem when its heatmap is a 3×3 local maximum above ``threshold`` (0.3) and the larger of the
-two classes there; its stem pixel is the cell centre plus the offset; its detection box is the predicted size
+Decoding: a cell is a stem when its heatmap is a 5×5 local maximum (±1.8 cm; stems are ≥ 3 cm apart) above
+``threshold`` (0.3) and the larger of the two classes there; its stem pixel is the cell centre plus the offset; its detection box is the predicted size
 centred on the stem (so the tracker's box centre is the stem, as for the ``truth`` detector).
 
 Training (:func:`train_stems`): frames of synthetic rows (both crops, several seeds; the generator knows each
@@ -37,8 +37,8 @@ from torch import nn
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.perception.camera import PinholeCamera
-from bonnbot_opt.perception.detectors import Detection, check_image
 from bonnbot_opt.perception.stems_recipe import TRAINING, StemTraining
+from bonnbot_opt.perception.types import Detection, check_image
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ class StemNet(nn.Module):
     """Input ``(N, 3, H, W)`` (the half-resolution frame, normalised); output ``(N, 6, H/2, W/2)``: crop and weed
     stem logits, stem offset (cells), log box size (frame pixels)."""
 
-    def __init__(self, width: int = 12) -> None:
+    def __init__(self, width: int = 16) -> None:
         super().__init__()
         w = width
         self.e1 = nn.Sequential(_block(3, w, stride=2), _block(w, w))
@@ -95,11 +95,12 @@ class StemNetDetector:
     name = "stems"
 
     def __init__(self, model: StemNet, meta: dict[str, Any] | None = None, camera: PinholeCamera | None = None,
-                 threshold: float = 0.3) -> None:
+                 threshold: float = 0.3, nms_cells: int = 5) -> None:
         self.model = model.eval()
         self.meta = dict(meta or {})
         self.camera = camera
         self.threshold = float(threshold)
+        self.nms_cells = int(nms_cells)
 
     @classmethod
     def load(cls, path: str | Path | None = None, camera: PinholeCamera | None = None, **kw: Any) -> StemNetDetector:
@@ -108,7 +109,7 @@ class StemNetDetector:
         if not p.is_file():
             raise InvalidInputError("weights", f"no stems weights at {p} (train them: bonnbot-opt train-stems)")
         blob = torch.load(p, map_location="cpu", weights_only=True)
-        model = StemNet(int(blob["meta"].get("width", 12)))
+        model = StemNet(int(blob["meta"].get("width", TRAINING.width)))
         model.load_state_dict(blob["state"])
         return cls(model, blob["meta"], camera, **kw)
 
@@ -121,15 +122,17 @@ class StemNetDetector:
 
     def detect(self, rgb: np.ndarray) -> list[Detection]:
         check_image(rgb, self.camera.width if self.camera else None, self.camera.height if self.camera else None)
-        return decode(self.heatmaps(rgb), self.threshold, rgb.shape[1], rgb.shape[0])
+        return decode(self.heatmaps(rgb), self.threshold, rgb.shape[1], rgb.shape[0], self.nms_cells)
 
 
-def decode(out: np.ndarray, threshold: float, width: int, height: int) -> list[Detection]:
-    """Detections from a net output ``(6, h, w)`` (heatmaps already through the sigmoid; module docstring)."""
+def decode(out: np.ndarray, threshold: float, width: int, height: int, nms_cells: int = 3) -> list[Detection]:
+    """Detections from a net output ``(6, h, w)`` (heatmaps already through the sigmoid; module docstring): peaks
+    that are the maximum of their ``nms_cells``×``nms_cells`` neighbourhood (odd; 3 cells = ±8.8 mm)."""
     heat = out[:2]
     best = heat.max(axis=0)
     cls = heat.argmax(axis=0)
-    peak = (best >= threshold) & (best == cv2.dilate(best, np.ones((3, 3), np.uint8)))
+    k = max(1, int(nms_cells)) | 1
+    peak = (best >= threshold) & (best == cv2.dilate(best, np.ones((k, k), np.uint8)))
     ys, xs = np.nonzero(peak)
     dets = []
     for y, x in zip(ys, xs, strict=True):
@@ -228,6 +231,16 @@ def fit_stems(out: str | Path, frames: tuple[np.ndarray, np.ndarray, np.ndarray,
               t0: float | None = None) -> dict[str, Any]:
     """The optimisation half of :func:`train_stems` on frames :func:`training_frames` rendered for ``recipe``."""
     t0 = time.perf_counter() if t0 is None else t0
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fit(out, frames, recipe, progress, t0)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _fit(out: str | Path, frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], recipe: StemTraining,
+         progress: Callable[[str], None] | None, t0: float) -> dict[str, Any]:
     torch.manual_seed(recipe.seed)
     rng = np.random.default_rng(recipe.seed)
     X, Hm, Rg, Mk = frames

@@ -22,7 +22,7 @@ def test_synth_dataset_cli(tmp_path, capsys):
 
 def test_monitoring_experiment_json(tmp_path, capsys):
     rc = main(["experiment", "monitoring", "--quick", "--format", "json", "--out", str(tmp_path),
-               "--set", "length_m=2", "--set", "detectors=oracle,stems"])
+               "--set", "length_m=2", "--set", "rows=1", "--set", "detectors=oracle,stems"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     res = out["results"]

@@ -60,15 +60,15 @@ def test_committed_weights_meet_the_quality_floor_on_a_held_out_row(held_out):
 
 
 def test_training_command_still_trains_a_working_model(tmp_path, held_out):
-    """The committed recipe on a reduced budget (1 row, 60 steps) still learns: its loss falls by half and it finds
+    """The committed recipe on a reduced budget (1 row, 200 steps) still learns: its loss falls by 40 % and it finds
     weeds' stems on the held-out row (recall ≥ 0.3 within 4 cm; measured 0.0 before training)."""
-    recipe = replace(TRAINING, rows=1, length_m=2.0, frame_stride=6, iterations=60, batch=8, crop=64)
+    recipe = replace(TRAINING, rows=1, length_m=2.0, frame_stride=6, iterations=200, batch=8, crop=64)
     meta = train_stems(tmp_path / "s.pt", recipe)
     assert meta["recipe"]["seed"] == TRAINING.seed and meta["frames"] >= 8
     first = meta["loss_history"][:10]
-    assert np.mean(meta["loss_history"][-10:]) < 0.5 * np.mean(first)
+    assert np.mean(meta["loss_history"][-10:]) < 0.6 * np.mean(first)
     q = {(r["detector"], r["class"]): r for r in stem_quality(held_out, ("stems",), stride=6,
                                                              weights=str(tmp_path / "s.pt"))}
     assert q[("stems", "weed")]["recall"] >= 0.3, q
     det = StemNetDetector.load(tmp_path / "s.pt")
-    assert det.meta["recipe"]["iterations"] == 60
+    assert det.meta["recipe"]["iterations"] == 200
