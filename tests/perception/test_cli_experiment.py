@@ -1,5 +1,6 @@
 """CLI: synth-dataset writes a loadable SB20-layout set; the monitoring experiment runs, prints
-{"results": [...]} with the {DR, IoU} x {odometry, EKF, vo} rows, and writes CSV + PNG; bad options exit 2."""
+{"results": [...]} with the {DR, IoU} x {odometry, EKF, vo} rows (oracle and stems), and writes CSV + PNG; the
+weeding experiment runs; bad options exit 2."""
 
 from __future__ import annotations
 
@@ -34,3 +35,21 @@ def test_monitoring_experiment_json(tmp_path, capsys):
     for f in ("monitoring.csv", "monitoring_rows.csv", "monitoring_tracks.png"):
         assert (tmp_path / f).stat().st_size > 100
     assert main(["experiment", "monitoring", "--quick", "--set", "detectors=yolo", "--out", str(tmp_path)]) == 2
+
+
+def test_weeding_experiment_json(tmp_path, capsys):
+    """experiment weeding writes its runs, table and figure; on the truth detector the default localisation (vo)
+    loses no more than the true pose and sprays each weed about once; bad options exit 2."""
+    rc = main(["experiment", "weeding", "--quick", "--format", "json", "--out", str(tmp_path), "--no-progress",
+               "--set", "detectors=truth", "--set", "localizations=vo,truth", "--set", "length_m=1.5"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)["results"]
+    by = {r["localization"]: r for r in res}
+    assert set(by) == {"vo", "truth"} and all(r["detector"] == "truth" for r in res)
+    assert by["vo"]["loss_pct"] <= by["truth"]["loss_pct"] + 3.0
+    # on a 1.5 m lane the targets at the lane's edges weigh more (measured 1.14; 10 m lanes: the README's table)
+    assert by["vo"]["sprays_per_hit"] <= 1.2 and by["vo"]["plain_loss_pct"] is not None
+    for f in ("weeding_runs.csv", "weeding.csv", "weeding.png"):
+        assert (tmp_path / f).stat().st_size > 100
+    assert main(["experiment", "weeding", "--quick", "--set", "detectors=yolo", "--out", str(tmp_path)]) == 2
+    assert "detectors" in capsys.readouterr().err
