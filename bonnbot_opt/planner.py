@@ -1,7 +1,8 @@
 """``plan(instance, assign=…, solver=…)``: the one entry point from an instance to a :class:`Plan`.
 
-``assign="joint"`` (default) solves assignment and routing together with a joint solver (default
-``flow``; also ``milp-highs``, ``milp-ortools``, ``brute``; any route solver when there is one head).
+``assign="joint"`` (default) solves assignment and routing together with a joint solver (default: ``flow``
+for small problems, ``ssp`` from :func:`field_scale` candidate weeds on, whichever is faster; also
+``milp-highs``, ``milp-ortools``, ``brute``; any route solver when there is one head).
 ``distance``/``static``/``dynamic`` divide the reachable weeds first, then route each head alone with
 a route solver (default ``dag-dp``).
 
@@ -47,12 +48,25 @@ from bonnbot_opt.solvers.base import (
 DEFAULT_ROUTE_SOLVER = "dag-dp"
 DEFAULT_JOINT_SOLVER = "flow"
 DEFAULT_COVER_SOLVER = "cover-lanes"
+FIELD_SCALE_JOINT_SOLVER = "ssp"
 
 
-def default_solver(assign: str, objective: str = "targets") -> str:
+def field_scale(n_heads: int) -> int:
+    """Candidate weeds from which ``ssp`` solves the joint problem faster than ``flow`` with ``n_heads`` heads.
+
+    Measured (CPU time, kinematic, λ = 40): ``flow`` is quicker below about 60 weeds at H = 2, 100 at H = 4 and
+    400 at H = 8 (its C++ beats ``ssp``'s Python while the ``O(n²)`` arcs are few); ``40 + 6·H²`` fits all three.
+    """
+    return 40 + 6 * n_heads * n_heads
+
+
+def default_solver(assign: str, objective: str = "targets", n_weeds: int = 0, n_heads: int = 1) -> str:
+    """The default solver; for the joint ``targets`` problem it depends on the candidate weeds and heads."""
     if objective == "hits":
         return DEFAULT_COVER_SOLVER
-    return DEFAULT_JOINT_SOLVER if assign == "joint" else DEFAULT_ROUTE_SOLVER
+    if assign != "joint":
+        return DEFAULT_ROUTE_SOLVER
+    return FIELD_SCALE_JOINT_SOLVER if n_weeds >= field_scale(n_heads) else DEFAULT_JOINT_SOLVER
 
 
 def check_objective(objective: str) -> str:
@@ -85,6 +99,9 @@ def plan(
     """
     assignment.check_strategy(assign)
     check_objective(objective)
+    if not solver and assign == "joint" and objective == "targets":
+        n_reach = int(kinematics.start_feasibility(instance).any(axis=0).sum())
+        solver = default_solver(assign, objective, n_reach, len(instance.heads))
     solver = solver or default_solver(assign, objective)
     s = get_solver(solver)
     if s.info.objective != objective:

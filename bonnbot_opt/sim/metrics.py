@@ -96,8 +96,9 @@ class Bound:
 
 
 def offline_bound(config: SimConfig, fld: Field, objective: str | None = None) -> Bound:
-    """The joint optimum with every weed known from the start (exact flow; the DAG DP for one head); under
-    objective ``hits`` the joint ``cover-lanes`` plan (see the module docstring)."""
+    """The joint optimum with every weed known from the start (exact: the default joint solver, ``ssp`` at field
+    scale, see :func:`bonnbot_opt.planner.default_solver`; the DAG DP for one head); under objective ``hits`` the
+    joint ``cover-lanes`` plan (see the module docstring)."""
     objective = objective or config.run.objective
     inst = full_instance(config, fld, objective)
     t0 = time.perf_counter()
