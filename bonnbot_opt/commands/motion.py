@@ -30,7 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("instance", help="instance JSON (bonnbot-opt/instance/v1); - for stdin")
     p.add_argument("--plan", default=None, help="plan JSON (default: plan the instance with --assign/--solver)")
     p.add_argument("--assign", default="joint", choices=["distance", "static", "dynamic", "joint"])
-    p.add_argument("--solver", default=None, help="route solver (default: flow for joint, dag-dp otherwise)")
+    p.add_argument("--solver", default=None,
+                   help="route solver (default: joint flow, ssp at field scale; dag-dp otherwise)")
     p.add_argument("--method", default="qp", choices=["qp", "analytic"], help="qp (default) or analytic")
     p.add_argument("--backend", default="osqp", choices=["osqp", "qpoases"], help="QP solver through CasADi "
                                                                               "(default osqp)")

@@ -62,8 +62,8 @@ def test_milp_output_is_clean_json() -> None:
 def test_solvers_listing() -> None:
     rows = json.loads(run_cli("solvers", "--format", "json").stdout)
     names = [r["name"] for r in rows]
-    assert names == ["brute", "subset-dp", "dag-dp", "milp-highs", "milp-ortools", "flow", "cover-milp", "cover-dp",
-                     "cover-lanes"]
+    assert names == ["brute", "subset-dp", "dag-dp", "milp-highs", "milp-ortools", "flow", "ssp", "cover-milp",
+                     "cover-dp", "cover-lanes"]
     assert all(r["exact"] for r in rows if r["objective"] == "targets")
     assert [r["name"] for r in rows if r["objective"] == "hits" and not r["exact"]] == ["cover-lanes"]
     by = {r["name"]: r for r in rows}
