@@ -19,8 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mip-gap", type=float, default=0.0, metavar="G", help="relative MIP gap (default 0: proven)")
     p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
                    help="back-end option (HiGHS/SCIP name), repeatable")
-    p.add_argument("--solver", default=None, help="solver (default: flow for joint, ssp at field scale, dag-dp otherwise; cover-lanes for "
-                   "--objective hits); see `solvers`")
+    p.add_argument("--solver", default=None, help="solver (default: flow for joint, ssp at field scale, dag-dp "
+                   "otherwise; cover-lanes for --objective hits); see `solvers`")
     p.add_argument("--objective", default="targets", choices=["targets", "hits"],
                    help="targets: one spray per weed (default); hits: spray points that hit the most weeds within the "
                    "instance's footprint, then the fewest sprays")
