@@ -66,6 +66,7 @@ shortest path (one sweep) and its distances are the first potentials. ``stats``:
 from __future__ import annotations
 
 import heapq
+from typing import Any
 
 import numpy as np
 
@@ -376,7 +377,7 @@ def solve_ssp(graph: RoutingGraph) -> GraphSolution:
                             dist[x], par[x] = v, u
                             heappush(heap, (v, x))
 
-    gens: list[list] = []  # start-arc streams: [head, arcs' heads sorted by reduced cost, next, head label]
+    gens: list[list[Any]] = []  # start-arc streams: [head, arcs' heads sorted by reduced cost, next, head label]
     augmentations = dijkstras = sweeps = 0
     while True:
         gens.clear()
@@ -409,7 +410,7 @@ def solve_ssp(graph: RoutingGraph) -> GraphSolution:
                 dt = dist[snk]
                 pi = [p + (d if d < dt else dt) for p, d in zip(pi, dist, strict=True)]
             break
-        path = []
+        path: list[tuple[str, int]] = []
         u = par[snk]
         while u != src:
             if u < 0 or len(path) > n_nodes:
