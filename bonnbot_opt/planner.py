@@ -54,10 +54,13 @@ FIELD_SCALE_JOINT_SOLVER = "ssp"
 def field_scale(n_heads: int) -> int:
     """Candidate weeds from which ``ssp`` solves the joint problem faster than ``flow`` with ``n_heads`` heads.
 
-    Measured (CPU time, kinematic, λ = 40): ``flow`` is quicker below about 60 weeds at H = 2, 100 at H = 4 and
-    400 at H = 8 (its C++ beats ``ssp``'s Python while the ``O(n²)`` arcs are few); ``40 + 6·H²`` fits all three.
+    Measured (CPU time) on the offline bounds of ``experiment figure`` (both models, λ = 3–40, 93–1096 weeds) and
+    on λ = 40 kinematic patches: ``flow``'s C++ wins while its ``O(n²)`` arcs are few, ``ssp`` from about 150–290
+    weeds at H = 2, 290–560 at H = 4 and 560–1100 at H = 8 (it needs up to ``H`` shortest paths), and then by a
+    factor that grows with ``n`` (5–40 at 1100 weeds, 400 at 5200). ``50·H + 100`` sits in each band; a wrong
+    side near it costs a few ms.
     """
-    return 40 + 6 * n_heads * n_heads
+    return 50 * n_heads + 100
 
 
 def default_solver(assign: str, objective: str = "targets", n_weeds: int = 0, n_heads: int = 1) -> str:

@@ -139,5 +139,5 @@ def test_default_joint_solver_is_ssp_at_field_scale() -> None:
     assert default_solver("joint", "targets", field_scale(4) - 1, 4) == "flow"
     assert default_solver("distance", "targets", 10_000, 4) == "dag-dp"
     assert default_solver("joint", "hits", 10_000, 4) != "ssp"
-    assert bonnbot_opt.plan(random_instance(300, 4, 40.0, "paper", 0)).solver == "ssp"
+    assert bonnbot_opt.plan(random_instance(600, 4, 40.0, "paper", 0)).solver == "ssp"
     assert bonnbot_opt.plan(random_instance(20, 4, 40.0, "paper", 0)).solver == "flow"
