@@ -371,6 +371,7 @@ class InterventionController:
         self.notes: list[tuple[float, str]] = []
         self._trip_lock = threading.RLock()
         self._pending_trip: tuple[float, str] | None = None  # a trip the watchdog started, not yet booked
+        self._axes_stopped = threading.Event()  # set once the watchdog's trip has stopped every axis
         self._pulse_y: dict[Any, tuple[int, float]] = {}  # valve ticket → (head index, target y)
         self._refused_tickets: set[Any] = set()
         self._refused_seen = 0
@@ -989,10 +990,14 @@ class InterventionController:
             if self._pending_trip is not None:
                 return
             self.monitor.armed = False
+            self._axes_stopped.clear()
             self._pending_trip = (t, reason)
-        notes = self._stop_axes()
-        if notes:
-            self._pending_trip = (t, reason + f" [{'; '.join(notes)}]")
+        try:
+            notes = self._stop_axes()
+            if notes:
+                self._pending_trip = (t, reason + f" [{'; '.join(notes)}]")
+        finally:
+            self._axes_stopped.set()
         log.error("drive watchdog: %s", reason)
 
     def _close_valves(self, reason: str) -> list[str]:
@@ -1008,6 +1013,8 @@ class InterventionController:
         """Close every valve and cancel pending sprays, stop every axis (quick stop), abort the committed
         targets; FAULTED (with ``reason``) until :meth:`reset`. Books a trip the watchdog already started."""
         now = self.clock() if now is None else now
+        if self._pending_trip is not None:
+            self._axes_stopped.wait(1.0)  # the watchdog is stopping the axes: booked, the trip is complete
         with self._trip_lock:
             pending, self._pending_trip = self._pending_trip, None
             self.monitor.armed = False

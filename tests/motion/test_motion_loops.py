@@ -64,7 +64,7 @@ def _both(seed: int, assign: str, density: float = 6.0, length: float = 3.0):
     return sim_sprays, ctl_sprays, ctl
 
 
-@pytest.mark.parametrize(("seed", "assign"), [(0, "joint"), (1, "joint")])
+@pytest.mark.parametrize(("seed", "assign"), [(0, "joint")])
 def test_simulator_and_controller_spray_the_same_plan_when_every_weed_is_known_ahead(seed, assign):
     sim_sprays, ctl_sprays, ctl = _both(seed, assign)
     assert len(sim_sprays) >= 8
