@@ -104,7 +104,7 @@ def run(quick: bool) -> list[Row]:
 
     t_stems = median_time(stems_all, repeat=3, min_time=0.1) / len(sub)
     rows.append(_rate_row("perception", "stems detector (keypoints + class), 640x360 (net at 320x180)", t_stems,
-                          t_blur, "cv2 blur 5x5", "fps", 15.0, f"torch CPU, {_threads()} threads; exg above"))
+                          t_blur, "cv2 blur 5x5", "fps", 15.0, f"torch CPU, {stems.threads} thread; exg above"))
 
     import torch
 

@@ -96,12 +96,13 @@ class StemNetDetector:
     name = "stems"
 
     def __init__(self, model: StemNet, meta: dict[str, Any] | None = None, camera: PinholeCamera | None = None,
-                 threshold: float = 0.3, nms_cells: int = 5) -> None:
+                 threshold: float = 0.3, nms_cells: int = 5, threads: int = 1) -> None:
         self.model = model.eval()
         self.meta = dict(meta or {})
         self.camera = camera
         self.threshold = float(threshold)
         self.nms_cells = int(nms_cells)
+        self.threads = int(threads)
 
     @classmethod
     def load(cls, path: str | Path | None = None, camera: PinholeCamera | None = None, **kw: Any) -> StemNetDetector:
@@ -115,9 +116,18 @@ class StemNetDetector:
         return cls(model, blob["meta"], camera, **kw)
 
     def heatmaps(self, rgb: np.ndarray) -> np.ndarray:
-        """The net's output for one frame, ``(6, H/4, W/4)`` (heatmaps after the sigmoid)."""
-        with torch.inference_mode():
-            out = self.model(torch.from_numpy(_input(rgb))[None])[0].numpy()
+        """The net's output for one frame, ``(6, H/4, W/4)`` (heatmaps after the sigmoid). Runs torch on
+        ``threads`` threads (default 1: a net this small gains nothing from more, and on a shared CPU spinning
+        threads cost 10×); the caller's setting is restored."""
+        before = torch.get_num_threads()
+        if self.threads and self.threads != before:
+            torch.set_num_threads(self.threads)
+        try:
+            with torch.inference_mode():
+                out = self.model(torch.from_numpy(_input(rgb))[None])[0].numpy()
+        finally:
+            if torch.get_num_threads() != before:
+                torch.set_num_threads(before)
         out[:2] = 1.0 / (1.0 + np.exp(-out[:2]))
         return out
 
