@@ -74,6 +74,8 @@ cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop decel
 
 Size: the cycle itself — merge, retire, plan, commit, send — with commitment and spray re-timing, which
 share every head's state; the weed map, the commanded motion and the drive port already live apart (DESIGN §9.1).
+The safety half (the watchdog's hold/trip callbacks, the following and spray guards, the speed estimate; DESIGN
+§9.3, §9.4) reads and changes the same head state and trip lock, so it stays here; it is the next part to move out.
 """
 
 from __future__ import annotations
