@@ -190,7 +190,8 @@ def run(quick: bool) -> list[Row]:
         return median_time(go, repeat=3, min_time=0.05) / m
 
     rows.append(_rate_row("localize", "EKF predict + GNSS + visual-odometry update (fast, cloned)", ekf_vo_cycles(),
-                          t_bare, "numpy P predict", "upd/s", 1e4, "one cycle = 1 predict + 2 updates + clone"))
+                          t_bare, "numpy P predict", "cycles/s", None,
+                          "one cycle = 1 predict + 2 updates + clone (7-state); 15 Hz camera needs 15"))
     return rows
 
 
