@@ -31,68 +31,9 @@ from bonnbot_opt.solvers.base import (
     check_size,
     register,
 )
+from bonnbot_opt.solvers.envelope import LowerEnvelope
 
 _INF = math.inf
-
-
-class _LiChao:
-    """Minimum of lines ``a·y + b`` at a fixed, sorted set of query points; O(1) reset."""
-
-    def __init__(self, points: list[float]) -> None:
-        self.pts = points
-        size = 4 * max(1, len(points))
-        self.a = [0.0] * size
-        self.b = [0.0] * size
-        self.id = [-1] * size
-        self.stamp = [0] * size
-        self.version = 1
-
-    def reset(self) -> None:
-        self.version += 1
-
-    def insert(self, a: float, b: float, ident: int) -> None:
-        pts, version = self.pts, self.version
-        la, lb, lid, stamp = self.a, self.b, self.id, self.stamp
-        node, lo, hi = 1, 0, len(pts) - 1
-        while True:
-            if stamp[node] != version:
-                la[node], lb[node], lid[node], stamp[node] = a, b, ident, version
-                return
-            mid = (lo + hi) >> 1
-            xm = pts[mid]
-            if a * xm + b < la[node] * xm + lb[node]:
-                la[node], a = a, la[node]
-                lb[node], b = b, lb[node]
-                lid[node], ident = ident, lid[node]
-            if lo == hi:
-                return
-            xl, xh = pts[lo], pts[hi]
-            if a * xl + b < la[node] * xl + lb[node]:
-                node, hi = 2 * node, mid
-            elif a * xh + b < la[node] * xh + lb[node]:
-                node, lo = 2 * node + 1, mid + 1
-            else:
-                return
-
-    def query(self, pos: int) -> int:
-        """Index of the line lowest at ``pts[pos]`` (-1 when empty)."""
-        pts, version = self.pts, self.version
-        la, lb, lid, stamp = self.a, self.b, self.id, self.stamp
-        x = pts[pos]
-        node, lo, hi = 1, 0, len(pts) - 1
-        best, best_id = _INF, -1
-        while stamp[node] == version:
-            v = la[node] * x + lb[node]
-            if v < best:
-                best, best_id = v, lid[node]
-            if lo == hi:
-                break
-            mid = (lo + hi) >> 1
-            if pos <= mid:
-                node, hi = 2 * node, mid
-            else:
-                node, lo = 2 * node + 1, mid + 1
-        return best_id
 
 
 def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
@@ -108,7 +49,7 @@ def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
     far = graph.far.tolist()
     start_ok = graph.start_ok[head].tolist()
     start_cost = graph.start_cost[head].tolist()
-    tree: _LiChao | None = None  # built on first need: most far sets of top count hold one node
+    tree: LowerEnvelope | None = None  # built on first need: most far sets of top count hold one node
     pos: list[int] = []
 
     count = [0] * n  # 0 = no feasible route ends here
@@ -133,7 +74,7 @@ def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
                     points = sorted(set(ys))
                     pos_of = {y: i for i, y in enumerate(points)}
                     pos = [pos_of[y] for y in ys]
-                    tree = _LiChao(points)
+                    tree = LowerEnvelope(points)
                 tree.reset()
                 yj = ys[far_single]
                 tree.insert(-2.0 * yj, cost[far_single] + yj * yj, far_single)
@@ -145,7 +86,7 @@ def best_route(graph: RoutingGraph, head: int = 0) -> list[int]:
         else:
             bc, bcost, bp = 0, _INF, -1
         if far_best:
-            j = far_single if far_single >= 0 else tree.query(pos[k])  # type: ignore[union-attr]
+            j = far_single if far_single >= 0 else tree.query(pos[k])[1]  # type: ignore[union-attr]
             dy = yk - ys[j]
             cc = cost[j] + dy * dy
             c = far_best + 1

@@ -81,6 +81,7 @@ from bonnbot_opt.solvers.base import (
     check_size,
     register,
 )
+from bonnbot_opt.solvers.envelope import LowerEnvelope
 
 #: Grid steps per stroke: ``Y = round((y - lo) · GRID / W)``.
 GRID = 2**40
@@ -88,66 +89,6 @@ GRID = 2**40
 _END = -1  # succ[k] of a route's last weed (arc out_k -> sink used)
 _NONE = -2  # no arc (unsprayed weed, unused head) / cleared during an augmentation
 _IDLE = -3  # head_first[i] of a head whose unit takes the idle arc head -> sink
-
-
-class _Envelope:
-    """Lower envelope of lines ``a·y + b`` (exact integers) at a fixed sorted set of query points; O(1) reset."""
-
-    def __init__(self, points: list[int]) -> None:
-        self.pts = points
-        size = 4 * max(1, len(points))
-        self.a = [0] * size
-        self.b = [0] * size
-        self.id = [-1] * size
-        self.stamp = [0] * size
-        self.version = 1
-
-    def reset(self) -> None:
-        self.version += 1
-
-    def insert(self, a: int, b: int, ident: int) -> None:
-        pts, version = self.pts, self.version
-        la, lb, lid, stamp = self.a, self.b, self.id, self.stamp
-        node, lo, hi = 1, 0, len(pts) - 1
-        while True:
-            if stamp[node] != version:
-                la[node], lb[node], lid[node], stamp[node] = a, b, ident, version
-                return
-            mid = (lo + hi) >> 1
-            xm = pts[mid]
-            if a * xm + b < la[node] * xm + lb[node]:
-                la[node], a = a, la[node]
-                lb[node], b = b, lb[node]
-                lid[node], ident = ident, lid[node]
-            if lo == hi:
-                return
-            xl, xh = pts[lo], pts[hi]
-            if a * xl + b < la[node] * xl + lb[node]:
-                node, hi = 2 * node, mid
-            elif a * xh + b < la[node] * xh + lb[node]:
-                node, lo = 2 * node + 1, mid + 1
-            else:
-                return
-
-    def query(self, pos: int) -> tuple[int, int]:
-        """``(value, id)`` of the line lowest at ``pts[pos]``; ``id = -1`` when empty."""
-        pts, version = self.pts, self.version
-        la, lb, lid, stamp = self.a, self.b, self.id, self.stamp
-        x = pts[pos]
-        node, lo, hi = 1, 0, len(pts) - 1
-        best, best_id = 0, -1
-        while stamp[node] == version:
-            v = la[node] * x + lb[node]
-            if best_id < 0 or v < best:
-                best, best_id = v, lid[node]
-            if lo == hi:
-                break
-            mid = (lo + hi) >> 1
-            if pos <= mid:
-                node, hi = 2 * node, mid
-            else:
-                node, lo = 2 * node + 1, mid + 1
-        return best, best_id
 
 
 def _near_arcs(graph: RoutingGraph) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +131,7 @@ def solve_ssp(graph: RoutingGraph) -> GraphSolution:
     points = sorted(set(ys))
     pos_of = {y: i for i, y in enumerate(points)}
     pos = [pos_of[y] for y in ys]
-    env = _Envelope(points)
+    env = LowerEnvelope(points)
     line_a = [-2 * y for y in ys]
     ysq = [y * y for y in ys]
 
@@ -253,8 +194,8 @@ def solve_ssp(graph: RoutingGraph) -> GraphSolution:
                     if v < best:
                         best, arg = v, n2 + i
             if has_line:
-                v, j = env.query(pos[k])
-                v += ysq[k] - pk
+                w, j = env.query(pos[k])
+                v = int(w) + ysq[k] - pk  # exact: the envelope holds ssp's integer lines
                 if v < best:
                     best, arg = v, n + j
                     key = j * n + k
