@@ -6,13 +6,13 @@ from __future__ import annotations
 import math
 
 import pytest
-from core_strategies import instances
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bonnbot_opt
 from bonnbot_opt.model import Instance
 from bonnbot_opt.solvers.flow import quantisation
+from bonnbot_opt.testing import instances
 
 REL = 1e-9
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from core_strategies import instances
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,6 +18,7 @@ from bonnbot_opt.model import AxisLimits, Head, Instance, Weed
 from bonnbot_opt.planner import default_solver, field_scale
 from bonnbot_opt.solvers import get_solver
 from bonnbot_opt.solvers.flow import quantisation
+from bonnbot_opt.testing import instances
 
 
 def objective(inst: Instance, solver: str, assign: str = "joint") -> tuple[int, float]:
