@@ -294,16 +294,23 @@ class _Injector:
         and the valve openings commanded after the fault and after the valves closed, until the run recovered."""
         actions = sorted([(t, "hold", r) for t, r in self.ctl.holds] + [(t, "trip", r) for t, r in self.ctl.faults])
         opens = sorted(e.commanded_t for e in getattr(valves, "events", ()) if e.action == "open")
-        out = []
+        out: list[dict[str, Any]] = []
         times = [ta for _, ta in self.applied]
+        prev: tuple[float, str] | None = None  # (time the run recovered, why closed) of the injection before
         for k, (inj, ta) in enumerate(self.applied):
             t_next = times[k + 1] if k + 1 < len(times) else math.inf
             idx = self.injections.index(inj)
-            first = next(((t, a, r) for t, a, r in actions if ta - 1e-9 <= t < t_next), None)
+            first: tuple[float, str, str] | None
+            if prev is not None and prev[0] >= ta - 1e-9:
+                # the run had not recovered from the injection before: the valves were closed when this one came
+                first = (ta, "already-closed", f"valves closed since the injection before ({prev[1]})")
+            else:
+                first = next(((t, a, r) for t, a, r in actions if ta - 1e-9 <= t < t_next), None)
             t_closed = first[0] if first is not None else math.inf
             # until the valves may open again (a hold released, a reset): openings then are the run going on
             t_resume = next((t for t, _ in self.ctl.resumes if t >= t_closed), math.inf)
             t_rec = min(self.recovered.get(idx, math.inf), t_resume, t_next)
+            prev = (t_rec, first[2]) if first is not None else None
             row: dict[str, Any] = {
                 "injection": str(inj), "kind": inj.kind, "axis": inj.axis, "t_s": round(ta - self.t0, 4),
                 "action": first[1] if first else None, "reason": first[2] if first else None,

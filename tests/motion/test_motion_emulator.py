@@ -183,7 +183,10 @@ def test_injected_faults_close_the_valves_within_one_cycle_on_the_emulator():
     """``run --emulate --inject``'s loop: drive fault, DI7 off, a dropped connection (silent reconnect), one axis
     late and all late, injected into the emulated drives on their own timer. Every one is caught (a trip, or a hold
     for silence and reconnects) and no valve opens after the valves closed, in every attempt; within one 50 ms cycle
-    in the first attempt the shared CPU did not starve (repeated up to three times, like the end-to-end run)."""
+    in the first attempt the shared CPU did not starve (repeated up to three times, like the end-to-end run).
+
+    A starved CPU can also slow a reset past the next injection; that one then finds the valves already closed
+    (``already-closed``), which is safe but does not exercise its own detection, so such an attempt is repeated too."""
     inject = ["fault@1.0:1", "remote-off@1.8:0", "drop@2.6:3", "delay@3.4:2", "delay-all@4.4"]
     for _ in range(3):
         res = run_field(emulate=True, length=1.5, density=10.0, seed=3, inject=inject)
@@ -192,7 +195,7 @@ def test_injected_faults_close_the_valves_within_one_cycle_on_the_emulator():
                                                   "delay-all@4.4"]
         for r in rows:
             assert r["action"] is not None and r["opens_after_trip"] == 0, r
-        if all(r["within_one_cycle"] for r in rows):
+        if all(r["within_one_cycle"] and r["action"] != "already-closed" for r in rows):
             break
     assert all(r["trip_latency_s"] <= 0.05 for r in rows), rows
     assert [r["action"] for r in rows] == ["trip", "trip", "hold", "hold", "hold"]

@@ -77,6 +77,19 @@ def test_every_injected_fault_closes_the_valves_within_one_cycle_and_nothing_ope
     assert res.hit >= 10 and res.to_dict()["hit_pct"] == pytest.approx(100 * res.hit_rate)  # sprays between faults
 
 
+def test_an_injection_before_recovery_reports_the_valves_already_closed():
+    """An injection that comes while the run is still held or tripped by the one before finds the valves closed:
+    the report says ``already-closed`` and does not credit it with the trip the earlier injection caused, and
+    nothing opens until the run recovers."""
+    res = run_field(emulate=False, length=1.5, density=10.0, seed=3,
+                    inject=["delay@1.0:2", "delay-all@1.15", "fault@2.5:1"])
+    first, second, third = res.injections
+    assert first["action"] == "hold" and first["reason"].startswith("axis 2")
+    assert second["action"] == "already-closed" and "axis 2" in second["reason"], second
+    assert second["trip_latency_s"] == 0.0 and second["opens_after_trip"] == 0
+    assert third["action"] == "trip" and third["reason"].startswith("axis 1: drive fault")  # recovered by then
+
+
 def test_a_frozen_head_never_sprays_and_trips():
     """A head whose carriage does not move (no fault reported) sprays nothing: each open is refused because the
     head is neither at the target nor where it was told to be, and the persistent deviation trips."""
