@@ -231,6 +231,17 @@ def _spray_list(instance: Instance, head: int, pts: list[tuple[float, float]]) -
                  for (x, y), c in zip(arr.tolist(), covers, strict=True))
 
 
+def _assemble(instance: Instance, routes: list[Route], unreachable: list[int] | None, sprayed: int,
+              hits: int | None, **meta: Any) -> Plan:
+    """The :class:`Plan` of ``routes`` (totals, unreachable weeds by id) with its solver metadata ``meta``."""
+    if unreachable is None:
+        unreachable = np.nonzero(~kinematics.start_feasibility(instance).any(axis=0))[0].tolist()
+    meta["stats"] = dict(meta.get("stats") or {})
+    return Plan(routes=tuple(routes), sprayed=sprayed, cost=float(sum(r.cost for r in routes)),
+                travel=float(sum(r.travel for r in routes)),
+                unreachable=tuple(instance.weeds[j].id for j in unreachable), hits=hits, **meta)
+
+
 def build_spray_plan(
     instance: Instance,
     sprays: dict[int, list[tuple[float, float]]],
@@ -243,7 +254,9 @@ def build_spray_plan(
     build_s: float = 0.0,
     solve_s: float = 0.0,
 ) -> Plan:
-    """A ``hits`` :class:`Plan` from spray points ``(x, y)`` (m, time order) per head index."""
+    """A ``hits`` :class:`Plan` from spray points ``(x, y)`` (m, time order) per head index.
+
+    Its status is always optimal: the cover solvers raise :class:`SolverError` on anything else."""
     routes = []
     hit: set[object] = set()
     for i, head in enumerate(instance.heads):
@@ -252,23 +265,9 @@ def build_spray_plan(
             hit.update(s.covers)
         cost, travel = kinematics.route_cost(head.y, np.array([s.y for s in sp]))
         routes.append(Route(head.id, (), (), cost, travel, sp))
-    if unreachable is None:
-        unreachable = np.nonzero(~kinematics.start_feasibility(instance).any(axis=0))[0].tolist()
-    return Plan(
-        routes=tuple(routes),
-        sprayed=sum(len(r.sprays) for r in routes),
-        cost=float(sum(r.cost for r in routes)),
-        travel=float(sum(r.travel for r in routes)),
-        assign=assign,
-        solver=solver,
-        solve_time_s=solve_time_s,
-        unreachable=tuple(instance.weeds[j].id for j in unreachable),
-        stats=dict(stats or {}),
-        build_s=build_s,
-        solve_s=solve_s,
-        hits=len(hit),
-        objective_name="hits",
-    )
+    return _assemble(instance, routes, unreachable, sum(len(r.sprays) for r in routes), len(hit), assign=assign,
+                     solver=solver, solve_time_s=solve_time_s, stats=stats, build_s=build_s, solve_s=solve_s,
+                     objective_name="hits")
 
 
 def build_plan(
@@ -294,21 +293,7 @@ def build_plan(
         times = tuple(float((instance.weed_x[j] + head.offset) / instance.robot_speed) for j in idx)
         sprays = _spray_list(instance, i, [(float(instance.weed_x[j]), float(instance.weed_y[j])) for j in idx])
         routes.append(Route(head.id, tuple(instance.weeds[j].id for j in idx), times, cost, travel, sprays))
-    if unreachable is None:
-        unreachable = np.nonzero(~kinematics.start_feasibility(instance).any(axis=0))[0].tolist()
-    return Plan(
-        routes=tuple(routes),
-        sprayed=sum(len(r.weeds) for r in routes),
-        cost=float(sum(r.cost for r in routes)),
-        travel=float(sum(r.travel for r in routes)),
-        assign=assign,
-        solver=solver,
-        solve_time_s=solve_time_s,
-        unreachable=tuple(instance.weeds[j].id for j in unreachable),
-        stats=dict(stats or {}),
-        status=status,
-        build_s=build_s,
-        setup_s=setup_s,
-        solve_s=solve_s,
-        hits=len({w for r in routes for s in r.sprays for w in s.covers}) if instance.footprint is not None else None,
-    )
+    hits = len({w for r in routes for s in r.sprays for w in s.covers}) if instance.footprint is not None else None
+    return _assemble(instance, routes, unreachable, sum(len(r.weeds) for r in routes), hits, assign=assign,
+                     solver=solver, solve_time_s=solve_time_s, stats=stats, status=status, build_s=build_s,
+                     setup_s=setup_s, solve_s=solve_s)
