@@ -103,6 +103,7 @@ from bonnbot_opt.formulations.profile_problem import (
     ProfileProblem,
     step_bucket,
 )
+from bonnbot_opt.hardware.valves import ValveBank
 from bonnbot_opt.kinematic_axis import KinematicAxis  # re-exported: it used to live here
 from bonnbot_opt.model import AxisLimits, Head, HeadId, Instance, Weed
 from bonnbot_opt.planner import plan as plan_instance
@@ -331,14 +332,14 @@ class InterventionController:
     when ``clock`` is ``time.monotonic``) or inline, in every :meth:`step` and :meth:`watch` (simulated clocks).
     """
 
-    def __init__(self, axes: Sequence[AxisPort], valves: Any, config: ControllerConfig | None = None, *,
+    def __init__(self, axes: Sequence[AxisPort], valves: ValveBank, config: ControllerConfig | None = None, *,
                  clock: Callable[[], float] = time.monotonic, profile_solver: ProfileSolver | None = None,
                  watchdog: bool | None = None) -> None:
         self.config = config or ControllerConfig()
         n = len(self.config.head_offsets)
         if len(axes) != n:
             raise InvalidInputError("axes", f"need one axis per head ({n}), got {len(axes)}")
-        if getattr(valves, "n", n) < n:
+        if valves.n < n:
             raise InvalidInputError("valves", f"need one valve per head ({n}), the bank has {valves.n}")
         self.axes = list(axes)
         self.valves = valves
@@ -640,7 +641,7 @@ class InterventionController:
 
     def _retire(self, now: float) -> None:
         """Committed targets whose spray ended → sprayed; pending targets behind the last head → missed."""
-        refused = getattr(self.valves, "refused", ())
+        refused = self.valves.refused
         for _, _, ticket, _ in refused[self._refused_seen:]:
             if ticket is not None:
                 self._refused_tickets.add(ticket)
@@ -701,7 +702,7 @@ class InterventionController:
         cfg = self.config
         m, late = cfg.retime_margin_s, cfg.retime_late_s
         pulse = cfg.pulse_s
-        guard = getattr(self.valves, "latency_s", 0.0) + 1e-3  # an open command due this soon is left alone
+        guard = self.valves.latency_s + 1e-3  # an open command due this soon is left alone
         moved = 0
         for h in self.heads:
             for k, c in enumerate(h.committed):
@@ -717,8 +718,7 @@ class InterventionController:
                 t_new = min(max(t_pass, c.t_arrive), max(hi, c.t_arrive))
                 if abs(t_new - c.t_spray) < 2e-4 or t_new - guard <= now:
                     continue
-                cancel = getattr(self.valves, "cancel", None)
-                if cancel is None or not cancel(c.ticket):
+                if not self.valves.cancel(c.ticket):
                     c.fixed = True  # its open command went out meanwhile (or cannot be taken back): it stays
                     continue
                 self._pulse_y.pop(c.ticket, None)
