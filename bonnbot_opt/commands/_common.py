@@ -17,6 +17,18 @@ def add_format_argument(parser: argparse.ArgumentParser, default: str = "table")
     parser.add_argument("--format", choices=["table", "json"], default=default, help="output format")
 
 
+def add_executor_arguments(parser: argparse.ArgumentParser, workers_default: str) -> None:
+    """Where a grid runs (``--workers``, ``--scheduler``, ``--dask-local``, ``--dask-threads``) and
+    ``--no-progress``: the options ``sweep`` and ``study`` share."""
+    parser.add_argument("--workers", type=int, default=None, help=f"local processes (default: {workers_default})")
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
+    parser.add_argument("--dask-local", type=int, default=None, metavar="N",
+                        help="start a Dask LocalCluster of N workers on 127.0.0.1 and run on it")
+    parser.add_argument("--dask-threads", action="store_true",
+                        help="with --dask-local: thread workers in this process instead of worker processes")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def plot_path(arg: str, default_name: str) -> Path:
     """Where ``--plot ARG`` writes: ``ARG/default_name`` when ARG is a folder (or ends in ``/``), else ARG itself
     (the format from its suffix, PNG when it has none; no suffix is ever added)."""

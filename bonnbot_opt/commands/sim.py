@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
+from bonnbot_opt.commands._common import add_executor_arguments, add_format_argument, dump_json, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,13 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--example", action="store_true", help="print an example sweep file and exit")
     w.add_argument("--output", default=None, help="output .csv or .parquet (default: [sweep] output, else "
                    "results/<config name>.csv)")
-    w.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
-    w.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
-    w.add_argument("--dask-local", type=int, default=None, metavar="N",
-                   help="start a Dask LocalCluster of N workers on 127.0.0.1 and run on it")
-    w.add_argument("--dask-threads", action="store_true",
-                   help="with --dask-local: thread workers in this process instead of worker processes")
-    w.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(w, "all cores")
     add_format_argument(w)
     w.set_defaults(func=_sweep)
 

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bonnbot_opt.commands._common import add_format_argument, format_table
+from bonnbot_opt.commands._common import add_executor_arguments, add_format_argument, format_table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,13 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--example", action="store_true", help="print an example study file and exit")
     p.add_argument("-o", "--output", default=None, help="output .parquet or .csv (default: [study] output); the "
                    "other format, <stem>_time.png, <stem>_agreement.csv and <stem>.provenance.json go beside it")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: [study] workers, else 1)")
-    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
-    p.add_argument("--dask-local", type=int, default=None, metavar="N",
-                   help="start a Dask LocalCluster of N workers on 127.0.0.1 and run on it")
-    p.add_argument("--dask-threads", action="store_true",
-                   help="with --dask-local: thread workers in this process instead of worker processes")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(p, "[study] workers, else 1")
     add_format_argument(p)
     p.set_defaults(func=_study)
 
