@@ -147,8 +147,9 @@ class ParquetStore:
 
     Its own files are ``<16 hex digits>.parquet`` and, while being written, ``.<key>.parquet.*.tmp``;
     nothing else in the folder is read, moved or deleted. On resume, leftover temporaries of this store are
-    removed, and a part whose Parquet footer cannot be read (or that has no ``key`` column or no row) is moved
-    to ``_quarantine/`` (a name pyarrow's dataset discovery skips) with a warning, and its run is done again.
+    removed, and a part that cannot be read whole with its page checksums (or has no ``key`` column, no row, or a
+    key other than its name) is moved to ``_quarantine/`` (a name pyarrow's dataset discovery skips) with a
+    warning, and its run is done again.
     """
 
     def __init__(self, path: Path, columns: list[str]) -> None:
@@ -175,7 +176,7 @@ class ParquetStore:
         compacted = self.path / COMPACTED
         if compacted.exists():
             try:
-                keys.update(pq.read_table(compacted, columns=["key"]).column("key").to_pylist())
+                keys.update(pq.read_table(compacted, page_checksum_verification=True).column("key").to_pylist())
             except Exception as exc:  # noqa: BLE001 - as for a part: quarantined, its runs done again
                 dest = self._quarantine(compacted)
                 log.warning("%s: unreadable (%s); moved to %s, its runs are done again", compacted,
@@ -183,11 +184,12 @@ class ParquetStore:
         for part in sorted(self.path.glob("*.parquet")):
             if not _KEY.match(part.stem):
                 continue  # not one of ours
-            try:
-                meta = pq.read_metadata(part)
-                problem = ("it has no key column" if "key" not in meta.schema.names else
-                           "it holds no row" if meta.num_rows < 1 else None)
-            except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ... for a damaged file
+            try:  # read whole (a part is one row), page checksums verified: the footer alone can be intact
+                table = pq.read_table(part, page_checksum_verification=True)
+                problem = ("it has no key column" if "key" not in table.schema.names else
+                           "it holds no row" if table.num_rows < 1 else
+                           "its key is not its name" if table.column("key").to_pylist() != [part.stem] else None)
+            except Exception as exc:  # noqa: BLE001 - pyarrow raises ArrowInvalid, OSError, UnicodeDecodeError, ...
                 problem = f"unreadable: {' '.join(str(exc).split())[:120]}"
             if problem is None:
                 keys.add(part.stem)
@@ -215,7 +217,7 @@ class ParquetStore:
         if provenance is not None:
             table = table.replace_schema_metadata({PROVENANCE_KEY: prov.to_json(provenance)})
         with atomic_write(self.path / f"{row['key']}.parquet") as fh:  # temporary .<key>.parquet.*.tmp
-            pq.write_table(table, fh)
+            pq.write_table(table, fh, write_page_checksum=True)
 
     def compact(self, provenance: Mapping[str, Any]) -> int:
         """Put every row (parts and an earlier compacted file) into :data:`COMPACTED` (atomic) with the sweep's
@@ -237,7 +239,7 @@ class ParquetStore:
         table = table.take(pa.array(keep, type=pa.int64()))
         table = table.replace_schema_metadata({PROVENANCE_KEY: prov.to_json(provenance)})
         with atomic_write(target) as fh:
-            pq.write_table(table, fh)
+            pq.write_table(table, fh, write_page_checksum=True)
         for p in parts:
             p.unlink()
         return int(table.num_rows)

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 from bonnbot_opt.cli import main
@@ -103,13 +104,20 @@ def test_a_corrupt_parquet_part_is_quarantined_and_recomputed(tmp_path, referenc
     run_sweep(half, workers=1, progress=False, compact=False)  # parts left as an interrupted sweep leaves them
     bad = out / f"{half.tasks[1].key}.parquet"
     bad.write_bytes(bad.read_bytes()[:40])  # truncated: no footer
+    flipped = out / f"{half.tasks[2].key}.parquet"  # one byte of a data page flipped, the footer intact
+    data = bytearray(flipped.read_bytes())
+    chunk = pq.read_metadata(flipped).row_group(0).column(1)
+    data[chunk.data_page_offset + chunk.total_compressed_size - 2] ^= 0xFF
+    flipped.write_bytes(bytes(data))
+    pq.read_metadata(flipped)  # a footer-only check would keep it
     user = {"notes.txt": b"mine", ".stale.tmp": b"also mine", "README": b"x"}
     for name, data in user.items():
         (out / name).write_bytes(data)
     with caplog.at_level(logging.WARNING, logger="bonnbot_opt.sim.sweep"):
         rep = run_sweep(spec, workers=1, progress=False)
-    assert (rep.ran, rep.skipped) == (2, 2)  # the corrupt one and the one never run
-    assert any("corrupt part" in r.getMessage() and bad.name in r.getMessage() for r in caplog.records)
+    assert (rep.ran, rep.skipped) == (3, 1)  # the two corrupt ones and the one never run
+    for part in (bad, flipped):
+        assert any("corrupt part" in r.getMessage() and part.name in r.getMessage() for r in caplog.records)
     assert len((out / QUARANTINE / bad.name).read_bytes()) == 40
     assert _untimed(read_rows(out)) == _untimed(read_rows(reference))
     assert {n: (out / n).read_bytes() for n in user} == user
