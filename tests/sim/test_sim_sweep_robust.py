@@ -69,22 +69,27 @@ def _live_in_group(pgid: int) -> list[str]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_a_sigkilled_sweep_leaves_no_process_behind(tmp_path):
+@pytest.mark.parametrize("executor", [("--workers", "2"), ("--dask-local", "2")])
+def test_a_sigkilled_sweep_leaves_no_process_behind(tmp_path, executor):
     """SIGKILL only the sweep's own process (not its group): its pool workers, the forkserver and the resource
-    tracker must all be gone within seconds (they held the terminal's pipes for ever before)."""
+    tracker (local processes), or the Dask LocalCluster's worker processes, must all be gone within seconds (the
+    pool's held the terminal's pipes for ever before)."""
     cfg, out = _write(tmp_path, length=8.0, seeds=2), tmp_path / "o.csv"
     proc = subprocess.Popen([sys.executable, "-m", "bonnbot_opt.cli", "sweep", str(cfg), "--output", str(out),
-                             "--workers", "2", "--no-progress"], start_new_session=True,
+                             *executor, "--no-progress"], start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
             if len(_live_in_group(proc.pid)) >= 4 and out.exists() and out.read_text().count("\n") >= 2:
-                break  # main + forkserver + tracker + a worker, and a row written
+                break  # main + forkserver/tracker + workers, and a row written
             time.sleep(0.01)
         assert proc.poll() is None, "the sweep finished before it could be killed"
         before = _live_in_group(proc.pid)
-        assert any("forkserver" in p for p in before) and any("resource_tracker" in p for p in before), before
+        if executor[0] == "--workers":
+            assert any("forkserver" in p for p in before) and any("resource_tracker" in p for p in before), before
+        else:
+            assert sum("spawn_main" in p for p in before) >= 2, before  # the cluster's two worker processes
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
         deadline = time.monotonic() + 20
