@@ -74,8 +74,9 @@ cancelled, then a CiA 402 quick stop: the drive brakes with its quick-stop decel
 
 Size: the cycle itself — merge, retire, plan, commit, send — with commitment and spray re-timing, which
 share every head's state; the weed map, the commanded motion and the drive port already live apart (DESIGN §9.1).
-The safety half (the watchdog's hold/trip callbacks, the following and spray guards, the speed estimate; DESIGN
-§9.3, §9.4) reads and changes the same head state and trip lock, so it stays here; it is the next part to move out.
+The following-error rule (``following_guard.py``) and the speed estimate (``speed_estimate.py``) live apart; the
+watchdog's hold/trip callbacks and the spray permit (DESIGN §9.3, §9.4) change the same head state under the trip
+lock, so they stay here.
 """
 
 from __future__ import annotations
@@ -84,7 +85,6 @@ import logging
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -95,6 +95,7 @@ import numpy as np
 from bonnbot_opt.commanded_motion import CommandedMotion
 from bonnbot_opt.drive_link import AxisPort, DriveMonitor, FollowRequest
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
+from bonnbot_opt.following_guard import FollowingGuard
 from bonnbot_opt.formulations.axis_profile import AxisProfile, ProfileSegment
 from bonnbot_opt.formulations.profile_problem import (
     DEFAULT_DT,
@@ -108,6 +109,7 @@ from bonnbot_opt.kinematic_axis import KinematicAxis  # re-exported: it used to 
 from bonnbot_opt.model import AxisLimits, Head, HeadId, Instance, Weed
 from bonnbot_opt.planner import plan as plan_instance
 from bonnbot_opt.solvers.profile_qp import ProfileSolver, analytic_profile
+from bonnbot_opt.speed_estimate import SpeedEstimate
 from bonnbot_opt.target_map import Detection, TargetMap, TargetRecord, TargetStatus
 
 log = logging.getLogger(__name__)
@@ -378,12 +380,12 @@ class InterventionController:
         self._pulse_y: dict[Any, tuple[int, float]] = {}  # valve ticket → (head index, target y)
         self._refused_tickets: set[Any] = set()
         self._refused_seen = 0
-        self._deviation_since: list[float | None] = [None] * n
-        self._far_since: list[float | None] = [None] * n
-        self._poses: deque[tuple[float, float, float, float]] = deque()
-        self._speed_flagged = False
-        if hasattr(valves, "permit"):
-            valves.permit = self._permit
+        cfg = self.config
+        #: The following-error rule's per-head timers (:class:`~bonnbot_opt.following_guard.FollowingGuard`).
+        self.following = FollowingGuard(n, cfg.following_trip_m, cfg.following_persist_s, cfg.following_trip_s)
+        #: The robot's speed from its poses (:class:`~bonnbot_opt.speed_estimate.SpeedEstimate`).
+        self.speed_estimate = SpeedEstimate(cfg.speed_window_s, cfg.speed_flag_ratio)
+        valves.permit = self._permit
 
     @property
     def targets(self) -> dict[Any, TargetRecord]:
@@ -426,10 +428,8 @@ class InterventionController:
         self.monitor.poll_all()
         self._pending_trip = None
         self.holding = None
-        if hasattr(self.valves, "release"):
-            self.valves.release()
-        self._deviation_since = [None] * len(self.heads)
-        self._far_since = [None] * len(self.heads)
+        self.valves.release()
+        self.following.reset()
         self.monitor.armed = True
         if self.threaded:
             self.monitor.start()
@@ -554,7 +554,7 @@ class InterventionController:
         t_clock = time.perf_counter()
         self.cycles += 1
         self.pose = (float(pose[0]), float(pose[1]), float(pose[2]))
-        self._remember_pose(now)
+        self.speed_estimate.remember(now, self.pose)
         self.map.add(detections)  # merge
         rep = CycleReport(now, str(self.state))
         self.last_report = rep
@@ -570,8 +570,11 @@ class InterventionController:
             rep.elapsed_s = time.perf_counter() - t_clock
             return rep
         rep.holding = self.holding
-        gamma, rep.speed_source, rep.speed_note = self._speed(now, speed)
-        rep.speed = gamma
+        sp = self.speed_estimate.for_cycle(speed, self.config.robot_speed)
+        if sp.newly_flagged:
+            self.notes.append((now, str(sp.note)))
+            log.warning(sp.note)
+        gamma, rep.speed, rep.speed_source, rep.speed_note = sp.speed, sp.speed, sp.source, sp.note
         self._retire(now)
         if self.config.retime_margin_s > 0 or self.config.retime_late_s > 0:
             rep.retimed = self._retime(now, gamma)
@@ -887,11 +890,7 @@ class InterventionController:
             self._on_trip(why)
 
     def _following(self, now: float) -> list[str]:
-        """Heads that do not follow (a jammed carriage, a slipping belt, an axis that ignores set-points): more than
-        ``following_trip_m`` off the commanded position for ``following_persist_s``, or off a commanded rest for
-        ``following_trip_s``. (A profile-position drive runs up to ~7 cm ahead of or behind the smooth commanded
-        profile mid-move, and a starved follow thread sends set-points late: short deviations do not count.)"""
-        cfg = self.config
+        """Heads that do not follow their commanded motion (:mod:`bonnbot_opt.following_guard`): why, per head."""
         out = []
         for h in self.heads:
             r = self.monitor.readings[h.index]
@@ -903,28 +902,9 @@ class InterventionController:
                 P, V, _ = h.motion.at([t_a, max(t_a, r.t)])
             except InvalidInputError:
                 continue
-            c_now = self._clamp_y(float(P[1]))
-            dev = abs(p_meas - c_now)
-            far = self._far_since
-            if dev > cfg.following_trip_m:
-                since = far[h.index]
-                if since is None:
-                    far[h.index] = since = r.t
-                if r.t - since >= cfg.following_persist_s - 1e-9:
-                    out.append(f"axis {h.index}: following error: measured {p_meas:.4f} m, commanded {c_now:.4f} m; "
-                               f"more than {cfg.following_trip_m * 1e3:.0f} mm off for {(r.t - since) * 1e3:.0f} ms")
-                    continue
-            else:
-                far[h.index] = None
-            if V[0] == 0.0 and V[1] == 0.0 and dev > cfg.following_trip_m:
-                first = self._deviation_since[h.index]
-                if first is None:
-                    self._deviation_since[h.index] = first = r.t
-                if r.t - first >= cfg.following_trip_s - 1e-9:
-                    out.append(f"axis {h.index}: following error: measured {p_meas:.4f} m, commanded {c_now:.4f}"
-                               f" m at rest, {dev * 1e3:.0f} mm off for {(r.t - first) * 1e3:.0f} ms")
-            else:
-                self._deviation_since[h.index] = None
+            why = self.following.check(h.index, r.t, p_meas, self._clamp_y(float(P[1])), V[0] == 0.0 and V[1] == 0.0)
+            if why is not None:
+                out.append(why)
         return out
 
     def _permit(self, i: int, ticket: Any, now: float) -> str | None:
@@ -964,10 +944,7 @@ class InterventionController:
             self.holds.append((t, reason))
             log.warning("valves held: %s", reason)
         self.holding = reason
-        if hasattr(self.valves, "inhibit"):
-            self.valves.inhibit(reason)
-        else:
-            self.valves.stop()
+        self.valves.inhibit(reason)
 
     def _on_clear(self) -> None:
         if self.holding is None:
@@ -978,8 +955,7 @@ class InterventionController:
             log.info("valves released (was held: %s)", self.holding)
             self.holding = None
             self.resumes.append((self.clock(), "released"))
-            if hasattr(self.valves, "release"):
-                self.valves.release()
+            self.valves.release()
 
     def _on_trip(self, reason: str) -> None:
         """The fast half of a trip: valves closed and opens refused first, then every axis stopped (concurrently);
@@ -1004,8 +980,7 @@ class InterventionController:
 
     def _close_valves(self, reason: str) -> list[str]:
         try:
-            if hasattr(self.valves, "inhibit"):
-                self.valves.inhibit(reason)
+            self.valves.inhibit(reason)
             self.valves.stop()
         except Exception as exc:  # pragma: no cover - a bank that cannot close is reported
             return [f"valves: {exc}"]
@@ -1078,52 +1053,11 @@ class InterventionController:
                 notes.append(f"axis {i} not stopped within 0.5 s")
         return notes
 
-    # -- speed --------------------------------------------------------------------------------------
-    def _remember_pose(self, now: float) -> None:
-        assert self.pose is not None
-        poses = self._poses
-        if poses and now <= poses[-1][0]:
-            if now == poses[-1][0]:
-                poses[-1] = (now, *self.pose)
-            return
-        poses.append((now, *self.pose))
-        while poses and poses[0][0] < now - self.config.speed_window_s:
-            poses.popleft()
-
     def estimated_speed(self) -> float | None:
-        """The forward speed (m/s) the poses of the last ``speed_window_s`` show — the median of consecutive
-        poses' speeds along the heading, robust to one bad pose — or ``None`` with fewer than three poses or a
-        span under 0.1 s."""
-        poses = list(self._poses)
-        if len(poses) < 3 or poses[-1][0] - poses[0][0] < 0.1:
-            return None
-        v = []
-        for (t0, x0, y0, _), (t1, x1, y1, yaw) in zip(poses, poses[1:], strict=False):
-            v.append(((x1 - x0) * math.cos(yaw) + (y1 - y0) * math.sin(yaw)) / (t1 - t0))
-        return float(np.median(v))
+        """The forward speed (m/s) the poses of the last ``speed_window_s`` show (:mod:`bonnbot_opt.speed_estimate`),
+        ``None`` with too few poses."""
+        return self.speed_estimate.estimate()
 
-    def _speed(self, now: float, given: float | None) -> tuple[float, str, str | None]:
-        """The speed this cycle plans with (m/s), where it came from, and a note when the poses disagree."""
-        cfg = self.config
-        est = self.estimated_speed()
-        if given is not None:
-            gamma, source, ref_name = float(given), "given", "given"
-        elif est is not None:
-            gamma, source, ref_name = max(est, 1e-3), "estimated", "configured"  # stopped: nothing passes
-        else:
-            gamma, source, ref_name = cfg.robot_speed, "configured", "configured"
-        ref = gamma if given is not None else cfg.robot_speed
-        note = None
-        if est is not None and abs(est - ref) > cfg.speed_flag_ratio * ref:
-            note = (f"robot speed from the poses {est:.3f} m/s disagrees with the {ref_name} {ref:.3f} m/s by more "
-                    f"than {cfg.speed_flag_ratio:.0%}")
-            if not self._speed_flagged:
-                self.notes.append((now, note))
-                log.warning(note)
-            self._speed_flagged = True
-        else:
-            self._speed_flagged = False
-        return gamma, source, note
 
 __all__ = [
     "AxisPort",
