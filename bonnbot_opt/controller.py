@@ -304,7 +304,7 @@ class _HeadState:
     committed_p: np.ndarray = field(default_factory=lambda: np.zeros(0))
     planned: list[ProfileSegment] = field(default_factory=list)  # the last plan's uncommitted part (not sent)
     handle: Any = None
-    sent_key: tuple = ()
+    sent_key: tuple[object, ...] = ()  # what was last sent: segment (start, target)s, or the samples' end
     motion: CommandedMotion = field(default_factory=CommandedMotion)  # what the head was told (module docstring)
     commit_end: float = -math.inf  # the end of the last committed spray (clock s)
 
@@ -820,7 +820,7 @@ class InterventionController:
             if self.config.axis_mode == "pp":
                 segs = sorted(h.committed_segments, key=lambda sa: sa[0].t_start)
                 future = [s for s, _ in segs if s.t_start > now - 1e-3]
-                key: tuple = tuple((round(s.t_start, 6), round(s.p_target, 7)) for s in future)
+                key: tuple[object, ...] = tuple((round(s.t_start, 6), round(s.p_target, 7)) for s in future)
                 if key == h.sent_key or not future:
                     continue
                 # the driver skips segments whose successor has started and sends the current one at once:

@@ -168,7 +168,7 @@ def read_text(path: PathLike, what: str = "file") -> str:
             stream = getattr(sys.stdin, "buffer", None)  # a replaced sys.stdin (tests) may be text only
             if stream is None:
                 return sys.stdin.read()
-            data = stream.read()
+            data = bytes(stream.read())
             path = "<stdin>"
         else:
             data = Path(path).read_bytes()

@@ -73,7 +73,7 @@ def start_feasibility(instance: Instance) -> np.ndarray:
     t = instance.passing_times()
     dy = instance.weed_y[None, :] - instance.head_y[:, None]
     ok = first_move_feasible(dy, t - instance.head_t_free[:, None], instance.axis)
-    return ok & instance.in_stroke()[None, :]
+    return np.asarray(ok & instance.in_stroke()[None, :])
 
 
 def route_feasible(instance: Instance, head: int, weeds: list[int] | np.ndarray) -> bool:

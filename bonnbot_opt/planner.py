@@ -250,7 +250,7 @@ def build_spray_plan(
     solver: str,
     solve_time_s: float = 0.0,
     unreachable: list[int] | None = None,
-    stats: dict | None = None,
+    stats: dict[str, Any] | None = None,
     build_s: float = 0.0,
     solve_s: float = 0.0,
 ) -> Plan:
@@ -278,7 +278,7 @@ def build_plan(
     solver: str,
     solve_time_s: float = 0.0,
     unreachable: list[int] | None = None,
-    stats: dict | None = None,
+    stats: dict[str, Any] | None = None,
     status: str = OPTIMAL,
     build_s: float = 0.0,
     setup_s: float = 0.0,

@@ -143,7 +143,7 @@ def choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
     """``value`` if it is one of ``allowed``."""
     if value not in allowed:
         raise InvalidInputError(name, f"must be one of {', '.join(allowed)}, got {describe(value)}")
-    return value
+    return str(value)
 
 
 def coerce_field(cls: type, section: str, key: str, value: Any) -> Any:

@@ -8,7 +8,7 @@ import sys
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table, read_json, write_text_atomic
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("plan", help="plan the routes of an instance",
                        description="Solve INSTANCE.json and print the plan.")
     p.add_argument("instance", help="instance JSON (bonnbot-opt/instance/v1); - for stdin")

@@ -16,7 +16,7 @@ from typing import Any
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("demo", help="run the main job on built-in defaults",
                        description="One simulated 3-row x 20 m lane per strategy at the paper's defaults, with the "
                                    "offline bound (--solvers: compare the exact solvers on one instance).")
@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_demo)
 
 
-def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict]:
+def solver_comparison(n_weeds: int, n_heads: int, seed: int) -> list[dict[str, Any]]:
     """Every exact solver on one random instance (joint and per-head), with times and verification."""
     import bonnbot_opt
     from bonnbot_opt.generate import random_instance

@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "emulator",
         help="serve emulated dryve D1 axes (Modbus TCP gateway) until Ctrl-C",

@@ -8,7 +8,7 @@ from pathlib import Path
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "experiment",
         help="run a named experiment (figure, table, monitoring, ...)",

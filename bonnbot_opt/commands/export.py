@@ -7,7 +7,7 @@ import argparse
 from bonnbot_opt.commands._common import read_json
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("export-milp", help="write the routing MILP as MPS or LP",
                        description="Phase count (maximise weeds sprayed) or phase cost (that count fixed, minimise "
                                    "the movement cost in m²) of INSTANCE.json's joint MILP, with readable names.")

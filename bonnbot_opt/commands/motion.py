@@ -23,7 +23,7 @@ from bonnbot_opt.commands._common import add_format_argument, dump_json, format_
 log = logging.getLogger(__name__)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("profile", help="axis profiles of a plan (QP, analytic fallback), checked and plotted",
                        description="Plan INSTANCE.json (or take --plan), build each head's axis profile, check it "
                                    "from its samples alone, and compare its smoothness with the bang-bang profile.")

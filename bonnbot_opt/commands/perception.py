@@ -10,7 +10,7 @@ from typing import Any
 from bonnbot_opt.commands._common import add_format_argument, dump_json, format_table
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "synth-dataset",
         help="render a synthetic crop row as an SB20-layout data set",

@@ -12,7 +12,7 @@ import argparse
 from bonnbot_opt.errors import InvalidInputError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     r = sub.add_parser("ros", help="ROS 2 nodes: controller, localization, play-sim, bringup",
                        description="The intervention controller and the localisation EKF as ROS 2 nodes, and a "
                                    "simulation player. ROS arguments follow --ros-args.")
@@ -66,7 +66,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
                    help="more ROS arguments for every node (e.g. -p name:=value, -r from:=to)")
     b.set_defaults(func=_bringup)
-    r.set_defaults(func=lambda _a: (r.print_help(), 2)[1])
+    def _usage(_args: argparse.Namespace) -> int:
+        r.print_help()
+        return 2
+
+    r.set_defaults(func=_usage)
 
 
 def _common(p: argparse.ArgumentParser) -> None:

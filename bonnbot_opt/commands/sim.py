@@ -6,12 +6,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bonnbot_opt.commands._common import add_executor_arguments, add_format_argument, dump_json, format_table
 
+if TYPE_CHECKING:
+    from bonnbot_opt.sim.perception_link import PerceptionSpec
+    from bonnbot_opt.sim.platform import SimConfig
 
-def register(sub: argparse._SubParsersAction) -> None:
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     s = sub.add_parser(
         "simulate", help="simulate one lane online with one assignment strategy",
         description="One online (receding-horizon) run on a synthetic or mapped lane, with the offline bound. "
@@ -82,7 +86,7 @@ def _overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def build_config(args: argparse.Namespace):
+def build_config(args: argparse.Namespace) -> SimConfig:
     """The run's :class:`~bonnbot_opt.sim.platform.SimConfig`: defaults < ``--config`` < ``--set`` < flags."""
     from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.sim.platform import load_config
@@ -109,7 +113,7 @@ def build_config(args: argparse.Namespace):
 PERCEPTION_FLAGS = ("detector", "localization", "tracker", "report", "crop")
 
 
-def perception_spec(args: argparse.Namespace):
+def perception_spec(args: argparse.Namespace) -> PerceptionSpec | None:
     """The :class:`~bonnbot_opt.sim.perception_link.PerceptionSpec` of the flags (``None`` without
     ``--perception``; a perception flag without it is an error)."""
     from bonnbot_opt.errors import InvalidInputError

@@ -10,7 +10,7 @@ from pathlib import Path
 from bonnbot_opt.commands._common import add_executor_arguments, add_format_argument, format_table
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "study", help="compare solvers on a grid of instances (timed, verified, cross-checked; resumable)",
         description="Run every solver of CONFIG.toml's [study] table on every instance (n x heads x density x "

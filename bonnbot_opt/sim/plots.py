@@ -26,7 +26,7 @@ LABELS = PAPER_LABELS
 VECTOR_FORMATS = (".pdf", ".svg")
 
 
-def _plt():
+def _plt() -> Any:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -11,10 +11,16 @@ Units as in :mod:`bonnbot_opt.sim.metrics` (%, m, s); nothing here prints.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from bonnbot_opt.model import Instance, Plan
+    from bonnbot_opt.sim.fields import Field
+    from bonnbot_opt.sim.perception_link import PerceptionSpec
+    from bonnbot_opt.sim.platform import SimConfig
 
 
-def simulate_once(cfg, plot: Path | None = None) -> dict[str, Any]:
+def simulate_once(cfg: SimConfig, plot: Path | None = None) -> dict[str, Any]:
     """Run ``cfg`` once; the result object the ``simulate`` command prints."""
     from bonnbot_opt.sim.fields import make_field
     from bonnbot_opt.sim.metrics import offline_bound, run_metrics
@@ -36,7 +42,7 @@ def simulate_once(cfg, plot: Path | None = None) -> dict[str, Any]:
     return out
 
 
-def simulate_perception_once(cfg, spec, plot: Path | None = None) -> dict[str, Any]:
+def simulate_perception_once(cfg: SimConfig, spec: PerceptionSpec, plot: Path | None = None) -> dict[str, Any]:
     """Run ``cfg`` once on the perception chain's weed map; the result object ``simulate --perception`` prints:
     the ``simulate`` figures plus ``perception`` (:func:`bonnbot_opt.sim.perception_link.run_once`)."""
     from bonnbot_opt.sim.perception_link import run_once
@@ -54,7 +60,8 @@ def simulate_perception_once(cfg, spec, plot: Path | None = None) -> dict[str, A
     return out
 
 
-def lane_demo(density: float, heads: int, model: str, length: float, seed: int) -> tuple[list[dict], dict]:
+def lane_demo(density: float, heads: int, model: str, length: float,
+              seed: int) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Each strategy online on one lane, plus the bound; every run's sprays checked by the verifier."""
     import bonnbot_opt
     from bonnbot_opt.sim.fields import make_field
@@ -89,7 +96,7 @@ def lane_demo(density: float, heads: int, model: str, length: float, seed: int) 
     return rows, info
 
 
-def _bound_pair(cfg, fld, bound):
+def _bound_pair(cfg: SimConfig, fld: Field, bound: Any) -> tuple[Instance, Plan]:
     from bonnbot_opt.sim.metrics import full_instance
 
     return full_instance(cfg, fld), bound.plan

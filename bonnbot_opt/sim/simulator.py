@@ -131,7 +131,7 @@ class Detections:
         """Where a spray aimed at ``target`` at time ``t`` (s) lands, lane frame (m). The built-in stand-in knows
         the robot's pose exactly, so it lands on the detected position; a source with a pose estimate overrides
         this so that localisation error shows up in the hit test."""
-        return self.xy[target]
+        return np.asarray(self.xy[target])
 
 
 def detections(fld: Field, camera: Camera, stroke: Sequence[float], robot_speed: float, seed: int) -> Detections:

@@ -161,7 +161,7 @@ def map_local(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | Non
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def progress_bar(total: int, initial: int = 0, desc: str = "", enabled: bool = True):
+def progress_bar(total: int, initial: int = 0, desc: str = "", enabled: bool = True) -> Any:
     """A tqdm bar on stderr showing done/total, elapsed and the estimated time left."""
     from tqdm import tqdm
 
@@ -487,7 +487,7 @@ def sweep_provenance(spec: SweepSpec) -> dict[str, Any]:
 
 def summarise(rows: Sequence[Mapping[str, Any]], grid: Sequence[str]) -> list[dict[str, Any]]:
     """Mean loss, bound and travel over the seeds of every grid point (values parsed from CSV strings)."""
-    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    groups: dict[tuple[str, ...], list[Mapping[str, Any]]] = {}
     for r in rows:
         groups.setdefault(tuple(str(r.get(g)) for g in grid), []).append(r)
 
