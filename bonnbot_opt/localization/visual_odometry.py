@@ -147,7 +147,7 @@ class VisualOdometry:
         self._prev_depth = False
 
     def _patches(self, rgb: np.ndarray) -> list[np.ndarray]:
-        g = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        g = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if self.config.downscale > 1:
             g = cv2.resize(g, self._size, interpolation=cv2.INTER_AREA)
         g = g.astype(np.float32)
@@ -155,8 +155,8 @@ class VisualOdometry:
         return [np.ascontiguousarray(g[:, a:a + pw]) for a, _b in self._cols]
 
     def step(self, rgb: np.ndarray, depth_mm: np.ndarray | None = None) -> VoMeasurement | None:
-        """Register ``rgb`` (H×W×3 uint8, RGB) against the previous frame; ``depth_mm`` (H×W, mm) gives tilt and
-        height. Returns the motion since the previous frame, or ``None`` for the first frame."""
+        """Register ``rgb`` (H×W×3 uint8, RGB, or H×W grey) against the previous frame; ``depth_mm`` (H×W, mm)
+        gives tilt and height. Returns the motion since the previous frame, or ``None`` for the first frame."""
         cfg, cam = self.config, self.camera
         if rgb.shape[:2] != (cam.height, cam.width):
             raise InvalidInputError("image", f"expected {cam.width}x{cam.height}, got {rgb.shape[1]}x{rgb.shape[0]}")

@@ -434,9 +434,17 @@ class SyntheticRow:
 
     def render(self, k: int, *, depth: bool = False) -> Frame:
         """Render frame ``k`` (RGB, instance map and, with ``depth``, a depth image in mm)."""
-        cfg, cam = self.config, self.camera
-        t = float(self.frame_times[k])
         pose, wobble = self.true_pose(k)
+        return self.render_at(pose, wobble, float(self.frame_times[k]), k, depth=depth)
+
+    def render_at(self, pose: tuple[float, float, float], wobble: tuple[float, float], t: float, k: int, *,
+                  depth: bool = False) -> Frame:
+        """Render the view from robot ``pose`` (m, m, rad; the row's world frame) with ``wobble`` (roll, pitch,
+        rad) at time ``t`` (s; the plants' wind); ``k`` picks the frame's light, gust and noise (modulo the row's
+        frame count). :meth:`render` is this at the row's own trajectory; a player that drives its own
+        trajectory over the row (:mod:`bonnbot_opt.ros.scenario`) calls it directly."""
+        cfg, cam = self.config, self.camera
+        k = int(k) % max(len(self.frame_times), 1)
         H = cam.homography(pose, *wobble)
         W, Hh = cam.width, cam.height
         img = cv2.warpPerspective(self._mosaic, H @ self._mosaic_A, (W, Hh), flags=cv2.INTER_LINEAR,

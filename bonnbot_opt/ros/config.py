@@ -12,6 +12,7 @@ One TOML file can configure every node. Its sections are the simulator's (``[pla
 ``[gnss]``         :class:`GnssSettings` — datum of the local tangent plane, heading message type, antenna lever
                    arm and heading offset
 ``[localization]`` :class:`LocalizationSettings` — the localisation node's output rate
+``[vo]``           :class:`VoSettings` — the camera's image topics and model for visual odometry
 ``[player]``       :class:`PlayerSettings` — rates and options of the simulation player
 ``[odometry_model]`` / ``[gnss_model]``  the player's sensor error models (:mod:`bonnbot_opt.localization.sensors`)
 =================  ======================================================================================
@@ -73,16 +74,111 @@ class ToolMount:
 
 @dataclass(frozen=True)
 class Frames:
-    """Frame ids: ``world`` (weeds and ``odometry/filtered``), ``odom`` (wheel odometry), ``base`` (the robot)."""
+    """Frame ids (REP 105): ``world`` (``map``: ``odometry/filtered``, with GNSS), ``odom`` (wheel odometry and
+    ``odometry/local``, the wheels + camera estimate: continuous, no GNSS), ``base`` (the robot); and ``spray``,
+    which of the two (``world`` or ``odom``) the controller takes weeds and the robot's pose in and the player
+    places detections in: ``odom`` takes the pose from ``odometry/local`` — a weed carried by the camera's own
+    motion, not through a pose that jumps with each GNSS fix (DESIGN §8, §12) —, ``world`` from
+    ``odometry/filtered``."""
 
     world: str = "map"
     odom: str = "odom"
     base: str = "base_link"
+    spray: str = "world"
 
     def validate(self) -> Frames:
         for k in ("world", "odom", "base"):
             _frame_id(getattr(self, k), f"frames.{k}")
+        if self.world == self.odom:
+            raise InvalidInputError("frames.odom", f"must differ from frames.world ({self.world!r})")
+        choice(self.spray, "frames.spray", ("world", "odom"))
         return self
+
+    @property
+    def spray_frame(self) -> str:
+        """The frame id weeds are placed and sprayed in."""
+        return self.odom if self.spray == "odom" else self.world
+
+    @property
+    def spray_topic(self) -> str:
+        """The pose topic of :attr:`spray_frame`: ``odometry/local`` (odom) or ``odometry/filtered`` (world)."""
+        return "odometry/local" if self.spray == "odom" else "odometry/filtered"
+
+
+@dataclass(frozen=True)
+class VoSettings:
+    """Visual odometry from the nadir camera (DESIGN §8, §12). ``image_topic`` (``sensor_msgs/Image``, ``mono8``;
+    ``rgb8``/``bgr8`` are converted) and ``depth_topic`` (``16UC1`` mm or ``32FC1`` m, aligned to the image,
+    paired by exact ``header.stamp``; ``""``: no depth, the VO assumes a level camera at ``height_m`` and says so
+    in its covariance); ``image_topic = ""``: no camera, the localisation fuses wheels and GNSS only and the
+    player publishes no images. The camera: ``width`` × ``height`` pixels seeing ``view_width_m`` across at
+    ``height_m`` (square pixels, centred principal point: the D455 model of
+    :meth:`~bonnbot_opt.perception.camera.PinholeCamera.d455`), mounted ``mount_x`` ahead of ``base_link``
+    (``mount_y`` left); 320 × 180 by default: the VO is as accurate there as at 640 × 360 with its 2× downscale
+    (measured, §8) at a quarter of the bytes. ``downscale``, ``patches``: the VO's
+    (:class:`~bonnbot_opt.localization.visual_odometry.VoConfig`; 4 patches halve the yaw error of 2 on the
+    player's rows), ``sigma_xy_m``, ``sigma_yaw_rad``: the 1-σ error of one frame-to-frame motion with depth
+    (measured there at 320 × 180: 0.34 / 0.56 mm, 0.73 mrad; DESIGN §8). ``timeout_s``: no
+    registered frame for this long (from the node's start, or since the last) is an error on ``/diagnostics``
+    and stops ``odometry/local`` (the frame the controller may spray in: fail closed); ``max_delay_s``: how long
+    wheel odometry waits for an image that is due (a camera is later than the wheels)."""
+
+    image_topic: str = ""
+    depth_topic: str = ""
+    width: int = 320
+    height: int = 180
+    view_width_m: float = 1.4
+    height_m: float = 0.78
+    mount_x: float = 0.7
+    mount_y: float = 0.0
+    downscale: int = 1
+    patches: int = 4
+    sigma_xy_m: float = 0.0005
+    sigma_yaw_rad: float = 0.0008
+    timeout_s: float = 0.5
+    max_delay_s: float = 0.1
+
+    def validate(self) -> VoSettings:
+        for k in ("image_topic", "depth_topic"):
+            v = getattr(self, k)
+            if not isinstance(v, str) or any(c.isspace() for c in v):
+                raise InvalidInputError(f"vo.{k}", f"must be a topic name without spaces or empty, got {v!r}")
+        if self.depth_topic and not self.image_topic:
+            raise InvalidInputError("vo.depth_topic", "needs vo.image_topic (depth alone gives no motion)")
+        if self.depth_topic and self.depth_topic == self.image_topic:
+            raise InvalidInputError("vo.depth_topic", "must differ from vo.image_topic")
+        for k in ("width", "height"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or not 32 <= v <= 4096:
+                raise InvalidInputError(f"vo.{k}", f"must be an integer in [32, 4096] pixels, got {v!r}")
+        number(self.view_width_m, "vo.view_width_m", lo=0.0, strict=True, hi=20.0, unit="m")
+        number(self.height_m, "vo.height_m", lo=0.0, strict=True, hi=10.0, unit="m")
+        number(self.mount_x, "vo.mount_x", lo=-10.0, hi=10.0, unit="m")
+        number(self.mount_y, "vo.mount_y", lo=-10.0, hi=10.0, unit="m")
+        self.vo_config()  # downscale, patches, sigmas: the VO's own rules (named vo.key)
+        number(self.timeout_s, "vo.timeout_s", lo=0.0, strict=True, unit="s")
+        number(self.max_delay_s, "vo.max_delay_s", lo=0.0, hi=1.0, unit="s")
+        return self
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.image_topic)
+
+    def camera(self, rate_hz: float = 15.0) -> Any:
+        """The :class:`~bonnbot_opt.perception.camera.PinholeCamera` these settings describe."""
+        from dataclasses import replace
+
+        from bonnbot_opt.perception.camera import PinholeCamera
+
+        cam = PinholeCamera.d455(self.width, self.height, view_width_m=self.view_width_m, height_m=self.height_m,
+                                 mount_x=self.mount_x, rate_hz=rate_hz)
+        return replace(cam, mount_y=self.mount_y)
+
+    def vo_config(self) -> Any:
+        from bonnbot_opt.localization.visual_odometry import VoConfig
+
+        return VoConfig(downscale=self.downscale, patches=self.patches, sigma_xy_m=self.sigma_xy_m,
+                        sigma_yaw_rad=self.sigma_yaw_rad).validate()
 
 
 @dataclass(frozen=True)
@@ -341,14 +437,14 @@ def _validate_plain(obj: Any, section: str) -> Any:
 ROS_SECTIONS: dict[str, type] = {
     "tool": ToolMount, "frames": Frames, "safety": Safety, "controller": ControllerSettings,
     "ekf": EkfSettings, "gnss": GnssSettings, "localization": LocalizationSettings, "player": PlayerSettings,
-    "odometry_model": OdometryConfig, "gnss_model": GnssConfig,
+    "odometry_model": OdometryConfig, "gnss_model": GnssConfig, "vo": VoSettings,
 }
 
 #: The sections each node declares as ROS parameters.
 NODE_SECTIONS: dict[str, tuple[str, ...]] = {
     "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller"),
-    "localization": ("frames", "ekf", "gnss", "localization"),
-    "player": (*SIM_SECTIONS, "tool", "frames", "gnss", "player", "odometry_model", "gnss_model"),
+    "localization": ("frames", "ekf", "gnss", "localization", "vo"),
+    "player": (*SIM_SECTIONS, "tool", "frames", "gnss", "player", "odometry_model", "gnss_model", "vo"),
 }
 
 
@@ -431,6 +527,10 @@ class NodeConfig:
     @property
     def gnss_model(self) -> GnssConfig:
         return self._get("gnss_model")
+
+    @property
+    def vo(self) -> VoSettings:
+        return self._get("vo")
 
     def flat(self) -> dict[str, Any]:
         """Every parameter as ``section.key`` → value (lists for tuples)."""

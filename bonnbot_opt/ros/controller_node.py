@@ -3,10 +3,11 @@
 Topics (relative names; remap with ``--ros-args -r``):
 
 =====================  =====================================  ===============================================
-``weeds``              ``geometry_msgs/PoseArray`` in          weed positions in ``frames.world`` (``header.frame_id``);
+``weeds``              ``geometry_msgs/PoseArray`` in          weed positions in ``frames.spray`` (``header.frame_id``);
                                                                a weed within ``controller.merge_radius_m`` of a known
                                                                one is the same weed, so a camera may repeat them
-``odometry/filtered``  ``nav_msgs/Odometry`` in                the robot's pose in ``frames.world`` and forward speed
+``odometry/filtered``  ``nav_msgs/Odometry`` in                the robot's pose in ``frames.spray`` and forward speed
+                                                               (``odometry/local`` when ``frames.spray = "odom"``)
 ``~/reset``            ``std_srvs/Trigger`` service            after a drive fault: the controller's reset (fault reset,
                                                                enable, home if needed), then resume; ``success`` and
                                                                ``message`` say how it went (also a ``std_msgs/Empty``
@@ -161,7 +162,8 @@ class ControllerNode(Node):
         self.pub_diag = self.create_publisher(M.DiagnosticArray, "/diagnostics", QOS)  # absolute (REP 107)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", QOS)
         self.create_subscription(M.PoseArray, "weeds", self._on_weeds, INPUT_QOS)
-        self.create_subscription(Odometry, "odometry/filtered", self._on_odom, INPUT_QOS)
+        self.spray_frame, self.pose_topic = self.frames.spray_frame, self.frames.spray_topic
+        self.create_subscription(Odometry, self.pose_topic, self._on_odom, INPUT_QOS)
         self.create_subscription(Empty, "~/reset", self._on_reset_topic, QOS)  # deprecated: the service below
         self.create_service(Trigger, "~/reset", self._on_reset_service)
         _node.watch_config(self, "controller", lambda: self.cfg, self._apply_config)
@@ -172,7 +174,8 @@ class ControllerNode(Node):
         self._recheck = self.create_guard_condition(lambda: self._cycle("recheck"))
         self.get_logger().info(
             f"controller: {self.n} heads, {sim.run.assign}/{p.model}, profiles {s.profile_method}, "
-            f"{self.rate:g} Hz, odometry timeout {self.timeout:g} s, world frame {self.frames.world!r}"
+            f"{self.rate:g} Hz, odometry timeout {self.timeout:g} s, frame {self.spray_frame!r} "
+            f"(pose from {self.pose_topic})"
             + (f", drives {drives if isinstance(drives, str) else len(drives)}" if drives else ""))
 
     # ------------------------------------------------------------------ clocks
@@ -203,7 +206,7 @@ class ControllerNode(Node):
     def _on_weeds(self, msg: M.PoseArray) -> None:
         t_in = time.monotonic()
         try:
-            xy = M.weeds_from_msg(msg, self.frames.world, int(self.settings.max_weeds_per_message))
+            xy = M.weeds_from_msg(msg, self.spray_frame, int(self.settings.max_weeds_per_message))
         except M.MalformedMessage as exc:
             self._drop("weeds", exc)
             return
@@ -221,9 +224,9 @@ class ControllerNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         try:
-            stamp, x, y, yaw, v, _w = M.odometry_2d(msg, self.frames.world)
+            stamp, x, y, yaw, v, _w = M.odometry_2d(msg, self.spray_frame)
         except M.MalformedMessage as exc:
-            self._drop("odometry/filtered", exc)
+            self._drop(self.pose_topic, exc)
             return
         now = _node.now_s(self)
         if stamp <= 0.0:
@@ -417,7 +420,7 @@ class ControllerNode(Node):
         P, _, _ = self.ad.sample(np.array([mono]))
         heads_xy = tool_to_world(-self.ad.offsets, P[:, 0], pose, self.ad.mount_x, self.ad.mount_y)
         routes = self.ad.routes(mono, pose, self.speed if running else 0.0)
-        self.pub_markers.publish(M.markers(now, self.frames.world, xy, st, routes, heads_xy, self.footprint))
+        self.pub_markers.publish(M.markers(now, self.spray_frame, xy, st, routes, heads_xy, self.footprint))
 
     def diagnostics(self, now: float) -> list[Any]:
         """The node's diagnostic statuses (planner, safety, input, drives)."""

@@ -1,5 +1,6 @@
-"""The localisation node: the project's EKF (:mod:`bonnbot_opt.localization.ekf`) on wheel odometry, a GNSS fix
-and a dual-antenna heading, publishing ``odometry/filtered``.
+"""The localisation node: the project's EKF (:mod:`bonnbot_opt.localization.ekf`) on wheel odometry, a GNSS fix,
+a dual-antenna heading and (optionally) the nadir camera's visual odometry, publishing ``odometry/filtered``
+(``map``) and ``odometry/local`` (``odom``).
 
 What it shares with robot_localization's ``ekf_node`` + ``navsat_transform_node`` pair, and what not (so it is
 *not* a drop-in): the output is compatible — ``nav_msgs/Odometry`` on ``odometry/filtered`` with the world frame
@@ -29,9 +30,28 @@ Topics (relative names; remap with ``--ros-args -r``):
                                                  filter (scale variance and the odometry noise model); one per wheel
                                                  odometry message, stamped with its time, or at
                                                  ``localization.frequency`` Hz carried to now
+``vo.image_topic``  ``sensor_msgs/Image`` in      (only when set) the nadir camera, ``mono8`` (``rgb8``/``bgr8``
+                                                 converted), ``vo.width`` × ``vo.height``; best effort
+``vo.depth_topic``  ``sensor_msgs/Image`` in      (only when set) its aligned depth, ``16UC1`` mm or ``32FC1`` m, paired
+                                                 with the image of the same ``header.stamp``
+``odometry/local``  ``nav_msgs/Odometry`` out    pose of ``frames.base`` in ``frames.odom``: the *local* filter, wheels
+                                                 + camera, no GNSS (REP 105's ``odom``: continuous, drifting slowly);
+                                                 started at the first wheel odometry pose; with a camera configured,
+                                                 published only while its frames register (``vo.timeout_s``)
 ``/diagnostics``    ``diagnostic_msgs/DiagnosticArray`` out  counters, gating, state (``localization.diagnostics_rate``,
                                                  and on a dropped message at most every 0.2 s); absolute
 ==================  ==========================  =======================================================
+
+Two filters, as the perception chain's ``vo`` localisation (:class:`~bonnbot_opt.perception.pipeline.VoFusion`,
+DESIGN §12): *world* (wheels + GNSS + camera) on ``odometry/filtered`` and *local* (wheels + camera) on
+``odometry/local``; the controller sprays in the one ``frames.spray`` names. Visual odometry
+(:class:`~bonnbot_opt.localization.visual_odometry.VisualOdometry`) registers each frame against the previous one;
+its motion is fused in both filters by pose cloning (:meth:`~bonnbot_opt.localization.ekf.PoseEKF.update_motion`)
+at the frame's stamp, in the same time-ordered queue as the GNSS measurements. A camera is later than the wheels:
+while a frame is due (the last frame's stamp + the frame period seen so far) wheel odometry past its stamp waits
+for it, at most ``vo.max_delay_s``; a frame that comes after odometry passed its stamp is registered (so that the
+next one has its predecessor) but not fused (counted ``vo_late``). A configured camera that delivers nothing is an
+error on ``/diagnostics`` (``no image on …``) and ``odometry/local`` stops: no silent fall-back to the wheels.
 
 Time alignment is that of :func:`~bonnbot_opt.localization.ekf.run_ekf`: GNSS measurements wait in a queue until
 wheel odometry passes their stamp; the increment is then split at the measurement's time, so online and
@@ -50,21 +70,24 @@ Parameters in :data:`~bonnbot_opt.ros.config.LIVE_PARAMETERS` (noise model, gati
 
 from __future__ import annotations
 
+import collections
 import heapq
 import itertools
 import logging
 import math
+import time
 from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Imu, NavSatFix
+from sensor_msgs.msg import Image, Imu, NavSatFix
 from std_msgs.msg import Float64
 
 from bonnbot_opt.localization.ekf import EkfConfig, PoseEKF
 from bonnbot_opt.localization.nmea import LocalTangentPlane
+from bonnbot_opt.localization.visual_odometry import VisualOdometry
 from bonnbot_opt.ros import _node
 from bonnbot_opt.ros import config as rcfg
 from bonnbot_opt.ros import messages as M
@@ -92,9 +115,26 @@ class LocalizationNode(Node):
         self._set_gnss(g)
         self.frequency = float(self.cfg.localization.frequency)
         self.diag = _node.EventDiagnostics(self.cfg.localization.diagnostics_rate)
-        #: the last published estimate: stamp, pose, twist, pose covariance (3×3), twist variances
-        self._latest: tuple[float, float, float, float, float, float, Any, tuple[float, float]] | None = None
-        self.ekf: PoseEKF | None = None
+        #: the last estimate per output (``world``, ``local``): stamp, pose, twist, pose covariance (3×3), twist
+        #: variances
+        self._latest: dict[str, tuple[float, float, float, float, float, float, Any, tuple[float, float]]] = {}
+        self.ekf: PoseEKF | None = None  # world: wheels + GNSS (+ camera)
+        self.local: PoseEKF | None = None  # local: wheels (+ camera), no GNSS
+        self.vo_settings = self.cfg.vo
+        self.vo: VisualOdometry | None = None
+        if self.vo_settings.enabled:
+            self.vo = VisualOdometry(self.vo_settings.camera(), self.vo_settings.vo_config())
+        self._pending: collections.deque[tuple[float, float, float, float, float]] = collections.deque()
+        self._images: dict[int, tuple[float, np.ndarray]] = {}
+        self._depths: dict[int, np.ndarray] = {}
+        self._frame_t: list[float] = []  # stamps of the last frames queued (their spacing is the frame period)
+        self._next_frame = math.inf  # stamp of the frame due next
+        self._last_vo_ok = -math.inf  # stamp of the last frame that registered
+        self._last_image_rx = _node.now_s(self)  # receipt time of the last image (the node's start before any)
+        self._vo_time = 0.0
+        self._t_done = -math.inf  # stamp of the last wheel odometry processed
+        self._held = math.nan  # stamp of the wheel odometry message waiting for a frame
+        self._active: list[PoseEKF] = []  # the filters the current odometry increment moves
         self._prev: tuple[float, float, float, float] | None = None
         self._queue: list[tuple[float, int, str, tuple[Any, ...]]] = []
         self._seq = itertools.count()
@@ -102,10 +142,12 @@ class LocalizationNode(Node):
         self._last_heading: tuple[float, float, float | None] | None = None
         self.counts: dict[str, int] = {k: 0 for k in (
             "odometry", "fixes_used", "fixes_gated", "headings_used", "headings_gated", "late", "published",
-            "stale_skipped")}
+            "stale_skipped", "local_published", "local_withheld", "images", "vo_frames", "vo_used", "vo_gated",
+            "vo_rejected", "vo_late", "vo_unpaired", "odometry_waited", "frames_overdue")}
         self.dropped: dict[str, int] = {}
         self.last_drop = ""
         self.pub = self.create_publisher(Odometry, "odometry/filtered", OUT_QOS)
+        self.pub_local = self.create_publisher(Odometry, "odometry/local", OUT_QOS)
         self.diag_pub = self.create_publisher(M.DiagnosticArray, "/diagnostics", OUT_QOS)  # absolute (REP 107)
         self.create_subscription(Odometry, "wheel/odometry", self._on_odom, SENSOR_QOS)
         self.create_subscription(NavSatFix, "gnss/fix", self._on_fix, SENSOR_QOS)
@@ -113,12 +155,21 @@ class LocalizationNode(Node):
             self.create_subscription(Imu, "gnss/heading", self._on_imu, SENSOR_QOS)
         else:
             self.create_subscription(Float64, "gnss/heading", self._on_yaw, SENSOR_QOS)
+        if self.vo is not None:
+            v = self.vo_settings
+            self.create_subscription(Image, v.image_topic, self._on_image, SENSOR_QOS)
+            if v.depth_topic:
+                self.create_subscription(Image, v.depth_topic, self._on_depth, SENSOR_QOS)
+            self.create_timer(0.02, self._drain)  # odometry that waited for an overdue frame goes on
         self.create_timer(0.05, self._diagnostics_tick)
         if self.frequency > 0:
             self.create_timer(1.0 / self.frequency, self._publish_at_rate)
         _node.watch_config(self, "localization", lambda: self.cfg, self._apply_config)
+        cam = (f" + camera {self.vo_settings.image_topic}" + (f" + {self.vo_settings.depth_topic}"
+                                                               if self.vo_settings.depth_topic else "")
+               if self.vo is not None else ", no camera")
         self.get_logger().info(f"localization: EKF ({self.backend}) on wheel/odometry + gnss/fix + gnss/heading "
-                               f"({g.heading_type}), datum {g.datum_latitude:.6f} {g.datum_longitude:.6f}")
+                               f"({g.heading_type}){cam}, datum {g.datum_latitude:.6f} {g.datum_longitude:.6f}")
 
     # ------------------------------------------------------------------ input
     def _drop(self, topic: str, exc: M.MalformedMessage) -> None:
@@ -139,8 +190,9 @@ class LocalizationNode(Node):
         """A live parameter set (:func:`~bonnbot_opt.ros._node.watch_config`): noise model, gating, mounting."""
         self.cfg = new
         self.ekf_cfg = new.ekf.ekf_config()
-        if self.ekf is not None:
-            self.ekf.set_config(self.ekf_cfg)
+        for f in (self.ekf, self.local):
+            if f is not None:
+                f.set_config(self.ekf_cfg)
         self._set_gnss(new.gnss)
         self.diag.rate_hz = float(new.localization.diagnostics_rate)
 
@@ -182,12 +234,101 @@ class LocalizationNode(Node):
             self._enqueue(t, "yaw", (yaw, sigma))
 
     def _enqueue(self, t: float, kind: str, value: tuple[Any, ...]) -> None:
-        if self.ekf is None:
+        if self.ekf is None and (kind != "vo" or self.local is None):
             return  # before the start only the latest fix and heading matter (kept above)
         heapq.heappush(self._queue, (t, next(self._seq), kind, value))
 
-    def _apply(self, kind: str, value: tuple[Any, ...]) -> None:
-        assert self.ekf is not None
+    # ------------------------------------------------------------------ camera
+    def _on_image(self, msg: Image) -> None:
+        v = self.vo_settings
+        try:
+            t, grey = M.grey_from_msg(msg, v.width, v.height)
+        except M.MalformedMessage as exc:
+            self._drop(v.image_topic, exc)
+            return
+        self.counts["images"] += 1
+        self._last_image_rx = _node.now_s(self)
+        key = round(t * 1e9)
+        if not v.depth_topic:
+            self._frame(t, grey, None)
+        elif key in self._depths:
+            self._frame(t, grey, self._depths.pop(key))
+        else:
+            self._images[key] = (t, grey)
+            self._trim()
+
+    def _on_depth(self, msg: Image) -> None:
+        v = self.vo_settings
+        try:
+            t, depth = M.depth_from_msg(msg, v.width, v.height)
+        except M.MalformedMessage as exc:
+            self._drop(v.depth_topic, exc)
+            return
+        key = round(t * 1e9)
+        if key in self._images:
+            _, grey = self._images.pop(key)
+            self._frame(t, grey, depth)
+        else:
+            self._depths[key] = depth
+            self._trim()
+
+    def _trim(self) -> None:
+        """Keep a few unpaired images / depths (a partner lost on the way never comes)."""
+        for buf in (self._images, self._depths):
+            while len(buf) > 4:
+                del buf[min(buf)]
+                self.counts["vo_unpaired"] += 1
+
+    def _frame(self, t: float, grey: np.ndarray, depth: np.ndarray | None) -> None:
+        """A complete camera frame at stamp ``t``: fused at its stamp, or registered only when it is late."""
+        assert self.vo is not None
+        if t <= self._t_done:  # odometry passed it: register it (the next frame's predecessor), fuse nothing
+            self.counts["vo_late"] += 1
+            for f in (self.ekf, self.local):
+                if f is not None:
+                    f.drop_clone()
+            self.vo.reset()
+            self._vo_step(grey, depth)  # the next frame registers against this one, with no clone: not fused
+        else:
+            self._enqueue(t, "vo", (grey, depth))
+        ft = self._frame_t
+        if not ft or t > ft[-1]:
+            ft.append(t)
+            del ft[:-6]
+        if len(ft) >= 2:
+            period = float(np.median(np.diff(ft)))
+            self._next_frame = ft[-1] + period
+        self._drain()
+
+    def _vo_step(self, grey: np.ndarray, depth: np.ndarray | None) -> Any:
+        assert self.vo is not None
+        t0 = time.perf_counter()
+        m = self.vo.step(grey, depth)
+        self._vo_time += time.perf_counter() - t0
+        self.counts["vo_frames"] += 1
+        return m
+
+    def _apply_vo(self, t: float, grey: np.ndarray, depth: np.ndarray | None) -> None:
+        """Register the frame and fuse its motion in both filters, then clone their poses for the next one."""
+        m = self._vo_step(grey, depth)
+        ok = m is not None and m.ok
+        if m is not None and not m.ok:
+            self.counts["vo_rejected"] += 1
+        if ok:
+            self._last_vo_ok = t
+        for f in self._active:
+            if ok and m is not None and f.has_clone:
+                used = f.update_motion(m.z, m.R)
+                if f is self.local:
+                    self.counts["vo_used" if used else "vo_gated"] += 1
+            f.clone()
+
+    def _apply(self, kind: str, value: tuple[Any, ...], t: float = math.nan) -> None:
+        if kind == "vo":
+            self._apply_vo(t, *value)
+            return
+        if self.ekf is None:
+            return
         if kind == "pos":
             ok = self.ekf.update_position(value[0], value[1], value[2], lever=self.lever)
             self.counts["fixes_used" if ok else "fixes_gated"] += 1
@@ -196,6 +337,7 @@ class LocalizationNode(Node):
             self.counts["headings_used" if ok else "headings_gated"] += 1
 
     def _try_start(self, t: float, odom_yaw: float) -> bool:
+        """Start the world filter at the last fix and heading (False: one of them is missing)."""
         if self._last_fix is None:
             return False
         if self.ekf_cfg.use_heading:
@@ -219,9 +361,40 @@ class LocalizationNode(Node):
             return
         t = self._stamp(t)
         self.counts["odometry"] += 1
+        self._pending.append((t, x, y, yaw, time.monotonic()))
+        self._drain()
+
+    def _waits(self, t: float, arrived: float) -> bool:
+        """Whether wheel odometry at ``t`` waits for the camera frame that is due before it."""
+        if self.vo is None or not math.isfinite(self._next_frame) or len(self._frame_t) < 2:
+            return False
+        period = self._next_frame - self._frame_t[-1]
+        if t < self._next_frame - 0.25 * period or t - self._last_vo_ok > self.vo_settings.timeout_s:
+            return False
+        if time.monotonic() - arrived <= self.vo_settings.max_delay_s:
+            return True
+        self.counts["frames_overdue"] += 1  # lost or very late: go on without it
+        self._next_frame += period
+        return self._waits(t, arrived)
+
+    def _drain(self) -> None:
+        """Process the wheel odometry that waits for nothing (in order)."""
+        while self._pending:
+            t, x, y, yaw, arrived = self._pending[0]
+            if self._waits(t, arrived):
+                if self._held != t:  # count each held message once
+                    self.counts["odometry_waited"] += 1
+                    self._held = t
+                return
+            self._pending.popleft()
+            self._process_odom(t, x, y, yaw)
+
+    def _process_odom(self, t: float, x: float, y: float, yaw: float) -> None:
         prev = self._prev
         if prev is None:
             self._prev = (t, x, y, yaw)
+            self._t_done = t
+            self.local = PoseEKF(self.ekf_cfg, (x, y, yaw), backend="fast")
             if self.ekf is None:
                 self._try_start(t, yaw)
             return
@@ -233,13 +406,14 @@ class LocalizationNode(Node):
             self._drop("wheel/odometry", M.MalformedMessage("time", f"stamp {t:.3f} s not after {t0:.3f} s"))
             return
         self._prev = (t, x, y, yaw)
+        self._t_done = t
         dth = wrap(yaw - yaw0)
         mid = yaw0 + 0.5 * dth
         ds = (x - x0) * math.cos(mid) + (y - y0) * math.sin(mid)
+        filters = [f for f in (self.local, self.ekf) if f is not None]  # a world filter started now waits a step
         if self.ekf is None:
             self._try_start(t, yaw)
-            return
-        ekf = self.ekf
+        self._active = filters
         done = 0.0
         while self._queue and self._queue[0][0] <= t:
             tm, _, kind, value = heapq.heappop(self._queue)
@@ -248,45 +422,65 @@ class LocalizationNode(Node):
                 continue
             frac = (tm - t0) / span
             if frac > done:
-                ekf.predict(ds * (frac - done), dth * (frac - done), span * (frac - done))
+                for f in filters:
+                    f.predict(ds * (frac - done), dth * (frac - done), span * (frac - done))
                 done = frac
             elif frac < 0:
                 self.counts["late"] += 1
-            self._apply(kind, value)
+            self._apply(kind, value, tm)
         if done < 1.0:
-            ekf.predict(ds * (1.0 - done), dth * (1.0 - done), span * (1.0 - done))
+            for f in filters:
+                f.predict(ds * (1.0 - done), dth * (1.0 - done), span * (1.0 - done))
+        if self.local is not None:
+            self._output("local", self.local, t, ds, dth, span)
+        if self.ekf is not None:
+            self._output("world", self.ekf, t, ds, dth, span)
+
+    def _local_fresh(self, t: float) -> bool:
+        """Whether ``odometry/local`` may be published at stamp ``t``: always without a camera; with one, while its
+        frames register (the last one within ``vo.timeout_s``)."""
+        return self.vo is None or t - self._last_vo_ok <= self.vo_settings.timeout_s
+
+    def _output(self, which: str, ekf: PoseEKF, t: float, ds: float, dth: float, span: float) -> None:
         xs = ekf.x
         P = ekf.P
         pose = (float(xs[0]), float(xs[1]), float(xs[2]))
         speed, yaw_rate = float(xs[3]) * ds / span, dth / span
         tv = twist_variance(self.ekf_cfg, float(xs[3]), float(P[3, 3]), ds, span)
-        self._latest = (t, *pose, speed, yaw_rate, P[:3, :3], tv)
+        self._latest[which] = (t, *pose, speed, yaw_rate, P[:3, :3], tv)
         if self.frequency <= 0:
-            self.pub.publish(M.odometry_msg(t, self.frames.world, self.frames.base, pose, speed, yaw_rate, P[:3, :3],
-                                            twist_var=tv))
+            self._send(which, t, pose, speed, yaw_rate, P[:3, :3], tv)
+
+    def _send(self, which: str, t: float, pose: tuple[float, float, float], v: float, w: float, cov: Any,
+              tv: tuple[float, float]) -> None:
+        if which == "world":
+            self.pub.publish(M.odometry_msg(t, self.frames.world, self.frames.base, pose, v, w, cov, twist_var=tv))
             self.counts["published"] += 1
+        elif self._local_fresh(t if self.frequency <= 0 else self._latest["local"][0]):
+            self.pub_local.publish(M.odometry_msg(t, self.frames.odom, self.frames.base, pose, v, w, cov,
+                                                  twist_var=tv))
+            self.counts["local_published"] += 1
+        else:
+            self.counts["local_withheld"] += 1
 
     def _publish_at_rate(self) -> None:
         """``localization.frequency``: the latest estimate carried to now at its twist (covariance grown by the
         twist's over that time); nothing when the estimate is older than :data:`MAX_LATE_S` (stale: say so by
         silence, the controller then holds)."""
-        if self._latest is None:
-            return
         now = _node.now_s(self)
-        t, x, y, yaw, v, w, cov, tv = self._latest
-        dt = now - t
-        if dt > MAX_LATE_S:
-            self.counts["stale_skipped"] += 1
-            return
-        dt = max(dt, 0.0)
-        mid = yaw + 0.5 * w * dt
-        pose = (x + v * dt * math.cos(mid), y + v * dt * math.sin(mid), wrap(yaw + w * dt))
-        c = np.array(cov, dtype=float)
-        c[0, 0] += tv[0] * dt * dt * math.cos(mid) ** 2
-        c[1, 1] += tv[0] * dt * dt * math.sin(mid) ** 2
-        c[2, 2] += tv[1] * dt * dt
-        self.pub.publish(M.odometry_msg(now, self.frames.world, self.frames.base, pose, v, w, c, twist_var=tv))
-        self.counts["published"] += 1
+        for which, (t, x, y, yaw, v, w, cov, tv) in list(self._latest.items()):
+            dt = now - t
+            if dt > MAX_LATE_S:
+                self.counts["stale_skipped"] += 1
+                continue
+            dt = max(dt, 0.0)
+            mid = yaw + 0.5 * w * dt
+            pose = (x + v * dt * math.cos(mid), y + v * dt * math.sin(mid), wrap(yaw + w * dt))
+            c = np.array(cov, dtype=float)
+            c[0, 0] += tv[0] * dt * dt * math.cos(mid) ** 2
+            c[1, 1] += tv[0] * dt * dt * math.sin(mid) ** 2
+            c[2, 2] += tv[1] * dt * dt
+            self._send(which, now, pose, v, w, c, tv)
 
     # ------------------------------------------------------------------ output
     def _diagnostics_tick(self) -> None:
@@ -298,6 +492,7 @@ class LocalizationNode(Node):
         values: dict[str, object] = dict(self.counts)
         values.update({f"dropped.{k}": v for k, v in sorted(self.dropped.items())})
         values["last_drop"] = self.last_drop
+        now = _node.now_s(self)
         if self.ekf is not None:
             x, P = self.ekf.x, self.ekf.P
             values.update(scale_k=float(x[3]), sigma_x_m=math.sqrt(P[0, 0]), sigma_y_m=math.sqrt(P[1, 1]),
@@ -305,6 +500,21 @@ class LocalizationNode(Node):
             level, text = ("warn", "input dropped") if self.dropped else ("ok", "running")
         else:
             level, text = "warn", "waiting for the first fix" + (" and heading" if self.ekf_cfg.use_heading else "")
+        if self.local is not None:
+            x, P = self.local.x, self.local.P
+            values.update({"local.scale_k": float(x[3]), "local.sigma_x_m": math.sqrt(P[0, 0]),
+                           "local.sigma_yaw_deg": math.degrees(math.sqrt(P[2, 2]))})
+        if self.vo is not None:
+            age = now - self._last_image_rx
+            values["camera"] = self.vo_settings.image_topic
+            values["image_age_s"] = round(age, 3)
+            values["vo_ms_per_frame"] = round(1e3 * self._vo_time / max(self.counts["vo_frames"], 1), 3)
+            if age > self.vo_settings.timeout_s:
+                level, text = "error", (f"no image on {self.vo_settings.image_topic} for {age:.1f} s: visual "
+                                        "odometry off, odometry/local withheld")
+            elif self._t_done - self._last_vo_ok > self.vo_settings.timeout_s:
+                level, text = "error", (f"images on {self.vo_settings.image_topic} do not register (or lack their "
+                                        "depth): odometry/local withheld")
         st = M.status("bonnbot_localization: ekf", level, text, values)
         self.diag_pub.publish(M.diagnostic_array(_node.now_s(self), [st]))
 

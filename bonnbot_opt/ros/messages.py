@@ -1,8 +1,8 @@
 """Conversions between ROS 2 messages and numpy / plain values, with the input checks of every node.
 
 A check that fails raises :class:`MalformedMessage` with a short ``reason`` key (``nan``, ``frame``, ``empty``,
-``too_many``, ``quaternion``, ``status``, ``covariance``); the nodes drop such a message, count it under that
-reason and report it on ``diagnostics`` — they never crash on input.
+``too_many``, ``quaternion``, ``status``, ``covariance``, ``encoding``, ``size``); the nodes drop such a message,
+count it under that reason and report it on ``diagnostics`` — they never crash on input.
 
 Times: ROS ``builtin_interfaces/Time`` ↔ float seconds (``stamp_s`` / ``time_msg``).
 """
@@ -17,7 +17,7 @@ from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
+from sensor_msgs.msg import Image, Imu, NavSatFix, NavSatStatus
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -28,6 +28,7 @@ __all__ = [
     "MalformedMessage", "stamp_s", "time_msg", "duration_msg", "weeds_from_msg", "pose_array", "odometry_2d",
     "odometry_msg", "navsatfix_msg", "fix_from_msg", "imu_heading_msg", "yaw_from_imu", "joint_trajectory",
     "valves_trajectory", "valve_states", "trajectory_arrays", "diagnostic_array", "status", "LEVELS",
+    "image_msg", "grey_from_msg", "depth_from_msg", "Image",
 ]
 
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
@@ -151,6 +152,60 @@ def odometry_msg(stamp: float, frame_id: str, child_frame_id: str, pose: tuple[f
     tc[1, 1] = tc[2, 2] = tc[3, 3] = tc[4, 4] = 1e-6
     msg.twist.covariance = tc.ravel().tolist()
     return msg
+
+
+# ---------------------------------------------------------------------------------------------- images
+#: ``sensor_msgs/Image`` encodings: bytes per pixel and numpy dtype.
+_ENCODINGS = {"mono8": (1, np.uint8), "rgb8": (3, np.uint8), "bgr8": (3, np.uint8), "16UC1": (1, np.uint16),
+              "mono16": (1, np.uint16), "32FC1": (1, np.float32)}
+
+
+def image_msg(stamp: float, frame_id: str, img: np.ndarray, encoding: str) -> Image:
+    """A ``sensor_msgs/Image`` of ``img`` (H×W, or H×W×3 for ``rgb8``/``bgr8``; little-endian, dense rows)."""
+    img = np.ascontiguousarray(img)
+    msg = Image()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = time_msg(stamp)
+    msg.height, msg.width = int(img.shape[0]), int(img.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = int(img.shape[1] * img.itemsize * (img.shape[2] if img.ndim == 3 else 1))
+    msg.data = img.tobytes()
+    return msg
+
+
+def _image_array(msg: Image, width: int, height: int, allowed: tuple[str, ...]) -> np.ndarray:
+    if msg.encoding not in allowed:
+        raise MalformedMessage("encoding", f"{msg.encoding!r} is not one of {', '.join(allowed)}")
+    if (msg.width, msg.height) != (width, height):
+        raise MalformedMessage("size", f"{msg.width}x{msg.height}, the camera model (vo.width, vo.height) is "
+                               f"{width}x{height}")
+    ch, dtype = _ENCODINGS[msg.encoding]
+    row = width * ch * np.dtype(dtype).itemsize
+    if msg.step < row or len(msg.data) < msg.step * height or msg.is_bigendian:
+        raise MalformedMessage("size", f"step {msg.step} / {len(msg.data)} bytes / big-endian {msg.is_bigendian} "
+                               f"do not hold {width}x{height} {msg.encoding}")
+    buf = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * height).reshape(height, msg.step)[:, :row]
+    arr = np.ascontiguousarray(buf).view(dtype)
+    return arr.reshape(height, width, ch) if ch > 1 else arr.reshape(height, width)
+
+
+def grey_from_msg(msg: Image, width: int, height: int) -> tuple[float, np.ndarray]:
+    """``(stamp s, H×W uint8 grey)`` of a ``mono8``, ``rgb8`` or ``bgr8`` image of the expected size."""
+    import cv2
+
+    arr = _image_array(msg, width, height, ("mono8", "rgb8", "bgr8"))
+    if arr.ndim == 3:
+        arr = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY if msg.encoding == "rgb8" else cv2.COLOR_BGR2GRAY)
+    return stamp_s(msg.header.stamp), arr
+
+
+def depth_from_msg(msg: Image, width: int, height: int) -> tuple[float, np.ndarray]:
+    """``(stamp s, H×W uint16 depth in mm, 0 = no return)`` of a ``16UC1``/``mono16`` (mm) or ``32FC1`` (m) image."""
+    arr = _image_array(msg, width, height, ("16UC1", "mono16", "32FC1"))
+    if arr.dtype == np.float32:
+        arr = np.clip(np.nan_to_num(arr * 1000.0, nan=0.0, posinf=0.0, neginf=0.0), 0, 65535).astype(np.uint16)
+    return stamp_s(msg.header.stamp), arr
 
 
 # ------------------------------------------------------------------------------------------------ GNSS

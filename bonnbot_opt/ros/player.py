@@ -8,16 +8,23 @@ with each message stamped at its measurement time:
 ``wheel/odometry``   ``nav_msgs/Odometry``              ``player.odometry_rate`` Hz, frame ``frames.odom``
 ``gnss/fix``         ``sensor_msgs/NavSatFix``          ``gnss_model.rate_hz``, on the datum's tangent plane
 ``gnss/heading``     ``sensor_msgs/Imu`` (orientation)  with every fix (``std_msgs/Float64`` yaw: ``gnss.heading_type``)
-``weeds``            ``geometry_msgs/PoseArray``        each camera frame with a new batch, frame ``frames.world``
+``weeds``            ``geometry_msgs/PoseArray``        each camera frame with a new batch, frame ``frames.spray``
+``vo.image_topic``   ``sensor_msgs/Image`` (``mono8``)  (when set) the rendered nadir camera at each frame time
+``vo.depth_topic``   ``sensor_msgs/Image`` (``16UC1``)  (when set) its depth (mm), the same stamp
 ``sim/ground_truth`` ``nav_msgs/Odometry``              the true pose, with the wheel odometry
 ``sim/field``        ``visualization_msgs/MarkerArray`` weeds and crops, once (transient local, for RViz)
 ===================  =================================  =============================================
 
-It listens to ``odometry/filtered`` (to put detections into the world frame with the estimate, and to score the
-localisation), ``tool/trajectory`` and ``tool/valves`` (to score the sprays: :func:`~bonnbot_opt.ros.scenario.score`).
+Images (:class:`~bonnbot_opt.ros.scenario.CameraSim`): the synthetic renderer's row under the true trajectory,
+``vo.width`` × ``vo.height`` at ``camera.frame_rate``, from the lead-in on, stamped with the frame time (rendered
+and published when due: the render time is the camera's latency).
+
+It listens to ``odometry/filtered`` (to score the localisation) and the pose topic of ``frames.spray``
+(``odometry/local`` for ``odom``: to put detections into that frame with the estimate at their capture),
+``tool/trajectory`` and ``tool/valves`` (to score the sprays: :func:`~bonnbot_opt.ros.scenario.score`).
 At the end it prints one JSON object (and writes it to ``--report``): ``loss_pct``, ``hit``, ``weeds``,
 ``sprays``, ``crop_hits``, the plain simulator's figures on the same field when asked (``--compare``: ``simulator``
-with the true pose, ``simulator_localized`` on the ``odometry/filtered`` estimate the nodes had —
+with the true pose, ``simulator_localized`` on the ``frames.spray`` estimate the nodes had —
 :func:`~bonnbot_opt.ros.scenario.localized_detections`), the localisation RMSE against the wheel odometry's, and
 message counts.
 
@@ -45,7 +52,7 @@ from geometry_msgs.msg import Point
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Imu, NavSatFix
+from sensor_msgs.msg import Image, Imu, NavSatFix
 from std_msgs.msg import ColorRGBA, Float64
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
@@ -60,6 +67,7 @@ from bonnbot_opt.ros.geometry import wrap
 log = logging.getLogger(__name__)
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -77,23 +85,43 @@ class PlayerNode(Node):
         g = c.gnss
         self.ltp = LocalTangentPlane(g.datum_latitude, g.datum_longitude, g.datum_altitude)
         self.heading_float = g.heading_type == "float64"
+        self.est_t: list[float] = []
+        self.est_pose: list[tuple[float, float, float]] = []
         self.pub_odom = self.create_publisher(Odometry, "wheel/odometry", QOS)
         self.pub_fix = self.create_publisher(NavSatFix, "gnss/fix", QOS)
         self.pub_heading = self.create_publisher(Float64 if self.heading_float else Imu, "gnss/heading", QOS)
         self.pub_weeds = self.create_publisher(M.PoseArray, "weeds", QOS)
         self.pub_truth = self.create_publisher(Odometry, "sim/ground_truth", QOS)
         self.pub_field = self.create_publisher(MarkerArray, "sim/field", LATCHED)
+        self.vo = c.vo
+        self.spray_frame = c.frames.spray_frame
+        self.camera_sim: S.CameraSim | None = None
+        self.image_times = np.zeros(0)
+        self.render_s = 0.0
+        if self.vo.enabled:
+            self.pub_image = self.create_publisher(Image, self.vo.image_topic, IMAGE_QOS)
+            self.pub_depth = (self.create_publisher(Image, self.vo.depth_topic, IMAGE_QOS) if self.vo.depth_topic
+                              else None)
+            if replay is None:
+                fps = float(c.sim.camera.frame_rate)
+                self.camera_sim = S.CameraSim(self.scn, self.vo.camera(rate_hz=fps))
+                k0 = math.ceil(self.scn.t_start * fps - 1e-9)
+                self.image_times = np.arange(k0, math.floor(self.scn.t_end * fps) + 1) / fps
         self.create_subscription(Odometry, "odometry/filtered", self._on_estimate, QOS)
+        #: the estimate detections are placed with (``frames.spray``'s pose topic): times (simulation s) and poses
+        self.spray_t: list[float] = self.est_t if c.frames.spray_topic == "odometry/filtered" else []
+        self.spray_pose: list[tuple[float, float, float]] = (
+            self.est_pose if c.frames.spray_topic == "odometry/filtered" else [])
+        if c.frames.spray_topic != "odometry/filtered":
+            self.create_subscription(Odometry, c.frames.spray_topic, self._on_spray_estimate, QOS)
         self.create_subscription(JointTrajectory, "tool/trajectory", self._on_traj, QOS)
         self.create_subscription(JointTrajectory, "tool/valves", self._on_valves, QOS)
         self.create_subscription(M.DiagnosticArray, "diagnostics", self._on_diag, QOS)
         self.diag: dict[str, dict[str, str]] = {}
-        self.est_t: list[float] = []
-        self.est_pose: list[tuple[float, float, float]] = []
         self.valves = S.Timeline()
         self.heads = S.Timeline()
-        self.counts = {"trajectory": 0, "valves": 0, "estimate": 0, "weeds_msgs": 0, "weeds": 0,
-                       "projected_with_truth": 0, "late_publish": 0}
+        self.counts = {"trajectory": 0, "valves": 0, "estimate": 0, "spray_estimate": 0, "weeds_msgs": 0, "weeds": 0,
+                       "projected_with_truth": 0, "late_publish": 0, "images": 0}
         self.t0_clock = math.nan
         self._events: list[tuple[float, int, int]] = []
         self.finished = False
@@ -105,13 +133,17 @@ class PlayerNode(Node):
             ("weeds", self.pub_weeds, M.PoseArray), ("wheel/odometry", self.pub_odom, Odometry),
             ("gnss/fix", self.pub_fix, NavSatFix), ("gnss/heading", self.pub_heading, Float64 if self.heading_float
                                                     else Imu), ("sim/ground_truth", self.pub_truth, Odometry))}
+        if self.vo.enabled:  # images are recorded and replayed like every other input (DESIGN §8)
+            self._replay_pubs[self.resolve_topic_name(self.vo.image_topic)] = (self.pub_image, Image)
+            if self.pub_depth is not None:
+                self._replay_pubs[self.resolve_topic_name(self.vo.depth_topic)] = (self.pub_depth, Image)
         self.recorder = None
         if record is not None:
             from bonnbot_opt.ros.recording import BagRecorder
 
             topics = {t: cls for t, (_pub, cls) in self._replay_pubs.items()}
             topics.update({"odometry/filtered": Odometry, "tool/trajectory": JointTrajectory,
-                           "tool/valves": JointTrajectory})
+                           "tool/valves": JointTrajectory, c.frames.spray_topic: Odometry})
             self.recorder = BagRecorder(self, record, topics, QOS)
             self.recorder.set_metadata("bonnbot.node_config", json.dumps(rcfg.unflatten(c.flat()), sort_keys=True))
             from bonnbot_opt import __version__
@@ -131,6 +163,16 @@ class PlayerNode(Node):
             self.est_t.append(self._sim_t(t))
             self.est_pose.append((x, y, yaw))
             self.counts["estimate"] += 1
+
+    def _on_spray_estimate(self, msg: Odometry) -> None:
+        try:
+            t, x, y, yaw, _, _ = M.odometry_2d(msg, self.spray_frame)
+        except M.MalformedMessage:
+            return
+        if math.isfinite(self.t0_clock):
+            self.spray_t.append(self._sim_t(t))
+            self.spray_pose.append((x, y, yaw))
+            self.counts["spray_estimate"] += 1
 
     def _on_traj(self, msg: JointTrajectory) -> None:
         stamp, _names, t, P, _, _ = M.trajectory_arrays(msg)
@@ -173,6 +215,7 @@ class PlayerNode(Node):
             ev += [(float(t), 0, k) for k, t in enumerate(scn.odometry.t.tolist())]
             ev += [(float(t), 1, k) for k, t in enumerate(scn.gnss.t.tolist())]
             ev += [(float(t), 2, k) for k, t in enumerate(scn.frame_times.tolist()) if len(scn.batches[k])]
+            ev += [(float(t), 4, k) for k, t in enumerate(self.image_times.tolist())]
         if self.recorder is not None:
             self.recorder.set_metadata("bonnbot.t0_clock", repr(self.t0_clock))
         ev.sort()
@@ -202,6 +245,15 @@ class PlayerNode(Node):
         stamp = self.t0_clock + t
         if kind == 3:
             self._publish_recorded(self._replayed[k])
+        elif kind == 4:
+            assert self.camera_sim is not None
+            t_r = time.perf_counter()
+            grey, depth = self.camera_sim.render(t, k)
+            self.render_s += time.perf_counter() - t_r
+            self.pub_image.publish(M.image_msg(stamp, "camera", grey, "mono8"))
+            if self.pub_depth is not None:
+                self.pub_depth.publish(M.image_msg(stamp, "camera", depth, "16UC1"))
+            self.counts["images"] += 1
         elif kind == 0:
             o = scn.odometry
             dt = 1.0 / float(self.settings.odometry_rate)
@@ -234,11 +286,11 @@ class PlayerNode(Node):
             tc = scn.capture_times[k]
             est = None
             if self.settings.project == "estimate":
-                est = S.interpolate_pose(tc, self.est_t, self.est_pose)
+                est = S.interpolate_pose(tc, self.spray_t, self.spray_pose)
                 if est is None:
                     self.counts["projected_with_truth"] += len(weeds)
             xy = S.perceived(scn, weeds, tc, est)
-            self.pub_weeds.publish(M.pose_array(xy, self.frames.world, stamp))
+            self.pub_weeds.publish(M.pose_array(xy, self.spray_frame, stamp))
             self.counts["weeds_msgs"] += 1
             self.counts["weeds"] += len(weeds)
 
@@ -285,6 +337,9 @@ class PlayerNode(Node):
         else:
             rep["localization_rmse_m"] = None
         rep["messages"] = dict(self.counts)
+        rep["spray_frame"] = self.spray_frame
+        if self.counts["images"]:
+            rep["render_ms_per_frame"] = 1e3 * self.render_s / self.counts["images"]
         rep["diagnostics"] = {k: v for k, v in sorted(self.diag.items()) if not k.endswith(": input")}
         rep["duration_s"] = scn.t_end - scn.t_start
         rep["config"] = {"assign": scn.sim.run.assign, "model": scn.sim.platform.model,
@@ -297,8 +352,8 @@ class PlayerNode(Node):
             keys = ("weeds", "hit", "loss_pct", "sprays", "crop_hits")
             m = run_metrics(simulate(scn.sim, scn.field))
             rep["simulator"] = {k: m[k] for k in keys}
-            if self.est_t:  # the simulator on the estimate the nodes had: what the localisation costs
-                det = S.localized_detections(scn, self.est_t, self.est_pose)
+            if self.spray_t:  # the simulator on the estimate the nodes sprayed with: what the localisation costs
+                det = S.localized_detections(scn, self.spray_t, self.spray_pose)
                 m = run_metrics(simulate(scn.sim, scn.field, det=det))  # type: ignore[arg-type]
                 rep["simulator_localized"] = {k: m[k] for k in keys}
         if self.replay is not None:

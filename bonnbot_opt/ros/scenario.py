@@ -118,6 +118,39 @@ def build(sim: Any, mount: Any, player: Any, odom_model: OdometryConfig, gnss_mo
                     float(mount.x), float(mount.y), offsets, np.array([h.y for h in heads], dtype=float))
 
 
+class CameraSim:
+    """The nadir camera over the player's world: a row of the synthetic renderer (:mod:`bonnbot_opt.perception.synth`:
+    soil texture, crops and weeds of its own, wind, light; seeded like the field) laid under the true trajectory, its
+    origin at the robot's pose at the run's start, rendered at the true pose (and wobble) of each frame. The images
+    drive the visual odometry only: the ``weeds`` topic stays the simulator's detector stand-in (the weeds in the
+    image are the row's, not the field's)."""
+
+    def __init__(self, scn: Scenario, camera: Any) -> None:
+        from bonnbot_opt.perception.synth import RowConfig, SyntheticRow
+
+        sim = scn.sim
+        gamma = float(sim.platform.robot_speed)
+        self.origin = tuple(scn.truth_pose(scn.t_start)[0].tolist())
+        length = gamma * (scn.t_end - scn.t_start) + 1.0
+        rc = RowConfig(length_m=length, speed=gamma, fps=float(camera.rate_hz), width=int(camera.width),
+                       height=int(camera.height), weed_density=float(sim.field.density), seed=int(sim.run.seed))
+        self.row = SyntheticRow(rc, camera)
+        self.scn = scn
+
+    def render(self, t: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Grey image (H×W uint8) and depth (H×W uint16, mm) of frame ``k`` at simulation time ``t`` (s)."""
+        import cv2
+
+        from bonnbot_opt.ros.geometry import compose, inverse
+
+        pose = tuple(self.scn.truth_pose(t)[0].tolist())
+        rel = compose(inverse(self.origin), pose)  # type: ignore[arg-type]
+        roll, pitch = (float(np.asarray(v).reshape(-1)[0]) for v in self.scn.truth.wobble_at(t))
+        f = self.row.render_at(rel, (roll, pitch), t, k, depth=True)
+        assert f.depth is not None
+        return cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY), f.depth
+
+
 def perceived(scn: Scenario, weeds: np.ndarray, t_capture: float, est_pose: tuple[float, float, float] | None
               ) -> np.ndarray:
     """World positions ``(n, 2)`` a camera pipeline would report for field weeds ``weeds`` (indices) captured at

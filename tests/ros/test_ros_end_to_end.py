@@ -5,11 +5,16 @@ One TOML file configures all three nodes (each reads the sections it owns). The 
 GNSS, the controller plans and sprays, and the player scores the executed valve events against the true field;
 ``--compare`` runs the plain simulator (:func:`bonnbot_opt.sim.simulator.simulate`) on the same field.
 
-Tolerance: the hit count may differ from the simulator's by at most ``max(3, 8 %)`` of the field's weeds. What
-can differ: the detections are put into the world with the EKF's pose (RTK-grade GNSS here, 1 cm) and sprayed
-with it, and the controller's cycles run on the wall clock beside the message traffic rather than at the
-simulator's frame instants. Offline, with true poses and exact frame timing, the controller hits the simulator's
-count to ±1 weed (``test_ros_units``). On a quiet machine the nodes hit 60–62 of the simulator's 61.
+The sensors are the default models (GNSS 4 cm, wheels slipping 6 ± 4 %) and the player renders the nadir camera
+(320 × 180 grey + depth, ``[vo]``), from which the localisation node's visual odometry runs; weeds are placed and
+sprayed in ``odom`` (``frames.spray``), the local wheels + camera estimate (DESIGN §8, §12).
+
+Tolerance: the hit count may differ from the simulator's by at most ``max(3, 5 %)`` of the field's weeds (4 of 82).
+What can differ: the detections are put into ``odom`` with the local estimate and sprayed with it, and the
+controller's cycles run on the wall clock beside the message traffic rather than at the simulator's frame instants.
+Offline, with true poses and exact frame timing, the controller hits the simulator's count to ±1 weed
+(``test_ros_units``). Measured (DESIGN §8): 60 of the simulator's 61 in each of 8 runs; on ``map`` with the EKF's
+pose and no camera (before) 36–50.
 
 The controller runs its defaults (QP profiles, quick cycles on new weeds). One setting keeps what is measured the
 message timing rather than the shared machine's load: a 0.5 s odometry timeout — the player, which publishes the
@@ -39,11 +44,12 @@ seed = 0
 [safety]
 odometry_timeout_s = 0.5
 
-[gnss_model]
-sigma_horizontal = 0.01
+[frames]
+spray = "odom"
 
-[odometry_model]
-slip_std = 0.005
+[vo]
+image_topic = "camera/image"
+depth_topic = "camera/depth"
 """
 
 
@@ -72,16 +78,19 @@ def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noq
         rep = _play(ros, cfg, attempt)
         sim = rep["simulator"]
         planner = rep["diagnostics"]["bonnbot_controller: planner"]
-        tol = max(3, round(0.08 * rep["weeds"]))
+        tol = max(3, round(0.05 * rep["weeds"]))
         if abs(rep["hit"] - sim["hit"]) <= tol or int(planner["deadline_overruns"]) <= STARVED_OVERRUNS:
             break
     assert rep["weeds"] == sim["weeds"] > 30
     assert abs(rep["hit"] - sim["hit"]) <= tol, json.dumps(rep, indent=1)
-    # the simulator on the nodes' own pose estimate (RTK-grade here: it costs little)
+    # the simulator on the nodes' own pose estimate (the local one: it costs little)
     assert abs(rep["hit"] - rep["simulator_localized"]["hit"]) <= tol, rep["simulator_localized"]
     # the localisation tracked the run better than the wheel odometry alone
     assert rep["localization_rmse_m"] < rep["odometry_rmse_m"], rep
     assert rep["messages"]["projected_with_truth"] == 0  # every detection went through the estimated pose
+    assert rep["spray_frame"] == "odom" and rep["messages"]["spray_estimate"] > 0
+    loc = rep["diagnostics"]["bonnbot_localization: ekf"]  # the camera was fused, frame after frame
+    assert int(loc["vo_used"]) > 0.8 * rep["messages"]["images"], loc
     assert int(planner["targets_sprayed"]) > 0
     # the run's rosbag2 (MCAP) reads back with rosbags: every input and output topic, decodable
     bag_path = ros.folder / f"run{attempt}.bag"
@@ -89,9 +98,11 @@ def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noq
     counts = bag.topics()
     assert list(bag_path.glob("*.mcap")) and counts["/weeds"] == rep["messages"]["weeds_msgs"], counts
     assert all(counts.get(t, 0) > 0 for t in ("/wheel/odometry", "/gnss/fix", "/gnss/heading", "/odometry/filtered",
-                                               "/tool/trajectory", "/tool/valves")), counts
+                                               "/odometry/local", "/tool/trajectory", "/tool/valves")), counts
+    # images are recorded (a bag is the record of every input; 10 MB for this run): the replay plays them
+    assert counts["/camera/image"] == counts["/camera/depth"] == rep["messages"]["images"] > 100, counts
     first = bag.decode(next(iter_topic(bag, "/weeds")))
-    assert first.header.frame_id == "map" and len(first.poses) > 0
+    assert first.header.frame_id == "odom" and len(first.poses) > 0
     # replayed into fresh nodes: the same field, the same detections, the same hits (within the tolerance above)
     for replay in range(2):  # repeated once, like the run itself, when the shared CPU starved the controller
         again = _play(ros, cfg, 10 + replay, "--replay", str(bag_path))
@@ -99,7 +110,8 @@ def test_player_and_both_nodes_hit_like_the_plain_simulator(ros) -> None:  # noq
             break
     assert again["weeds"] == rep["weeds"] and again["messages"]["weeds"] == rep["messages"]["weeds"], again
     assert again["replayed_messages"] == sum(counts[t] for t in ("/weeds", "/wheel/odometry", "/gnss/fix",
-                                                                  "/gnss/heading", "/sim/ground_truth"))
+                                                                  "/gnss/heading", "/sim/ground_truth",
+                                                                  "/camera/image", "/camera/depth"))
     assert again["hit"] > 0
     if _starved(rep) == 0 and _starved(again) == 0:  # hits compared only where neither run was starved
         assert abs(again["hit"] - rep["hit"]) <= tol, (again["hit"], rep["hit"], json.dumps(again["diagnostics"]))

@@ -181,3 +181,82 @@ def test_localization_node_survives_malformed_input_and_takes_float64_yaw(ros) -
     assert abs(yaw_out - yaw) < math.radians(2)
     assert math.hypot(x - (e + 0.59 * math.cos(yaw)), y - (n + 0.59 * math.sin(yaw))) < 0.03
     assert node.alive(), ros.logs()
+
+
+def test_localization_node_fuses_the_camera_into_odometry_local_and_reports_a_silent_camera(ros) -> None:  # noqa: ANN001
+    """With ``vo.image_topic``/``vo.depth_topic`` set: no image yet is an error on ``/diagnostics`` and nothing on
+    ``odometry/local`` (no silent fall-back to the wheels); then a rendered row (synthetic renderer, 320 × 180 grey +
+    depth, weaving and wobbling) with wheel odometry that slips 6 ± 4 % and no GNSS: ``odometry/local`` (frame
+    ``odom``) follows the true motion to a small fraction of the wheels' drift (the camera made the odometry scale
+    observable), and ``odometry/filtered`` (``map``) never starts without a fix. When the images stop, the error
+    comes back and ``odometry/local`` stops."""
+    import cv2
+    from sensor_msgs.msg import Image
+
+    from bonnbot_opt.perception.synth import RowConfig, SyntheticRow
+
+    node = ros.start("localization", "ros", "localization", "--ros-args", "-p", "vo.image_topic:=camera/image",
+                     "-p", "vo.depth_topic:=camera/depth")
+    pr = ros.probe
+    p_odom = pr.publisher(Odometry, "wheel/odometry")
+    p_img, p_depth = pr.publisher(Image, "camera/image"), pr.publisher(Image, "camera/depth")
+    local, world = pr.record(Odometry, "odometry/local"), pr.record(Odometry, "odometry/filtered")
+    diag = pr.record(DiagnosticArray, "diagnostics")
+    row = SyntheticRow(RowConfig(length_m=2.5, width=320, height=180, seed=11))
+    rng = np.random.default_rng(3)
+    times = np.arange(0.0, float(row.frame_times[-1]), 1.0 / RATE)
+    odom = simulate_odometry(row.trajectory, times, OdometryConfig(), rng)
+    frames = [row.render(k, depth=True) for k in range(len(row))]
+    assert all(pr.wait_matched(p, 40.0) for p in (p_odom, p_img, p_depth)), ros.logs()
+
+    def ekf_diag() -> dict[str, str]:
+        return latest_diag(diag, "ekf") or {}
+
+    # wheel odometry, but no image: an error, and no local estimate
+    t0 = math.floor(pr.now()) - 100.0
+    for k in range(40):
+        p_odom.publish(M.odometry_msg(t0 - 1.0 + 0.02 * k, "odom", "base_link", (0.0, 0.0, 0.0), 0.0, 0.0))
+        pr.spin_for(0.02)
+    assert pr.spin_until(lambda: "no image on camera/image" in ekf_diag().get("_message", ""), 5.0), ekf_diag()
+    assert ekf_diag()["_level"] == "2" and len(local) == 0, (ekf_diag(), len(local))
+    # the row: odometry and frames in stamp order at twice the real rate
+    ev = [(float(t), 1, k) for k, t in enumerate(odom.t.tolist())]
+    ev += [(float(t), 0, k) for k, t in enumerate(row.frame_times.tolist())]
+    ev.sort()
+    wall0 = pr.now()
+    for t, kind, k in ev:
+        while pr.now() - wall0 < t / SPEEDUP:
+            pr.spin_for(0.002)
+        if kind == 1:
+            p_odom.publish(M.odometry_msg(t0 + t, "odom", "base_link", (odom.x[k], odom.y[k], odom.yaw[k]),
+                                          odom.ds[k] * RATE, odom.dtheta[k] * RATE))
+        else:
+            f = frames[k]
+            assert f.depth is not None
+            p_img.publish(M.image_msg(t0 + t, "camera", cv2.cvtColor(f.rgb, cv2.COLOR_RGB2GRAY), "mono8"))
+            p_depth.publish(M.image_msg(t0 + t, "camera", f.depth, "16UC1"))
+    assert pr.spin_until(lambda: len(local) > 0.8 * len(odom.t), 10.0), (len(local), ros.logs())
+    pr.spin_for(1.2)
+    d = ekf_diag()
+    assert int(d["vo_used"]) > 0.8 * len(row), d
+    assert len(world) == 0  # no fix: the map estimate never started
+    assert all(m.header.frame_id == "odom" and m.child_frame_id == "base_link" for m in local.msgs)
+    st = np.array([M.stamp_s(m.header.stamp) - t0 for m in local.msgs])
+    est = np.array([M.odometry_2d(m, "odom")[1:3] for m in local.msgs])
+    keep = st >= 0.0
+    tx, ty, _ = row.trajectory.at(st[keep])
+    # the odom frame starts at the first wheel pose (0, 0, 0) at t0 - 1 s, where the robot stood: the truth's frame
+    err = np.hypot(est[keep, 0] - tx, est[keep, 1] - ty)
+    ox, oy = np.interp(st[keep], odom.t, odom.x), np.interp(st[keep], odom.t, odom.y)
+    wheel_err = np.hypot(ox - tx, oy - ty)
+    assert err[-1] < 0.1 * wheel_err[-1] and err[-1] < 0.03, (err[-1], wheel_err[-1])
+    # the camera stops, the wheels go on: the error comes back and odometry/local stops
+    n_local = len(local)
+    t_end = float(odom.t[-1])
+    for k in range(1, 60):
+        p_odom.publish(M.odometry_msg(t0 + t_end + 0.02 * k, "odom", "base_link", (odom.x[-1], odom.y[-1],
+                                                                                   odom.yaw[-1]), 0.0, 0.0))
+        pr.spin_for(0.02)
+    assert pr.spin_until(lambda: "no image on camera/image" in ekf_diag().get("_message", ""), 5.0), ekf_diag()
+    assert len(local) < n_local + 0.6 * RATE, (len(local), n_local)  # at most vo.timeout_s more
+    assert node.alive(), ros.logs()

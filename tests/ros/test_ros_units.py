@@ -147,6 +147,85 @@ def test_message_conversions_and_input_checks() -> None:
 
 
 @needs_msgs
+def test_image_messages_round_trip_and_input_checks() -> None:
+    """mono8 / rgb8 / bgr8 become the same grey image, 16UC1 (mm) and 32FC1 (m) the same depth; a wrong size or
+    encoding is a :class:`MalformedMessage` with its reason (the node drops and counts it)."""
+    from bonnbot_opt.ros import messages as M
+
+    rng = np.random.default_rng(2)
+    rgb = rng.integers(0, 256, (36, 64, 3), dtype=np.uint8)
+    grey = (0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2])
+    t, g = M.grey_from_msg(M.image_msg(7.5, "camera", rgb, "rgb8"), 64, 36)
+    assert t == 7.5 and g.dtype == np.uint8 and g.shape == (36, 64) and np.abs(g - grey).max() <= 1
+    _, g2 = M.grey_from_msg(M.image_msg(0.0, "camera", rgb[..., ::-1], "bgr8"), 64, 36)
+    np.testing.assert_array_equal(g2, g)
+    _, g3 = M.grey_from_msg(M.image_msg(0.0, "camera", g, "mono8"), 64, 36)
+    np.testing.assert_array_equal(g3, g)
+    depth_mm = rng.integers(500, 900, (36, 64)).astype(np.uint16)
+    np.testing.assert_array_equal(M.depth_from_msg(M.image_msg(0.0, "camera", depth_mm, "16UC1"), 64, 36)[1],
+                                  depth_mm)
+    metres = depth_mm.astype(np.float32) / 1000.0
+    np.testing.assert_allclose(M.depth_from_msg(M.image_msg(0.0, "camera", metres, "32FC1"), 64, 36)[1], depth_mm,
+                               atol=1)
+    for bad, reason in ((lambda: M.grey_from_msg(M.image_msg(0.0, "c", g, "mono8"), 32, 36), "size"),
+                        (lambda: M.grey_from_msg(M.image_msg(0.0, "c", depth_mm, "16UC1"), 64, 36), "encoding"),
+                        (lambda: M.depth_from_msg(M.image_msg(0.0, "c", g, "mono8"), 64, 36), "encoding")):
+        with pytest.raises(M.MalformedMessage) as exc:
+            bad()
+        assert exc.value.reason == reason
+    short = M.image_msg(0.0, "c", g, "mono8")
+    short.data = bytes(10)
+    with pytest.raises(M.MalformedMessage, match="size"):
+        M.grey_from_msg(short, 64, 36)
+
+
+def test_vo_and_spray_frame_settings() -> None:
+    """``[vo]`` and ``frames.spray``: defaults (no camera, spray in ``map``), the rules, and what they select."""
+    c = rcfg.resolve("localization", {})
+    assert not c.vo.enabled and c.frames.spray == "world" and c.frames.spray_topic == "odometry/filtered"
+    c = rcfg.resolve("player", {"frames": {"spray": "odom"}, "vo": {"image_topic": "camera/image"}})
+    assert c.frames.spray_frame == "odom" and c.frames.spray_topic == "odometry/local" and c.vo.enabled
+    cam = c.vo.camera(rate_hz=15.0)
+    assert (cam.width, cam.height, cam.mount_x) == (320, 180, 0.7) and cam.view_m[0] == pytest.approx(1.4)
+    assert c.vo.vo_config().patches == 4
+    for section, values, field in (
+            ("frames", {"spray": "map"}, "frames.spray"), ("frames", {"odom": "map"}, "frames.odom"),
+            ("vo", {"depth_topic": "camera/depth"}, "vo.depth_topic"),
+            ("vo", {"image_topic": "a b"}, "vo.image_topic"), ("vo", {"width": 8}, "vo.width"),
+            ("vo", {"patches": 1}, "vo.patches"), ("vo", {"sigma_xy_m": 0.0}, "vo.sigma_xy_m"),
+            ("vo", {"timeout_s": 0.0}, "vo.timeout_s"), ("vo", {"max_delay_s": 2.0}, "vo.max_delay_s")):
+        with pytest.raises(InvalidInputError) as exc:
+            rcfg.resolve("localization", {section: values})
+        assert exc.value.field == field, (values, exc.value)
+
+
+def test_player_camera_images_give_the_true_motion() -> None:
+    """The player's camera (:class:`~bonnbot_opt.ros.scenario.CameraSim`: the synthetic renderer under the player's
+    true trajectory) at the ``[vo]`` defaults: the visual odometry of its frames is the true motion to about a
+    millimetre per frame (summed over the run: < 0.5 % of the distance) and the covariance says so (mean NIS < 6
+    for 3 dof)."""
+    from bonnbot_opt.localization.visual_odometry import VisualOdometry, relative_motion
+
+    c = rcfg.resolve("player", {"field": {"length": 1.0, "density": 20.0}, "vo": {"image_topic": "camera/image"}})
+    scn = S.build(c.sim, c.tool, c.player, c.odometry_model, c.gnss_model)
+    cam = c.vo.camera(rate_hz=float(c.sim.camera.frame_rate))
+    sim = S.CameraSim(scn, cam)
+    vo = VisualOdometry(cam, c.vo.vo_config())
+    ts = np.arange(0, 31) / float(c.sim.camera.frame_rate)
+    ms = [vo.step(*sim.render(float(t), k)) for k, t in enumerate(ts)]
+    assert ms[0] is None and all(m is not None and m.ok for m in ms[1:])
+    z = np.array([[m.dx, m.dy, m.dyaw] for m in ms[1:] if m is not None])
+    true = relative_motion(scn.truth_pose(ts))[1:]
+    e = z - true
+    assert np.sqrt(np.mean(e[:, :2] ** 2)) < 0.0012 and np.sqrt(np.mean(e[:, 2] ** 2)) < 0.002, e
+    travelled = float(np.sum(true[:, 0]))
+    assert abs(float(np.sum(z[:, 0])) - travelled) < 0.005 * travelled
+    R = np.array([m.R for m in ms[1:] if m is not None])
+    nis = np.einsum("ij,ij->i", e, np.linalg.solve(R, e[..., None])[..., 0])
+    assert float(np.mean(nis)) < 6.0, float(np.mean(nis))
+
+
+@needs_msgs
 def test_valve_schedule_points() -> None:
     from bonnbot_opt.ros import messages as M
 
