@@ -16,8 +16,9 @@ with each message stamped at its measurement time:
 ===================  =================================  =============================================
 
 Images (:class:`~bonnbot_opt.ros.scenario.CameraSim`): the synthetic renderer's row under the true trajectory,
-``vo.width`` × ``vo.height`` at ``camera.frame_rate``, from the lead-in on, stamped with the frame time (rendered
-and published when due: the render time is the camera's latency).
+``vo.width`` × ``vo.height`` at ``camera.frame_rate``, from the lead-in on, stamped with the frame time. They are
+rendered ahead (up to :data:`PRERENDER_FRAMES` before the run starts, then in the loop's idle time), so that
+rendering (10–30 ms a frame on the shared cores) does not compete with the nodes for the CPU while they run.
 
 It listens to ``odometry/filtered`` (to score the localisation) and the pose topic of ``frames.spray``
 (``odometry/local`` for ``odom``: to put detections into that frame with the estimate at their capture),
@@ -67,6 +68,9 @@ from bonnbot_opt.ros.geometry import wrap
 log = logging.getLogger(__name__)
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: Camera frames rendered before the run starts (60 s at 15 Hz, 150 MB of grey + depth at 320 × 180); the rest
+#: are rendered in the play loop's idle time, a frame ahead of need.
+PRERENDER_FRAMES = 900
 IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -98,6 +102,8 @@ class PlayerNode(Node):
         self.camera_sim: S.CameraSim | None = None
         self.image_times = np.zeros(0)
         self.render_s = 0.0
+        self._rendered: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._next_render = 0
         if self.vo.enabled:
             self.pub_image = self.create_publisher(Image, self.vo.image_topic, IMAGE_QOS)
             self.pub_depth = (self.create_publisher(Image, self.vo.depth_topic, IMAGE_QOS) if self.vo.depth_topic
@@ -121,7 +127,7 @@ class PlayerNode(Node):
         self.valves = S.Timeline()
         self.heads = S.Timeline()
         self.counts = {"trajectory": 0, "valves": 0, "estimate": 0, "spray_estimate": 0, "weeds_msgs": 0, "weeds": 0,
-                       "projected_with_truth": 0, "late_publish": 0, "images": 0}
+                       "projected_with_truth": 0, "late_publish": 0, "images": 0, "rendered": 0}
         self.t0_clock = math.nan
         self._events: list[tuple[float, int, int]] = []
         self.finished = False
@@ -246,10 +252,7 @@ class PlayerNode(Node):
         if kind == 3:
             self._publish_recorded(self._replayed[k])
         elif kind == 4:
-            assert self.camera_sim is not None
-            t_r = time.perf_counter()
-            grey, depth = self.camera_sim.render(t, k)
-            self.render_s += time.perf_counter() - t_r
+            grey, depth = self._rendered.pop(k) if k in self._rendered else self._render(k)
             self.pub_image.publish(M.image_msg(stamp, "camera", grey, "mono8"))
             if self.pub_depth is not None:
                 self.pub_depth.publish(M.image_msg(stamp, "camera", depth, "16UC1"))
@@ -293,6 +296,22 @@ class PlayerNode(Node):
             self.pub_weeds.publish(M.pose_array(xy, self.spray_frame, stamp))
             self.counts["weeds_msgs"] += 1
             self.counts["weeds"] += len(weeds)
+
+    def _render(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        assert self.camera_sim is not None
+        t_r = time.perf_counter()
+        out = self.camera_sim.render(float(self.image_times[k]), k)
+        self.render_s += time.perf_counter() - t_r
+        self.counts["rendered"] += 1
+        return out
+
+    def render_ahead(self, n: int = 1) -> None:
+        """Render the next ``n`` camera frames not rendered yet (kept until they are due)."""
+        while n > 0 and self.camera_sim is not None and self._next_render < len(self.image_times):
+            k = self._next_render
+            self._rendered[k] = self._render(k)
+            self._next_render += 1
+            n -= 1
 
     def _publish_recorded(self, m: Any) -> None:
         """A recorded input message, its stamp moved by as much as this run's clock is from the recording's."""
@@ -338,8 +357,8 @@ class PlayerNode(Node):
             rep["localization_rmse_m"] = None
         rep["messages"] = dict(self.counts)
         rep["spray_frame"] = self.spray_frame
-        if self.counts["images"]:
-            rep["render_ms_per_frame"] = 1e3 * self.render_s / self.counts["images"]
+        if self.counts["rendered"]:
+            rep["render_ms_per_frame"] = 1e3 * self.render_s / self.counts["rendered"]
         rep["diagnostics"] = {k: v for k, v in sorted(self.diag.items()) if not k.endswith(": input")}
         rep["duration_s"] = scn.t_end - scn.t_start
         rep["config"] = {"assign": scn.sim.run.assign, "model": scn.sim.platform.model,
@@ -379,6 +398,7 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
         raise
     rc = 0
     try:
+        node.render_ahead(PRERENDER_FRAMES)  # while the other nodes start
         if not node.wait_for_peers():
             node.get_logger().error("no subscriber to weeds (and wheel/odometry) within "
                                     f"{node.settings.wait_s:g} s: start the controller and localization nodes")
@@ -388,6 +408,8 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
             node.get_logger().info(f"playing {node.scn.field.n_weeds} weeds over {node.scn.field.length:g} m, "
                                    f"{node.scn.t_end - node.scn.t_start:.1f} s")
             while rclpy.ok() and node.step():
+                if node.time_to_next() > 0.03:
+                    node.render_ahead(1)
                 rclpy.spin_once(node, timeout_sec=min(node.time_to_next(), 0.01))
             t_drain = time.monotonic() + 0.3
             while time.monotonic() < t_drain:

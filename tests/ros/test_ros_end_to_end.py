@@ -13,8 +13,9 @@ Tolerance: the hit count may differ from the simulator's by at most ``max(3, 5 %
 What can differ: the detections are put into ``odom`` with the local estimate and sprayed with it, and the
 controller's cycles run on the wall clock beside the message traffic rather than at the simulator's frame instants.
 Offline, with true poses and exact frame timing, the controller hits the simulator's count to ±1 weed
-(``test_ros_units``). Measured (DESIGN §8): 60 of the simulator's 61 in each of 8 runs; on ``map`` with the EKF's
-pose and no camera (before) 36–50.
+(``test_ros_units``). Measured (DESIGN §8): 60 of the simulator's 61, also beside a busy loop on the second core
+(the player renders its frames before the run: rendered in the play loop, a starved controller hit 15 and 39); on
+``map`` with the EKF's pose and no camera (before) 36–50.
 
 The controller runs its defaults (QP profiles, quick cycles on new weeds). One setting keeps what is measured the
 message timing rather than the shared machine's load: a 0.5 s odometry timeout — the player, which publishes the
