@@ -11,6 +11,10 @@
       world: map
       odom: odom
       base: base_link
+      spray: world              # odom: weeds placed and sprayed in odom with odometry/local (with a camera, below)
+    # vo:                       # the nadir camera for visual odometry (localisation; the player renders it)
+    #   image_topic: camera/image   # sensor_msgs/Image mono8, 320 x 180 by default (vo.width, vo.height)
+    #   depth_topic: camera/depth   # 16UC1 mm, aligned, same stamp
 controller:
   ros__parameters:
     tool:

@@ -21,3 +21,12 @@ localization:
       gating: true
     localization:
       frequency: 0.0            # Hz; 0: one odometry/filtered per wheel odometry message
+    vo:                         # visual odometry (DESIGN §8, §12); image_topic "" = no camera
+      image_topic: ""           # sensor_msgs/Image mono8 (rgb8/bgr8 converted), vo.width x vo.height
+      depth_topic: ""           # 16UC1 mm or 32FC1 m, aligned, paired by header.stamp ("": no depth)
+      width: 320
+      height: 180
+      view_width_m: 1.4         # m seen across the image at height_m
+      height_m: 0.78            # m above the ground (nominal; depth measures it)
+      mount_x: 0.7              # m ahead of base_link
+      timeout_s: 0.5            # s without a registered frame: diagnostics error, odometry/local withheld
