@@ -23,6 +23,10 @@ Each node declares one ROS parameter per key of the sections it uses, named ``se
 dotted names). Precedence: defaults < ``--config`` TOML < ROS parameters. A parameter override whose section
 the node owns but whose key it does not know is an error (a typo must not pass silently); other prefixes are
 ignored so that one params file (``/**:``) can serve every node.
+
+Size: the sections, the table of which node owns which, and the resolution (defaults < TOML < parameters, with
+renamed keys and typo checks) belong together: a section's keys, defaults and rules are declared once here, and
+every node, the player and the CLI resolve their configuration through this one module.
 """
 
 from __future__ import annotations
