@@ -4,6 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 EXTRAS ?= test,ros
+# make test: the tests that do not run on the wall clock in this many processes (pytest-xdist), then the
+# real-time ones (ROS nodes, emulated drives, valve threads) alone, so that no other test starves them.
+TEST_WORKERS ?= 2
 
 .PHONY: demo test bench lint typecheck venv clean
 
@@ -21,7 +24,8 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(MAKE) --no-print-directory typecheck
-	$(PY) -m pytest -q -p no:cacheprovider
+	$(PY) -m pytest -q -p no:cacheprovider -m "not realtime" -n $(TEST_WORKERS) --dist loadfile
+	$(PY) -m pytest -q -p no:cacheprovider -m realtime
 
 # mypy cannot follow setuptools' package-dir mapping (formulations/, solvers/, hardware/ install as
 # bonnbot_opt.*), so it checks a tree of symlinks laid out as installed. Settings: [tool.mypy] in pyproject.

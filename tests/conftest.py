@@ -4,8 +4,21 @@ from __future__ import annotations
 
 import sys
 import types
+from pathlib import Path
 
 import pytest
+
+#: Test files and folders (relative to tests/) that run on the wall clock: ROS nodes, emulated dryve D1 drives over
+#: TCP, threaded valve banks. They are marked ``realtime``; ``make test`` runs them alone, after the rest ran in
+#: parallel, because a starved real-time loop holds its valves and the test then measures the machine's load.
+REALTIME = ("ros/", "hardware/", "motion/test_motion_emulator.py")
+_TESTS = Path(__file__).parent
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.relative_to(_TESTS).as_posix().startswith(REALTIME):
+            item.add_marker(pytest.mark.realtime)
 
 
 @pytest.fixture
