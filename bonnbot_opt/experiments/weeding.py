@@ -11,7 +11,8 @@ field (its detector stand-in: what perfect perception would give).
 Outputs in ``options.out``: ``weeding_runs.csv`` (one row per seed × λ × detector × localisation × model),
 ``weeding.csv`` (means over seeds: the table), ``weeding.png``. ``--quick``: one seed, λ = 10, a 3 m lane, the
 paper model. Overrides (``--set``): ``detectors=``, ``localizations=``, ``densities=``, ``seeds=`` (a count),
-``length_m=``, ``models=``.
+``length_m=``, ``models=``, ``workers=`` (local processes for the lanes; default all cores; the rows do not
+depend on it).
 """
 
 from __future__ import annotations
@@ -89,6 +90,12 @@ def run_lane(seed: int, density: float, length_m: float, detector: str, localiza
     return out
 
 
+def _lane_task(job: tuple[int, float, float, str, tuple[str, ...], tuple[str, ...]]) -> list[dict[str, Any]]:
+    """:func:`run_lane` of one ``(seed, density, length_m, detector, localizations, models)`` (a process pool's
+    task)."""
+    return run_lane(*job)
+
+
 def _mean(rows: list[dict[str, Any]], key: str) -> float | None:
     v = [r[key] for r in rows if r[key] is not None]
     return round(float(np.mean(v)), 3) if v else None
@@ -102,23 +109,26 @@ def weeding(options: ExperimentOptions) -> ExperimentResult:
     models = _list(ov, "models", MODELS[:1] if options.quick else MODELS, MODELS)
     densities = _list(ov, "densities", DENSITIES[:1] if options.quick else DENSITIES, None, float)
     n_seeds = int(_list(ov, "seeds", [1 if options.quick else 3], None, int)[0])
+    workers = int(_list(ov, "workers", [0], None, int)[0]) or None  # None: all cores
+    if workers is not None and workers < 1:
+        raise InvalidInputError("--set workers", f"must be >= 1, got {workers}")
     length = float(_list(ov, "length_m", [3.0 if options.quick else 10.0], None, float)[0])
     if n_seeds < 1 or not 1.0 <= length <= 50.0 or any(not 0 < d <= 100 for d in densities):
         raise InvalidInputError("--set", "seeds >= 1, length_m in [1, 50], densities in (0, 100]")
-    jobs = [(options.seed + 100 + s, d, det) for s in range(n_seeds) for d in densities for det in detectors]
-    t0 = time.perf_counter()
-    runs: list[dict[str, Any]] = []
-    bar = None
-    if options.progress:
-        from bonnbot_opt.sim.sweep import progress_bar
+    from bonnbot_opt.sim.sweep import map_local, progress_bar
 
-        bar = progress_bar(len(jobs), desc="weeding lanes")
-    for seed, d, det in jobs:
-        runs += run_lane(seed, d, length, det, locs, models)
-        if bar is not None:
+    jobs = [(options.seed + 100 + s, d, length, det, tuple(locs), tuple(models))
+            for s in range(n_seeds) for d in densities for det in detectors]
+    t0 = time.perf_counter()
+    per_job: dict[int, list[dict[str, Any]]] = {}
+    bar = progress_bar(len(jobs), desc="weeding lanes", enabled=options.progress)
+    try:
+        for k, lane_rows in map_local(_lane_task, jobs, workers):
+            per_job[k] = lane_rows
             bar.update(1)
-    if bar is not None:
+    finally:
         bar.close()
+    runs = [r for k in range(len(jobs)) for r in per_job[k]]  # job order, whatever the completion order
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for r in runs:
         groups.setdefault((r["model"], r["density"], r["detector"], r["localization"]), []).append(r)

@@ -53,3 +53,20 @@ def test_weeding_experiment_json(tmp_path, capsys):
         assert (tmp_path / f).stat().st_size > 100
     assert main(["experiment", "weeding", "--quick", "--set", "detectors=yolo", "--out", str(tmp_path)]) == 2
     assert "detectors" in capsys.readouterr().err
+
+
+def test_weeding_lanes_on_two_processes_give_the_rows_of_one(tmp_path):
+    """``--set workers=2`` runs the lanes in a process pool; the per-run rows (all but the wall time) and their
+    order are those of the serial run."""
+    import csv
+
+    common = ["--quick", "--no-progress", "--set", "detectors=truth,oracle", "--set", "localizations=vo",
+              "--set", "length_m=1.5"]
+    rows = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        assert main(["experiment", "weeding", *common, "--set", f"workers={w}", "--out", str(out)]) == 0
+        with open(out / "weeding_runs.csv", newline="") as fh:
+            rows[w] = [{k: v for k, v in r.items() if k != "perception_wall_s"} for r in csv.DictReader(fh)]
+    assert len(rows[1]) == 2 and rows[1] == rows[2]
+    assert main(["experiment", "weeding", *common, "--set", "workers=-1", "--out", str(tmp_path)]) == 2
