@@ -102,6 +102,7 @@ class PlayerNode(Node):
         self.camera_sim: S.CameraSim | None = None
         self.image_times = np.zeros(0)
         self.render_s = 0.0
+        self.publish_s = 0.0
         self._rendered: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._next_render = 0
         if self.vo.enabled:
@@ -253,9 +254,11 @@ class PlayerNode(Node):
             self._publish_recorded(self._replayed[k])
         elif kind == 4:
             grey, depth = self._rendered.pop(k) if k in self._rendered else self._render(k)
+            t_p = time.perf_counter()
             self.pub_image.publish(M.image_msg(stamp, "camera", grey, "mono8"))
             if self.pub_depth is not None:
                 self.pub_depth.publish(M.image_msg(stamp, "camera", depth, "16UC1"))
+            self.publish_s += time.perf_counter() - t_p
             self.counts["images"] += 1
         elif kind == 0:
             o = scn.odometry
@@ -359,6 +362,8 @@ class PlayerNode(Node):
         rep["spray_frame"] = self.spray_frame
         if self.counts["rendered"]:
             rep["render_ms_per_frame"] = 1e3 * self.render_s / self.counts["rendered"]
+        if self.counts["images"]:  # the per-frame cost inside the play loop: message and publish
+            rep["image_publish_ms_per_frame"] = 1e3 * self.publish_s / self.counts["images"]
         rep["diagnostics"] = {k: v for k, v in sorted(self.diag.items()) if not k.endswith(": input")}
         rep["duration_s"] = scn.t_end - scn.t_start
         rep["config"] = {"assign": scn.sim.run.assign, "model": scn.sim.platform.model,
