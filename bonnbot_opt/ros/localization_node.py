@@ -369,13 +369,12 @@ class LocalizationNode(Node):
         if self.vo is None or not math.isfinite(self._next_frame) or len(self._frame_t) < 2:
             return False
         period = self._next_frame - self._frame_t[-1]
-        if t < self._next_frame - 0.25 * period or t - self._last_vo_ok > self.vo_settings.timeout_s:
-            return False
-        if time.monotonic() - arrived <= self.vo_settings.max_delay_s:
-            return True
-        self.counts["frames_overdue"] += 1  # lost or very late: go on without it
-        self._next_frame += period
-        return self._waits(t, arrived)
+        while t >= self._next_frame - 0.25 * period and t - self._last_vo_ok <= self.vo_settings.timeout_s:
+            if time.monotonic() - arrived <= self.vo_settings.max_delay_s:
+                return True
+            self.counts["frames_overdue"] += 1  # lost or very late: go on without it
+            self._next_frame += period
+        return False
 
     def _drain(self) -> None:
         """Process the wheel odometry that waits for nothing (in order)."""
