@@ -282,7 +282,7 @@ class LocalizationNode(Node):
     def _frame(self, t: float, grey: np.ndarray, depth: np.ndarray | None) -> None:
         """A complete camera frame at stamp ``t``: fused at its stamp, or registered only when it is late."""
         assert self.vo is not None
-        if t <= self._t_done:  # odometry passed it: register it (the next frame's predecessor), fuse nothing
+        if t < self._t_done - 1e-6:  # odometry passed it: register it (the next frame's predecessor), fuse nothing
             self.counts["vo_late"] += 1
             for f in (self.ekf, self.local):
                 if f is not None:
