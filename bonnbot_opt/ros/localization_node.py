@@ -38,6 +38,10 @@ Topics (relative names; remap with ``--ros-args -r``):
                                                  + camera, no GNSS (REP 105's ``odom``: continuous, drifting slowly);
                                                  started at the first wheel odometry pose; with a camera configured,
                                                  published only while its frames register (``vo.timeout_s``)
+``map_to_odom``     ``geometry_msgs/``           ``frames.odom`` in ``frames.world`` (REP 105's ``map → odom``: the
+                    ``TransformStamped`` out     world estimate composed with the inverse of the local one), with each
+                                                 wheel odometry message once both filters run (what a TF broadcaster
+                                                 would send)
 ``/diagnostics``    ``diagnostic_msgs/DiagnosticArray`` out  counters, gating, state (``localization.diagnostics_rate``,
                                                  and on a dropped message at most every 0.2 s); absolute
 ==================  ==========================  =======================================================
@@ -91,7 +95,7 @@ from bonnbot_opt.localization.visual_odometry import VisualOdometry
 from bonnbot_opt.ros import _node
 from bonnbot_opt.ros import config as rcfg
 from bonnbot_opt.ros import messages as M
-from bonnbot_opt.ros.geometry import wrap
+from bonnbot_opt.ros.geometry import compose, inverse, wrap
 
 log = logging.getLogger(__name__)
 
@@ -148,6 +152,7 @@ class LocalizationNode(Node):
         self.last_drop = ""
         self.pub = self.create_publisher(Odometry, "odometry/filtered", OUT_QOS)
         self.pub_local = self.create_publisher(Odometry, "odometry/local", OUT_QOS)
+        self.pub_tf = self.create_publisher(M.TransformStamped, "map_to_odom", OUT_QOS)
         self.diag_pub = self.create_publisher(M.DiagnosticArray, "/diagnostics", OUT_QOS)  # absolute (REP 107)
         self.create_subscription(Odometry, "wheel/odometry", self._on_odom, SENSOR_QOS)
         self.create_subscription(NavSatFix, "gnss/fix", self._on_fix, SENSOR_QOS)
@@ -434,6 +439,10 @@ class LocalizationNode(Node):
             self._output("local", self.local, t, ds, dth, span)
         if self.ekf is not None:
             self._output("world", self.ekf, t, ds, dth, span)
+        if self.local is not None and self.ekf is not None and self._local_fresh(t):
+            lw, ll = self._latest["world"], self._latest["local"]
+            t_map_odom = compose(lw[1:4], inverse(ll[1:4]))  # map ← base ← odom: REP 105's map → odom
+            self.pub_tf.publish(M.transform_msg(t, self.frames.world, self.frames.odom, t_map_odom))
 
     def _local_fresh(self, t: float) -> bool:
         """Whether ``odometry/local`` may be published at stamp ``t``: always without a camera; with one, while its

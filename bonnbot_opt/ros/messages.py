@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image, Imu, NavSatFix, NavSatStatus
 from std_msgs.msg import ColorRGBA
@@ -28,7 +28,7 @@ __all__ = [
     "MalformedMessage", "stamp_s", "time_msg", "duration_msg", "weeds_from_msg", "pose_array", "odometry_2d",
     "odometry_msg", "navsatfix_msg", "fix_from_msg", "imu_heading_msg", "yaw_from_imu", "joint_trajectory",
     "valves_trajectory", "valve_states", "trajectory_arrays", "diagnostic_array", "status", "LEVELS",
-    "image_msg", "grey_from_msg", "depth_from_msg", "Image",
+    "image_msg", "grey_from_msg", "depth_from_msg", "Image", "transform_msg", "TransformStamped",
 ]
 
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
@@ -151,6 +151,20 @@ def odometry_msg(stamp: float, frame_id: str, child_frame_id: str, pose: tuple[f
     tc[0, 0], tc[5, 5] = twist_var
     tc[1, 1] = tc[2, 2] = tc[3, 3] = tc[4, 4] = 1e-6
     msg.twist.covariance = tc.ravel().tolist()
+    return msg
+
+
+def transform_msg(stamp: float, frame_id: str, child_frame_id: str, pose: tuple[float, float, float]
+                  ) -> TransformStamped:
+    """A planar ``geometry_msgs/TransformStamped``: ``child_frame_id``'s pose ``(x, y, yaw)`` (m, rad) in
+    ``frame_id`` (what a TF broadcaster would send; no TF here, DESIGN §8)."""
+    msg = TransformStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = time_msg(stamp)
+    msg.child_frame_id = child_frame_id
+    msg.transform.translation.x, msg.transform.translation.y = float(pose[0]), float(pose[1])
+    qx, qy, qz, qw = quaternion_from_yaw(float(pose[2]))
+    msg.transform.rotation = Quaternion(x=qx, y=qy, z=qz, w=qw)
     return msg
 
 

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from ros_probe import latest_diag
 from sensor_msgs.msg import Imu, NavSatFix
@@ -25,6 +26,7 @@ from bonnbot_opt.localization.sensors import (
     simulate_odometry,
     simulate_trajectory,
 )
+from bonnbot_opt.ros import geometry as G
 from bonnbot_opt.ros import messages as M
 
 RATE = 50.0
@@ -62,6 +64,7 @@ def test_localization_node_tracks_better_than_wheel_odometry(ros) -> None:  # no
     pubs = {Odometry: pr.publisher(Odometry, "wheel/odometry"), NavSatFix: pr.publisher(NavSatFix, "gnss/fix"),
             Imu: pr.publisher(Imu, "gnss/heading")}
     out = pr.record(Odometry, "odometry/filtered")
+    local, map_odom = pr.record(Odometry, "odometry/local"), pr.record(TransformStamped, "map_to_odom")
     diag = pr.record(DiagnosticArray, "diagnostics")
     assert all(pr.wait_matched(p, 40.0) for p in pubs.values()), ros.logs()
     traj, odom, gnss = _run()
@@ -95,6 +98,23 @@ def test_localization_node_tracks_better_than_wheel_odometry(ros) -> None:  # no
     assert node_rmse < 1.5 * off_rmse + 0.005, (node_rmse, off_rmse)  # the same filter as offline, give or take
     d = latest_diag(diag, "ekf")
     assert d is not None and int(d["fixes_used"]) > 0.6 * len(gnss.t), d  # outliers are gated, a few lost
+    # REP 105: map → odom (map_to_odom) composed with odom → base_link (odometry/local) is map → base_link
+    # (odometry/filtered) at the same stamp; without a camera the local filter is the wheels' (no GNSS)
+    by_stamp = {M.stamp_s(m.header.stamp): m for m in out.msgs}
+    loc_by_stamp = {M.stamp_s(m.header.stamp): m for m in local.msgs}
+    checked = 0
+    for tf in map_odom.msgs[-50:]:
+        t = M.stamp_s(tf.header.stamp)
+        if t not in by_stamp or t not in loc_by_stamp:
+            continue
+        assert (tf.header.frame_id, tf.child_frame_id) == ("map", "odom")
+        q = tf.transform.rotation
+        T = (tf.transform.translation.x, tf.transform.translation.y, G.yaw_from_quaternion(q.x, q.y, q.z, q.w))
+        _, lx, ly, lyaw, _, _ = M.odometry_2d(loc_by_stamp[t], "odom")
+        _, wx, wy, wyaw, _, _ = M.odometry_2d(by_stamp[t], "map")
+        np.testing.assert_allclose(G.compose(T, (lx, ly, lyaw)), (wx, wy, wyaw), atol=1e-6)
+        checked += 1
+    assert checked > 20, (checked, len(map_odom), len(local))
 
 
 LEVER = (0.5, 0.2)  # antenna on base_link (m, forward and left)
