@@ -83,7 +83,8 @@ def run_lane(seed: int, density: float, length_m: float, detector: str, localiza
                         "sprays_per_hit": None if per["sprays_per_hit"] is None else round(per["sprays_per_hit"], 4),
                         "lane_sprays": per["lane_sprays"], "weeds_hit": per["weeds_hit"],
                         "crop_hits": per["crop_hits"], "recall_pct": round(per["recall_pct"], 2),
-                        "false_positives": per["false_positives"], "merged_duplicates": per["merged_duplicates"],
+                        "false_positives": per["false_positives"], "duplicates": per["duplicates"],
+                        "merged_duplicates": per["merged_duplicates"],
                         "position_rmse_m": None if per["position_rmse_m"] is None else round(per["position_rmse_m"], 5),
                         "missed_aim": per["missed_aim"], "missed_undetected": per["missed_undetected"],
                         "missed_unsprayed": per["missed_unsprayed"], "perception_wall_s": round(wall, 2)})

@@ -49,6 +49,10 @@ CLASSES = ("crop", "weed")
 _MU = np.array([0.45, 0.42, 0.33], np.float32)
 _STD = np.array([0.15, 0.15, 0.15], np.float32)
 _STRIDE = 4  # frame pixels per output cell
+#: the leaf rule (:func:`leaf_peaks`; DESIGN §12): its reach, a fraction of the stronger plant's predicted visible
+#: size, and the score ratio below which a peak within it is a leaf (tuned on rows 7101/7102 and lanes 0–2)
+LEAF_REACH = 1.0
+LEAF_RATIO = 0.7
 
 
 def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
@@ -96,12 +100,13 @@ class StemNetDetector:
     name = "stems"
 
     def __init__(self, model: StemNet, meta: dict[str, Any] | None = None, camera: PinholeCamera | None = None,
-                 threshold: float = 0.3, nms_cells: int = 5, threads: int = 1) -> None:
+                 threshold: float = 0.3, nms_cells: int = 5, leaf_reach: float = LEAF_REACH, threads: int = 1) -> None:
         self.model = model.eval()
         self.meta = dict(meta or {})
         self.camera = camera
         self.threshold = float(threshold)
         self.nms_cells = int(nms_cells)
+        self.leaf_reach = float(leaf_reach)
         self.threads = int(threads)
 
     @classmethod
@@ -133,33 +138,73 @@ class StemNetDetector:
 
     def detect(self, rgb: np.ndarray) -> list[Detection]:
         check_image(rgb, self.camera.width if self.camera else None, self.camera.height if self.camera else None)
-        return decode(self.heatmaps(rgb), self.threshold, rgb.shape[1], rgb.shape[0], self.nms_cells)
+        return decode(self.heatmaps(rgb), self.threshold, rgb.shape[1], rgb.shape[0], self.nms_cells, self.leaf_reach)
 
 
-def decode(out: np.ndarray, threshold: float, width: int, height: int, nms_cells: int = 3) -> list[Detection]:
+def decode(out: np.ndarray, threshold: float, width: int, height: int, nms_cells: int = 3,
+           leaf_reach: float = 0.0) -> list[Detection]:
     """Detections from a net output ``(6, h, w)`` (heatmaps already through the sigmoid; module docstring): peaks
-    that are the maximum of their ``nms_cells``×``nms_cells`` neighbourhood (odd; 3 cells = ±8.8 mm)."""
+    that are the maximum of their ``nms_cells``×``nms_cells`` neighbourhood (odd; 3 cells = ±8.8 mm); with
+    ``leaf_reach`` > 0, less the peaks :func:`leaf_peaks` calls a stronger plant's leaves."""
     heat = out[:2]
     best = heat.max(axis=0)
     cls = heat.argmax(axis=0)
     k = max(1, int(nms_cells)) | 1
     peak = (best >= threshold) & (best == cv2.dilate(best, np.ones((k, k), np.uint8)))
     ys, xs = np.nonzero(peak)
+    u = (xs + 0.5 + out[2, ys, xs]) * _STRIDE - 0.5
+    v = (ys + 0.5 + out[3, ys, xs]) * _STRIDE - 0.5
+    size = np.exp(np.clip(out[4:6, ys, xs], 0.0, 7.0)).T.reshape(-1, 2)
+    label = cls[ys, xs]
+    score = best[ys, xs]
+    keep = np.ones(len(u), bool)
+    if leaf_reach > 0:
+        keep = ~leaf_peaks(np.column_stack((u, v)), size, label, score, leaf_reach)
     dets = []
-    for y, x in zip(ys, xs, strict=True):
-        u = (x + 0.5 + float(out[2, y, x])) * _STRIDE - 0.5
-        v = (y + 0.5 + float(out[3, y, x])) * _STRIDE - 0.5
-        bw, bh = (float(np.exp(np.clip(out[k, y, x], 0.0, 7.0))) for k in (4, 5))
-        box = (max(u - bw / 2, 0.0), max(v - bh / 2, 0.0), min(u + bw / 2, float(width)),
-               min(v + bh / 2, float(height)))
+    for i in np.nonzero(keep)[0]:
+        su, sv = float(u[i]), float(v[i])
+        bw, bh = float(size[i, 0]), float(size[i, 1])
+        box = (max(su - bw / 2, 0.0), max(sv - bh / 2, 0.0), min(su + bw / 2, float(width)),
+               min(sv + bh / 2, float(height)))
         if box[2] - box[0] < 1 or box[3] - box[1] < 1:
             continue
         # keep the box centred on the stem where the image edge cuts it (the tracker uses the centre)
-        hw, hh = min(u - box[0], box[2] - u), min(v - box[1], box[3] - v)
+        hw, hh = min(su - box[0], box[2] - su), min(sv - box[1], box[3] - sv)
         if hw > 0.5 and hh > 0.5:
-            box = (u - hw, v - hh, u + hw, v + hh)
-        dets.append(Detection(box, CLASSES[int(cls[y, x])], float(best[y, x]), bw * bh))
+            box = (su - hw, sv - hh, su + hw, sv + hh)
+        dets.append(Detection(box, CLASSES[int(label[i])], float(score[i]), bw * bh))
     return dets
+
+
+def leaf_peaks(stems: np.ndarray, sizes: np.ndarray, labels: np.ndarray, scores: np.ndarray,
+               reach: float = 1.0, classes: Sequence[int] = (1,), ratio: float = LEAF_RATIO) -> np.ndarray:
+    """Which heatmap peaks are a stronger plant's leaves (a boolean per peak; DESIGN §12).
+
+    A big weed's blade tips can peak too (a grass tuft's stem is where its blades meet, at one end of the plant).
+    Such a peak lies on the plant, and the plant's own stem peak is stronger and predicts the plant's visible
+    size ``(w, h)`` (px): wherever in its box the stem is, every point of the plant lies within ``w``, ``h`` of
+    the stem on each axis. And a blade tip looks less like a stem than the stem does: the net scores it lower
+    (median 0.38 against 0.69 for true stems, held-out rows). So a peak of a class in ``classes`` (default: weeds)
+    whose stem ``stems[i]`` (px) lies within ``reach``·``(w, h)`` of a peak of the same class that scores more than
+    ``1/ratio`` times as high is that plant's leaf. Greedy in ``scores`` order: a leaf suppresses nothing. Two weeds
+    stay two where neither's size reaches the other's stem (two small weeds 3 cm apart) or both score alike; a
+    weaker weed that close to a bigger one is taken for its leaf (the measured price, §12). Crops are not
+    suppressed by default: corn plants' leaves reach their neighbours' stems."""
+    stems = np.asarray(stems, float).reshape(-1, 2)
+    sizes = np.asarray(sizes, float).reshape(-1, 2)
+    leaf = np.zeros(len(stems), bool)
+    kept: list[int] = []
+    for i in np.argsort(-np.asarray(scores, float), kind="stable"):
+        if labels[i] in classes:
+            for j in kept:
+                if (labels[j] == labels[i] and scores[i] < ratio * scores[j]
+                        and abs(stems[i, 0] - stems[j, 0]) < reach * sizes[j, 0]
+                        and abs(stems[i, 1] - stems[j, 1]) < reach * sizes[j, 1]):
+                    leaf[i] = True
+                    break
+        if not leaf[i]:
+            kept.append(int(i))
+    return leaf
 
 
 # ----------------------------------------------------------------------------------------------- training
@@ -167,8 +212,8 @@ def decode(out: np.ndarray, threshold: float, width: int, height: int, nms_cells
 
 def stem_targets(objects: Sequence[Any], width: int, height: int, min_area_px: int = 30
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Targets of one frame at the output resolution: heatmaps ``(2, h, w)``, offset+size ``(4, h, w)`` and the
-    stem mask ``(h, w)`` (cells holding a stem)."""
+    """Targets of one frame at the output resolution: heatmaps ``(2, h, w)``; stem offset and log visible size
+    ``(4, h, w)``; the stem mask ``(h, w)`` (cells holding a stem)."""
     h, w = height // _STRIDE, width // _STRIDE
     heat = np.zeros((2, h, w), np.float32)
     reg = np.zeros((4, h, w), np.float32)
@@ -189,9 +234,10 @@ def stem_targets(objects: Sequence[Any], width: int, height: int, min_area_px: i
         heat[c] = np.maximum(heat[c], g)
         heat[c, iy, ix] = 1.0
         x0, y0, x1, y1 = o.box
-        # the size of a box centred on the stem that holds the visible extent (as the truth detector's)
-        bw = 2 * max(u - x0, x1 - u, 2.0)
-        bh = 2 * max(v - y0, y1 - v, 2.0)
+        # the visible extent's size (the truth detector's box, centred on the stem; DESIGN §12): a box twice the
+        # stem's reach instead doubled the DR tracker's gate and swapped neighbouring corn plants' tracks
+        bw = max(float(x1 - x0), 2.0)
+        bh = max(float(y1 - y0), 2.0)
         reg[:, iy, ix] = (cx - ix, cy - iy, math.log(bw), math.log(bh))
         mask[iy, ix] = 1.0
     return heat, reg, mask
@@ -282,7 +328,7 @@ def _fit(out: str | Path, frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.n
         n_pos = max(int(m.sum()), 1)
         l_off = (torch.abs(pred[:, 2:4] - rt[:, :2]) * m).sum() / n_pos
         l_size = (torch.abs(pred[:, 4:6] - rt[:, 2:4]) * m).sum() / n_pos
-        loss = l_heat + l_off + 0.2 * l_size
+        loss = l_heat + l_off + recipe.size_weight * l_size
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -18,12 +18,13 @@ class StemTraining:
     length_m: float = 4.0
     frame_stride: int = 3
     seed_base: int = 1000
-    iterations: int = 1200
+    iterations: int = 6000
     batch: int = 16
     crop: int = 96
     lr: float = 4e-3
     width: int = 16
     seed: int = 0
+    size_weight: float = 0.2
 
 
 #: the recipe of ``weights/stems.pt`` (``bonnbot-opt train-stems`` with its defaults)
