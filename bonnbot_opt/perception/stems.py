@@ -11,8 +11,9 @@ stem, more than the 2.5 cm footprint radius), so the net predicts stem *keypoint
 
 Decoding: a cell is a stem when its heatmap is a 5×5 local maximum (±1.8 cm; stems are ≥ 3 cm apart) above
 ``threshold`` (0.3) and the larger of the two classes there; its stem pixel is the cell centre plus the offset;
-its detection box is the predicted size centred on the stem (so the tracker's box centre is the stem, as for the
-``truth`` detector).
+its detection box is the predicted size centred on the stem (so the tracker's box centre is the stem and the box
+is the plant's size, as for the ``truth`` detector). A weed peak that is a stronger weed's blade tip is dropped
+(:func:`leaf_peaks`, DESIGN §12).
 
 Training (:func:`train_stems`): frames of synthetic rows (both crops, several seeds; the generator knows each
 plant's stem), targets a Gaussian (σ = 1 cell) per visible plant (≥ 30 px) on its class's heatmap, offset and
