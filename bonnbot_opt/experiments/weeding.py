@@ -97,6 +97,13 @@ def _lane_task(job: tuple[int, float, float, str, tuple[str, ...], tuple[str, ..
     return run_lane(*job)
 
 
+def _pooled_sprays_per_hit(rows: list[dict[str, Any]]) -> float | None:
+    """Sprays at lane targets per weed hit over all ``rows`` (Σ sprays / Σ hits): a mean of per-lane ratios would
+    let one lane that hit almost nothing (wheel odometry alone) outweigh the rest."""
+    hits = sum(int(r["weeds_hit"]) for r in rows)
+    return round(sum(int(r["lane_sprays"]) for r in rows) / hits, 4) if hits else None
+
+
 def _mean(rows: list[dict[str, Any]], key: str) -> float | None:
     v = [r[key] for r in rows if r[key] is not None]
     return round(float(np.mean(v)), 3) if v else None
@@ -137,7 +144,7 @@ def weeding(options: ExperimentOptions) -> ExperimentResult:
     for (model, d, det, loc), g in groups.items():
         rows.append({"model": model, "density": d, "detector": det, "localization": loc, "seeds": len(g),
                      "weeds": int(sum(r["weeds"] for r in g)), "loss_pct": _mean(g, "loss_pct"),
-                     "plain_loss_pct": _mean(g, "plain_loss_pct"), "sprays_per_hit": _mean(g, "sprays_per_hit"),
+                     "plain_loss_pct": _mean(g, "plain_loss_pct"), "sprays_per_hit": _pooled_sprays_per_hit(g),
                      "crop_hits": _mean(g, "crop_hits"), "recall_pct": _mean(g, "recall_pct"),
                      "position_rmse_cm": None if _mean(g, "position_rmse_m") is None
                      else round(100 * float(_mean(g, "position_rmse_m") or 0.0), 2)})
@@ -159,11 +166,13 @@ def _plot(path: Path, rows: list[dict[str, Any]], detectors: Sequence[str], locs
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = sorted({(r["model"], r["density"]) for r in rows})
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False, sharey=True)
+    models = [m for m in MODELS if any(r["model"] == m for r in rows)]
+    dens = sorted({r["density"] for r in rows})
+    fig, axes = plt.subplots(len(models), len(dens), figsize=(5.6 * len(dens), 3.6 * len(models) + 0.8),
+                             squeeze=False, sharey=True)
     width = 0.8 / max(len(locs), 1)
     colours = plt.get_cmap("tab10")
-    for ax, (model, d) in zip(axes[0], panels, strict=True):
+    for ax, (model, d) in zip(axes.flat, [(m, d) for m in models for d in dens], strict=True):
         sub = [r for r in rows if r["model"] == model and r["density"] == d]
         for j, loc in enumerate(locs):
             vals = [next((r["loss_pct"] for r in sub if r["detector"] == det and r["localization"] == loc), np.nan)
@@ -177,10 +186,14 @@ def _plot(path: Path, rows: list[dict[str, Any]], detectors: Sequence[str], locs
         ax.set_title(f"{model} model, λ = {d:g} weeds/m²")
         ax.set_xlabel("detector")
         ax.grid(axis="y", alpha=0.3)
-    axes[0][0].set_ylabel("hit loss (% of weeds not hit)")
-    axes[0][-1].legend(title="localisation", fontsize=8)
-    fig.suptitle("Perception-driven weeding (H = 4, joint, 10 m rows; mean over seeds)")
-    fig.tight_layout()
+    for row in axes:
+        row[0].set_ylabel("hit loss (% of weeds not hit)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    wide = len(dens) > 1  # one legend row below the panels; a single panel wraps it
+    fig.legend(handles, labels, title="localisation", loc="lower center", ncol=len(labels) if wide else 3,
+               fontsize=9)
+    fig.suptitle("Perception-driven weeding (H = 4, joint; mean over seeds)")
+    fig.tight_layout(rect=(0, (0.06 if len(models) > 1 else 0.1) if wide else 0.24, 1, 1))
     savefig_atomic(fig, path, dpi=130)
     plt.close(fig)
     return path
