@@ -1,10 +1,13 @@
 """Field-scale joint planning: ``ssp`` on 20 / 50 / 100 / 300 m lanes (λ = 40, H = 4, kinematic) beside ``flow``.
 
 Each (solver, lane) runs in its own subprocess, so that its peak memory is its own: the figure is the growth of
-the process' maximum resident set size (``ru_maxrss``) during one ``bonnbot_opt.plan(instance, "joint", solver)``
-call, after the imports and a warm-up solve. ``flow`` runs only up to 50 m: on 100 m it takes about 3 min and
-2.3 GB (its ``O(n²)`` arcs), too long for a benchmark run. The exponent is fitted to the wall times over 20–300 m
-(``time ∝ length^e``); the CPU-time exponent is printed beside it (the machine is shared, wall time is noisy).
+the process' peak resident set size during one ``bonnbot_opt.plan(instance, "joint", solver)`` call, after the
+imports and a warm-up solve: the peak (``VmHWM``) is reset through ``/proc/self/clear_refs`` before the call and
+read after it. (``ru_maxrss`` cannot serve: a child starts with its parent's peak, and in a full ``make bench`` the
+parent has run the perception cases first; every solve then read 0 MB.) ``flow`` runs only up to 50 m: on 100 m
+it takes about 3 min and 2.3 GB (its ``O(n²)`` arcs), too long for a benchmark run. The exponent is fitted to
+the wall times over 20–300 m (``time ∝ length^e``); the CPU-time exponent is printed beside it (the machine is
+shared, wall time is noisy).
 """
 
 from __future__ import annotations
@@ -23,17 +26,24 @@ DENSITY, HEADS, MODEL, SEED = 40.0, 4, "kinematic", 7
 FLOW_UP_TO_M = 50.0
 
 _CHILD = rf"""
-import json, resource, sys, time
+import json, sys, time
 import bonnbot_opt
 from bonnbot_opt.generate import random_instance
 solver, n = sys.argv[1], int(sys.argv[2])
 inst = random_instance(n, {HEADS}, {DENSITY}, "{MODEL}", {SEED})
 bonnbot_opt.plan(random_instance(40, {HEADS}, {DENSITY}, "{MODEL}", 0), "joint", solver)  # imports, warm-up
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def status_kb(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    raise KeyError(key)
+with open("/proc/self/clear_refs", "w") as fh:
+    fh.write("5")  # reset the peak RSS (VmHWM) to the current RSS
+before = status_kb("VmRSS")
 c0, t0 = time.process_time(), time.perf_counter()
 plan = bonnbot_opt.plan(inst, "joint", solver)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+after = status_kb("VmHWM")
 print(json.dumps({{"wall": wall, "cpu": cpu, "rss_kb": after, "grow_kb": after - before,
                   "sprayed": plan.sprayed, "cost": plan.cost, "ok": bonnbot_opt.verify(inst, plan).ok}}))
 """
