@@ -117,6 +117,37 @@ def test_localization_node_tracks_better_than_wheel_odometry(ros) -> None:  # no
     assert checked > 20, (checked, len(map_odom), len(local))
 
 
+def test_fixed_frequency_output_carries_the_estimate_to_now_and_goes_silent_when_stale(ros) -> None:  # noqa: ANN001
+    """``localization.frequency`` = 10 Hz: ``odometry/filtered`` comes at 10 Hz (not once per 50 Hz wheel message),
+    stamped now, the latest estimate carried forward at its twist (so it stays on the true track); once the input
+    stops it goes silent after ``MAX_LATE_S`` (1 s) instead of repeating a stale pose."""
+    node = ros.start("localization", "ros", "localization", "--ros-args", "-p", "localization.frequency:=10.0")
+    pr = ros.probe
+    pubs = {Odometry: pr.publisher(Odometry, "wheel/odometry"), NavSatFix: pr.publisher(NavSatFix, "gnss/fix"),
+            Imu: pr.publisher(Imu, "gnss/heading")}
+    out = pr.record(Odometry, "odometry/filtered")
+    assert all(pr.wait_matched(p, 40.0) for p in pubs.values()), ros.logs()
+    traj, odom, gnss = _run(length_m=1.5)  # 3 s at 0.5 m/s, played at real rate with stamps on the clock
+    t0 = pr.now()
+    for t, _, msg in _events(odom, gnss, t0):
+        while pr.now() - t0 < t:
+            pr.spin_for(0.002)
+        pubs[type(msg)].publish(msg)
+    t_stop = pr.now()
+    pr.spin_for(1.6)
+    assert node.alive(), ros.logs()
+    st = np.array([M.stamp_s(m.header.stamp) for m in out.msgs])
+    running = st[(st > t0 + 1.0) & (st < t_stop)]
+    rate = (len(running) - 1) / (running[-1] - running[0])
+    assert 7.0 <= rate <= 12.0, (rate, len(out))  # 10 Hz, not the wheels' 50 Hz
+    assert np.all(np.diff(st) > 0)
+    est = np.array([M.odometry_2d(m, "map")[1:3] for m in out.msgs])
+    keep = (st > t0 + 1.0) & (st < t_stop)
+    tx, ty, _ = traj.at(st[keep] - t0)
+    assert float(np.max(np.hypot(est[keep, 0] - tx, est[keep, 1] - ty))) < 0.05
+    assert not np.any(st > t_stop + 1.0 + 0.3), st[st > t_stop]  # silent once the estimate is over 1 s old
+
+
 LEVER = (0.5, 0.2)  # antenna on base_link (m, forward and left)
 HEADING_OFFSET = 0.1  # rad: the dual-antenna heading reads this much more than base_link's yaw
 
