@@ -37,12 +37,14 @@ def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequen
 
 
 class SmallFCN(nn.Module):
-    """Encoder–decoder FCN with skips; input ``(N, 3, H, W)`` normalised RGB, output logits ``(N, 3, H, W)``."""
+    """Encoder–decoder FCN with skips; input ``(N, 3, H, W)`` normalised RGB, output ``(N, n_classes, H/s, W/s)``
+    logits for a first-stage stride ``s`` (``first_stride``; 1: one output per input pixel). The ``stems`` net
+    (:class:`~bonnbot_opt.perception.stems.StemNet`) is this body with stride 2 and its own output channels."""
 
-    def __init__(self, width: int = 16, n_classes: int = 3) -> None:
+    def __init__(self, width: int = 16, n_classes: int = 3, *, first_stride: int = 1) -> None:
         super().__init__()
         w = width
-        self.e1 = nn.Sequential(_block(3, w), _block(w, w))
+        self.e1 = nn.Sequential(_block(3, w, stride=first_stride), _block(w, w))
         self.e2 = nn.Sequential(_block(w, 2 * w, stride=2), _block(2 * w, 2 * w))
         self.e3 = nn.Sequential(_block(2 * w, 3 * w, stride=2), _block(3 * w, 3 * w, dilation=2),
                                 _block(3 * w, 3 * w, dilation=4))

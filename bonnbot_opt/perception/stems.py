@@ -35,10 +35,11 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from torch import nn
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.perception.camera import PinholeCamera
+from bonnbot_opt.perception.fcn import SmallFCN
+from bonnbot_opt.perception.metrics import DetectionScore
 from bonnbot_opt.perception.stems_recipe import TRAINING, StemTraining
 from bonnbot_opt.perception.types import Detection, check_image
 
@@ -56,36 +57,15 @@ LEAF_REACH = 1.0
 LEAF_RATIO = 0.7
 
 
-def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride=stride, padding=dilation, dilation=dilation, bias=False),
-                         nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
-
-
-class StemNet(nn.Module):
+class StemNet(SmallFCN):
     """Input ``(N, 3, H, W)`` (the half-resolution frame, normalised); output ``(N, 6, H/2, W/2)``: crop and weed
-    stem logits, stem offset (cells), log box size (frame pixels)."""
+    stem logits, stem offset (cells), log box size (frame pixels). The body is :class:`SmallFCN`'s with a strided
+    first stage (its layers and their order, hence a seed's initial weights and the committed state, unchanged)."""
 
     def __init__(self, width: int = 16) -> None:
-        super().__init__()
-        w = width
-        self.e1 = nn.Sequential(_block(3, w, stride=2), _block(w, w))
-        self.e2 = nn.Sequential(_block(w, 2 * w, stride=2), _block(2 * w, 2 * w))
-        self.e3 = nn.Sequential(_block(2 * w, 3 * w, stride=2), _block(3 * w, 3 * w, dilation=2),
-                                _block(3 * w, 3 * w, dilation=4))
-        self.d2 = _block(3 * w + 2 * w, 2 * w)
-        self.d1 = _block(2 * w + w, w)
-        self.head = nn.Conv2d(w, 6, 1)
+        super().__init__(width, 6, first_stride=2)
         with torch.no_grad():
             self.head.bias[:2].fill_(-2.2)  # prior: stems are rare (CenterNet's initialisation)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        f1 = self.e1(x)
-        f2 = self.e2(f1)
-        f3 = self.e3(f2)
-        u2 = nn.functional.interpolate(f3, size=f2.shape[-2:], mode="bilinear", align_corners=False)
-        g2 = self.d2(torch.cat([u2, f2], 1))
-        u1 = nn.functional.interpolate(g2, size=f1.shape[-2:], mode="bilinear", align_corners=False)
-        return self.head(self.d1(torch.cat([u1, f1], 1)))
 
 
 def _input(rgb: np.ndarray) -> np.ndarray:
@@ -353,22 +333,17 @@ def _fit(out: str | Path, frames: tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 
 
 @dataclass
-class StemScore:
-    """Per class: true positives, false positives, false negatives and the stem errors (m, on the ground) of the
-    true positives."""
+class StemScore(DetectionScore):
+    """Per class: true positives, false positives, false negatives (:class:`DetectionScore`, with its precision and
+    recall) and the stem errors (m, on the ground) of the true positives."""
 
-    tp: int = 0
-    fp: int = 0
-    fn: int = 0
     err_m: list[float] | None = None
 
-    @property
-    def precision(self) -> float:
-        return self.tp / (self.tp + self.fp) if self.tp + self.fp else float("nan")
-
-    @property
-    def recall(self) -> float:
-        return self.tp / (self.tp + self.fn) if self.tp + self.fn else float("nan")
+    def __iadd__(self, other: DetectionScore) -> StemScore:
+        super().__iadd__(other)
+        if isinstance(other, StemScore) and other.err_m:
+            self.err_m = (self.err_m or []) + other.err_m
+        return self
 
     @property
     def stem_error_cm(self) -> float:
