@@ -335,18 +335,10 @@ def run_study(spec: StudySpec, *, workers: int | None = None, scheduler: str | N
               dask_local: int | None = None, dask_processes: bool = True,
               progress: bool = True) -> tuple[StudyReport, list[dict[str, Any]]]:
     """Run the tasks of ``spec`` whose rows are missing, then write the table, plot and agreement table."""
-    from bonnbot_opt.sim.sweep import _dask_results, check_scheduler, map_local, progress_bar
+    from bonnbot_opt.sim.sweep import choose_executor, progress_bar, task_results
     from bonnbot_opt.sim.sweep_store import ParquetStore
 
-    if scheduler is not None and dask_local is not None:
-        raise InvalidInputError("--scheduler", "give either --scheduler or --dask-local, not both")
-    if workers is not None:
-        integer(workers, "--workers", lo=1, hi=MAX_WORKERS)
-    if dask_local is not None:
-        integer(dask_local, "--dask-local", lo=1, hi=MAX_WORKERS)
-    scheduler = scheduler if scheduler is not None else (spec.config["scheduler"] if dask_local is None else None)
-    if scheduler is not None:
-        check_scheduler(scheduler)
+    scheduler = choose_executor(workers, scheduler, dask_local, spec.config["scheduler"])
     store = ParquetStore(spec.parts, COLUMNS)
     lock = store.lock()
     try:
@@ -358,14 +350,9 @@ def run_study(spec: StudySpec, *, workers: int | None = None, scheduler: str | N
         t0 = time.perf_counter()
         bar = progress_bar(len(spec.tasks), skipped, "study", progress)
         try:
-            results: Iterable[list[dict[str, Any]]]
-            if not todo:
-                results = ()
-            elif scheduler is not None or dask_local is not None:
-                results = _dask_results(todo, scheduler, dask_local, dask_processes, fn=run_study_task,
-                                        prefix="bonnbot-study")
-            else:
-                results = (rows for _, rows in map_local(run_study_task, todo, workers or spec.config["workers"]))
+            results: Iterable[list[dict[str, Any]]] = task_results(
+                run_study_task, todo, workers or spec.config["workers"], scheduler, dask_local, dask_processes,
+                "bonnbot-study")
             for task_rows in results:
                 for row in sorted(task_rows, key=lambda r: r["rep"] == 0):  # repetition 0 last (done_keys)
                     if row["key"] not in done:

@@ -411,20 +411,40 @@ def _dask_results(tasks: Sequence[Any], scheduler: str | None, dask_local: int |
             cluster.close()
 
 
-def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
-              dask_local: int | None = None, dask_processes: bool = True, progress: bool = True,
-              on_row: Callable[[dict[str, Any]], None] | None = None, compact: bool = True) -> SweepReport:
-    """Run every task of ``spec`` whose row is not yet in the output; append each row as it finishes; once every
-    task's row is there, a Parquet output's parts are compacted into one file (unless ``compact`` is false)."""
+def choose_executor(workers: int | None, scheduler: str | None, dask_local: int | None,
+                    configured_scheduler: str | None) -> str | None:
+    """Check ``--workers``, ``--scheduler`` and ``--dask-local`` (one line naming the flag) and return the Dask
+    scheduler to run on: the given one, else the configured one unless ``--dask-local`` asks for a local cluster
+    (``None``: local processes or that cluster). Sweeps and studies share it."""
     if scheduler is not None and dask_local is not None:
         raise InvalidInputError("--scheduler", "give either --scheduler or --dask-local, not both")
     if dask_local is not None:
         integer(dask_local, "--dask-local", lo=1, hi=MAX_WORKERS)
     if workers is not None:
         integer(workers, "--workers", lo=1, hi=MAX_WORKERS)
-    scheduler = scheduler if scheduler is not None else (spec.scheduler if dask_local is None else None)
+    scheduler = scheduler if scheduler is not None else (configured_scheduler if dask_local is None else None)
     if scheduler is not None:
         check_scheduler(scheduler)
+    return scheduler
+
+
+def task_results(fn: Callable[[Any], Any], todo: Sequence[Any], workers: int | None, scheduler: str | None,
+                 dask_local: int | None, dask_processes: bool, prefix: str) -> Iterable[Any]:
+    """``fn(task)`` for every task of ``todo``, in completion order: on Dask when a scheduler or a local cluster
+    is given (:func:`_dask_results`), else on ``workers`` local processes (:func:`map_local`)."""
+    if not todo:
+        return ()
+    if scheduler is not None or dask_local is not None:
+        return _dask_results(todo, scheduler, dask_local, dask_processes, fn=fn, prefix=prefix)
+    return (result for _, result in map_local(fn, todo, workers))
+
+
+def run_sweep(spec: SweepSpec, *, workers: int | None = None, scheduler: str | None = None,
+              dask_local: int | None = None, dask_processes: bool = True, progress: bool = True,
+              on_row: Callable[[dict[str, Any]], None] | None = None, compact: bool = True) -> SweepReport:
+    """Run every task of ``spec`` whose row is not yet in the output; append each row as it finishes; once every
+    task's row is there, a Parquet output's parts are compacted into one file (unless ``compact`` is false)."""
+    scheduler = choose_executor(workers, scheduler, dask_local, spec.scheduler)
     store = store_for(spec.output, spec.columns)
     lock = store.lock()  # a second sweep on the same output is refused here, before anything is read or written
     try:
@@ -451,12 +471,8 @@ def _run_locked(spec: SweepSpec, store: CsvStore | ParquetStore, workers: int | 
     ran = 0
     bar = progress_bar(len(spec.tasks), skipped, "sweep", progress)
     try:
-        if not todo:
-            results: Iterable[dict[str, Any]] = ()
-        elif scheduler is not None or dask_local is not None:
-            results = _dask_results(todo, scheduler, dask_local, dask_processes)
-        else:
-            results = (row for _, row in map_local(run_task, todo, workers or spec.workers))
+        results: Iterable[dict[str, Any]] = task_results(run_task, todo, workers or spec.workers, scheduler,
+                                                         dask_local, dask_processes, "bonnbot-sim")
         by_key = {t.key: t for t in todo}
         base = sweep_provenance(spec)
         if isinstance(store, CsvStore):
