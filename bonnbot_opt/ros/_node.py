@@ -191,6 +191,7 @@ def spin(node: Node, shutdown: Callable[[], None], *, until: Callable[[], bool] 
             shutdown()
         except Exception:  # noqa: BLE001 - the valves were the point; report and go on closing
             log.exception("shutdown hook failed")
+        flush_publishers(node)
         ex.remove_node(node)
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
@@ -199,6 +200,26 @@ def spin(node: Node, shutdown: Callable[[], None], *, until: Callable[[], bool] 
         for s, h in old.items():
             signal.signal(s, h)
     return 130 if stop.signum == signal.SIGINT else 0
+
+
+def flush_publishers(node: Node, timeout_s: float = 1.0) -> bool:
+    """Wait (at most ``timeout_s`` s in all) until every reliable publisher of ``node`` has its messages
+    acknowledged by its subscribers, so that what a shutdown hook published last (closed valves, a standstill)
+    is delivered before the node is destroyed; DDS sends asynchronously, and a process that exits at once can take
+    its last messages with it. Best-effort publishers return at once. Returns whether all were acknowledged."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    ok = True
+    for pub in list(node.publishers):
+        left = max(0.0, deadline - time.monotonic())
+        try:
+            ok = bool(pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))) and ok
+        except Exception:  # noqa: BLE001 - a middleware without acknowledgements: nothing to wait for
+            log.debug("wait_for_all_acked failed on %s", pub.topic_name, exc_info=True)
+    if not ok:
+        log.warning("shutdown: some published messages were not acknowledged within %.1f s", timeout_s)
+    return ok
 
 
 def wait_for(predicate: Callable[[], bool], node: Node, timeout_s: float, step_s: float = 0.02) -> bool:
