@@ -47,6 +47,8 @@ class Track:
     _centres: list[tuple[float, float]] = field(default_factory=list)
     _interior: list[bool] = field(default_factory=list)
     _obs: list[tuple[int, float, float]] = field(default_factory=list)  # (frame, u, v) of each detection
+    _sizes: list[tuple[float, float]] = field(default_factory=list)  # (w, h) px of each detection's box
+    _scores: list[float] = field(default_factory=list)  # each detection's score
 
     @property
     def label(self) -> str:
@@ -56,6 +58,16 @@ class Track:
     def observations(self) -> list[tuple[int, float, float]]:
         """``(frame, u, v)`` of every detection matched to this track (box centres, pixels)."""
         return list(self._obs)
+
+    @property
+    def sizes(self) -> list[tuple[float, float]]:
+        """For each of :attr:`observations`: the box's width and height (pixels), the plant's size as seen."""
+        return list(self._sizes)
+
+    @property
+    def scores(self) -> list[float]:
+        """For each of :attr:`observations`: the detection's score."""
+        return list(self._scores)
 
     @property
     def interior(self) -> list[bool]:
@@ -220,6 +232,8 @@ class Tracker:
         t._centres.append(tuple(t.corners_w.mean(axis=0)))
         x0, y0, x1, y1 = d.box
         t._obs.append((f, 0.5 * (x0 + x1), 0.5 * (y0 + y1)))
+        t._sizes.append((x1 - x0, y1 - y0))
+        t._scores.append(float(d.score))
         t._interior.append(x0 > 0 and y0 > 0 and x1 < self.camera.width and y1 < self.camera.height)
 
     # -- results
@@ -235,3 +249,71 @@ class Tracker:
         for t in self.confirmed_tracks():
             out[t.label] = out.get(t.label, 0) + 1
         return out
+
+
+@dataclass(frozen=True)
+class LeafTrackRule:
+    """When a weed track is a stronger weed track's leaf (:func:`leaf_tracks`; DESIGN §12).
+
+    ``hits_ratio``: the weaker track was matched in at most this fraction of the stronger one's frames;
+    ``score_ratio``: its mean detection score is below this fraction of the stronger one's; ``overlap``: the
+    stronger track was observed in at least this fraction of the weaker one's frames (they were seen together);
+    ``reach``: the weaker track's position lies within this multiple of the stronger plant's visible size (the
+    larger side of its median box, on the ground) of the stronger track's position."""
+
+    hits_ratio: float = 0.35
+    score_ratio: float = 0.8
+    overlap: float = 0.8
+    reach: float = 2.0
+
+    def validate(self) -> LeafTrackRule:
+        for key in ("hits_ratio", "score_ratio", "overlap", "reach"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+                raise InvalidInputError(f"leaf_rule.{key}", f"must be a finite number >= 0, got {v!r}")
+        if self.overlap > 1:
+            raise InvalidInputError("leaf_rule.overlap", f"must be at most 1 (a fraction), got {self.overlap!r}")
+        return self
+
+
+def leaf_tracks(xy: np.ndarray, frames: Sequence[np.ndarray], sizes_m: np.ndarray, scores: np.ndarray,
+                labels: Sequence[str], rule: LeafTrackRule | None = None, classes: Sequence[str] = ("weed",)
+                ) -> np.ndarray:
+    """Which tracks are a stronger track's leaf: per track, the index of that track (``-1``: none).
+
+    A big weed's blade tip can peak in a few frames although the detector's per-frame leaf rule
+    (:func:`~bonnbot_opt.perception.stems.leaf_peaks`) drops it in most: its track is then a short one beside the
+    plant's own track, which persists in every frame the plant is in view. Per track: ``xy`` ``(n, 2)`` its
+    position (m, world), ``frames[i]`` the frames it was matched in, ``sizes_m`` ``(n,)`` the plant's visible size
+    (m), ``scores`` ``(n,)`` its mean detection score. Track ``i`` is a leaf of track ``j`` (same class, in
+    ``classes``) when ``j`` was seen in ``rule.overlap`` of ``i``'s frames, ``i`` has at most ``rule.hits_ratio``
+    of ``j``'s frames and a mean score below ``rule.score_ratio`` of ``j``'s, and lies within ``rule.reach ×
+    sizes_m[j]`` of it; of several such ``j``, the most persistent. Two weeds 3 cm apart that are both in view
+    stay two (each persists); a weed seen in a few frames beside a bigger one, scoring lower, is taken for its
+    leaf (the measured price, DESIGN §12)."""
+    rule = (rule or LeafTrackRule()).validate()
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    n = len(xy)
+    owner = np.full(n, -1, dtype=np.int64)
+    if n < 2:
+        return owner
+    sizes = np.asarray(sizes_m, dtype=float).reshape(n)
+    sc = np.asarray(scores, dtype=float).reshape(n)
+    fsets = [set(np.asarray(f, dtype=np.int64).tolist()) for f in frames]
+    hits = np.array([len(f) for f in fsets], dtype=float)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(xy)
+    for i in range(n):
+        if labels[i] not in classes:
+            continue
+        best = -1
+        for j in tree.query_ball_point(xy[i], float(rule.reach * sizes.max())):
+            if (j != i and labels[j] == labels[i] and hits[i] <= rule.hits_ratio * hits[j]
+                    and sc[i] < rule.score_ratio * sc[j]
+                    and float(np.hypot(*(xy[i] - xy[j]))) <= rule.reach * sizes[j]
+                    and len(fsets[i] & fsets[j]) >= rule.overlap * hits[i]
+                    and (best < 0 or hits[j] > hits[best])):
+                best = j
+        owner[i] = best
+    return owner

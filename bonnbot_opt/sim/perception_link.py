@@ -95,7 +95,7 @@ from bonnbot_opt.localization.sensors import wrap_angle
 from bonnbot_opt.perception.detectors import Detection, SimulatedDetector
 from bonnbot_opt.perception.pipeline import default_detector, process_row, row_poses
 from bonnbot_opt.perception.synth import RowConfig, SyntheticRow, generate_row
-from bonnbot_opt.perception.tracking import Tracker
+from bonnbot_opt.perception.tracking import LeafTrackRule, Tracker, leaf_tracks
 from bonnbot_opt.sim.fields import Field
 from bonnbot_opt.sim.platform import SimConfig
 from bonnbot_opt.sim.simulator import Detections, RunResult, Simulator
@@ -122,7 +122,9 @@ class PerceptionSpec:
     frame's view; ``match_radius_m``: gate of the target-to-weed matching of the metrics; ``last_obs``: a target's
     map position is the mean of its last ``last_obs`` interior observations (0: all of them); ``merge_radius_m``:
     weed tracks whose map positions lie closer are one target (:func:`merge_targets`); ``control_bias_m``:
-    ``(dx, dy)`` added to the spray-time pose estimate only (world frame); ``row``: further
+    ``(dx, dy)`` added to the spray-time pose estimate only (world frame); ``leaf_rule``: when a short weed track
+    beside a persistent one is that plant's leaf and no target (:func:`~bonnbot_opt.perception.tracking.leaf_tracks`;
+    ``None``: every track is a target); ``row``: further
     :class:`~bonnbot_opt.perception.synth.RowConfig` fields (``wind``, ``odometry``, ``gnss``, …);
     ``tracker_kw``: :class:`~bonnbot_opt.perception.tracking.Tracker` options."""
 
@@ -136,6 +138,7 @@ class PerceptionSpec:
     last_obs: int = 0
     merge_radius_m: float = 0.02
     control_bias_m: tuple[float, float] = (0.0, 0.0)
+    leaf_rule: LeafTrackRule | None = field(default_factory=LeafTrackRule)
     row: Mapping[str, Any] = field(default_factory=dict)
     tracker_kw: Mapping[str, Any] = field(default_factory=dict)
 
@@ -155,6 +158,11 @@ class PerceptionSpec:
         b = self.control_bias_m
         if len(b) != 2 or not all(isinstance(v, int | float) and math.isfinite(v) for v in b):
             raise InvalidInputError("perception.control_bias_m", f"must be (dx, dy) in m, got {b!r}")
+        if self.leaf_rule is not None:
+            if not isinstance(self.leaf_rule, LeafTrackRule):
+                raise InvalidInputError("perception.leaf_rule", f"must be a LeafTrackRule or None, got "
+                                        f"{type(self.leaf_rule).__name__}")
+            self.leaf_rule.validate()
         return self
 
 
@@ -374,7 +382,8 @@ def make_perception_detector(row: SyntheticRow, name: str) -> Any:
 class TrackEvents:
     """One confirmed track of a perception pass: ``id``; the frames of its confirmation and of its end
     (``n_frames`` when it was still open at the row's end); its label at each; its observations
-    ``obs`` ``(k, 3)`` = frame, u, v (box centres, px) and which were interior (box off the image border)."""
+    ``obs`` ``(k, 3)`` = frame, u, v (box centres, px), which were interior (box off the image border), the
+    boxes' ``sizes`` ``(k, 2)`` (w, h px: the plant's visible size) and the detections' ``scores`` ``(k,)``."""
 
     id: int
     confirm_frame: int
@@ -384,6 +393,8 @@ class TrackEvents:
     hits: int
     obs: np.ndarray
     interior: np.ndarray
+    sizes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    scores: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
 
 def perceive(row: SyntheticRow, detector: str = "oracle", *, localizations: Sequence[str] = ("ekf",),
@@ -423,7 +434,9 @@ def perceive(row: SyntheticRow, detector: str = "oracle", *, localizations: Sequ
             cf, lab = confirmed[loc].get(t.id, (t.last, t.label))
             obs = np.asarray(t.observations, dtype=float).reshape(-1, 3)
             interior = np.asarray(t.interior, dtype=bool)
-            evs.append(TrackEvents(t.id, int(cf), int(ended[loc].get(t.id, n)), lab, t.label, t.hits, obs, interior))
+            evs.append(TrackEvents(t.id, int(cf), int(ended[loc].get(t.id, n)), lab, t.label, t.hits, obs, interior,
+                                   np.asarray(t.sizes, dtype=float).reshape(-1, 2),
+                                   np.asarray(t.scores, dtype=float).reshape(-1)))
         events[loc] = evs
     out = {loc: events["ekf" if loc == "ekf-local" else loc] for loc in localizations}
     # vo places and sprays in its local (odometry + camera) frame: only the motion from a weed's last observation
@@ -478,6 +491,7 @@ class PerceptionRun:
     frames: int = 0
     wall_s: float = 0.0
     merged: int = 0
+    leaves: int = 0
 
 
 def perceive_lane(cfg: SimConfig, spec: PerceptionSpec | None = None, *,
@@ -515,12 +529,18 @@ def _build(cfg: SimConfig, spec: PerceptionSpec, geo: Geometry, row: SyntheticRo
     r = float(p.footprint) / 2
     link = PoseLink.make(row, poses, geo, cfg, spec.control_bias_m)
     weeds = [ev for ev in tracks if (ev.label_end if spec.report == "end" else ev.label_confirm) == "weed"]
+    n_weed_tracks = len(weeds)
     tx, ty, tyaw = row.trajectory.at(row.frame_times)
     true_poses = np.column_stack((tx, ty, tyaw))
     upto = [None if spec.report == "end" else ev.confirm_frame for ev in weeds]
     frames = np.array([ev.end_frame if spec.report == "end" else ev.confirm_frame for ev in weeds], dtype=float)
     last = int(spec.last_obs)
     world = np.array([_position(ev, u, row, poses, last) for ev, u in zip(weeds, upto, strict=True)]).reshape(-1, 2)
+    # a short weed track beside a persistent one is that plant's blade tip: no target
+    keep_w, frames = drop_leaves(weeds, world, frames, spec, row.camera.gsd)
+    weeds, world = [weeds[i] for i in keep_w], world[keep_w]
+    upto = [upto[i] for i in keep_w]
+    leaves = n_weed_tracks - len(weeds)
     # one target per weed: tracks whose map positions lie within merge_radius_m are one weed seen twice
     rep = merge_targets(world, frames, float(spec.merge_radius_m))
     merged = len(weeds) - len(rep)
@@ -564,7 +584,57 @@ def _build(cfg: SimConfig, spec: PerceptionSpec, geo: Geometry, row: SyntheticRo
     return PerceptionRun(spec, row, geo, fld, det, link, np.array([weeds[i].id for i in order], dtype=np.int64),
                          [weeds[i].label_end for i in order], np.array([weeds[i].hits for i in order]),
                          frames[order].astype(np.int64), map_xy, int((~keep).sum()), truth_w, truth_c, lane_of,
-                         match, eff, seen, merged=merged)
+                         match, eff, seen, merged=merged, leaves=leaves)
+
+
+def drop_leaves(weeds: Sequence[TrackEvents], world: np.ndarray, frames: np.ndarray, spec: PerceptionSpec,
+                gsd: float) -> tuple[np.ndarray, np.ndarray]:
+    """The weed tracks (positions ``world``, m; report frames ``frames``) that are no stronger track's leaf
+    (:func:`~bonnbot_opt.perception.tracking.leaf_tracks` with ``spec.leaf_rule``; box sizes through ``gsd``, m per
+    pixel): their indices and report frames. Decided on what is known at the report: with ``report="end"`` a
+    track that ends while one that could own it (near enough, seen with it) is still in view is reported when
+    that one ends; with ``"confirmed"`` on every track's observations up to the confirmation."""
+    rule = spec.leaf_rule
+    if rule is None or len(weeds) < 2:
+        return np.arange(len(weeds)), np.asarray(frames, dtype=float)
+    for ev in weeds:
+        if len(ev.sizes) != len(ev.obs) or len(ev.scores) != len(ev.obs):
+            raise InvalidInputError("perception.leaf_rule", f"needs every track's box sizes and scores (track {ev.id} "
+                                    f"has {len(ev.obs)} observations, {len(ev.sizes)} sizes, {len(ev.scores)} scores)")
+    labels = ["weed"] * len(weeds)
+
+    def owners(upto: float) -> np.ndarray:
+        obs = [ev.obs[:, 0] <= upto for ev in weeds]
+        size = [gsd * float(np.median(ev.sizes[k].max(axis=1))) if k.any() else 0.0 for ev, k in zip(weeds, obs,
+                                                                                                       strict=True)]
+        score = [float(ev.scores[k].mean()) if k.any() else 0.0 for ev, k in zip(weeds, obs, strict=True)]
+        return leaf_tracks(world, [ev.obs[k, 0] for ev, k in zip(weeds, obs, strict=True)], np.array(size),
+                           np.array(score), labels, rule)
+
+    frames = np.asarray(frames, dtype=float).copy()
+    if spec.report == "end":
+        owner = owners(math.inf)
+        # the rule needs the owner's whole track
+        ends = frames.copy()
+        fsets = [set(ev.obs[:, 0].tolist()) for ev in weeds]
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(world)
+        far = rule.reach * gsd * max(float(ev.sizes.max()) for ev in weeds)
+        for i in np.nonzero(owner < 0)[0]:
+            for j in tree.query_ball_point(world[i], far):
+                ev = weeds[j]
+                seen = ev.obs[:, 0] <= ends[i]
+                if (j == i or ends[j] <= ends[i] or not seen.any()
+                        or len(fsets[i] & fsets[j]) < rule.overlap * len(fsets[i])):
+                    continue
+                reach = rule.reach * gsd * float(np.median(ev.sizes[seen].max(axis=1)))
+                if float(np.hypot(*(world[i] - world[j]))) <= reach:
+                    frames[i] = max(frames[i], ends[j])
+    else:
+        owner = np.array([owners(frames[i])[i] for i in range(len(weeds))], dtype=np.int64)
+    keep = np.nonzero(owner < 0)[0]
+    return keep, frames[keep]
 
 
 def merge_targets(xy: np.ndarray, frames: np.ndarray, radius: float) -> np.ndarray:
@@ -692,6 +762,7 @@ def perception_metrics(result: RunResult, prun: PerceptionRun) -> tuple[dict[str
         "missed_unsprayed": int((~hit & detected & ~sprayed_w).sum()),
         "missed_aim": int((~hit & sprayed_w).sum()),
         "merged_duplicates": prun.merged,
+        "leaf_tracks": prun.leaves,
         "lane_sprays": lane_sprays,
         "weeds_hit": hits,
         "sprays_per_hit": lane_sprays / hits if hits else None,

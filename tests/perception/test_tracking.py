@@ -4,6 +4,7 @@ error is at most IoU's."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from bonnbot_opt.errors import InvalidInputError
@@ -11,7 +12,7 @@ from bonnbot_opt.perception.camera import PinholeCamera
 from bonnbot_opt.perception.detectors import Detection
 from bonnbot_opt.perception.pipeline import process_row
 from bonnbot_opt.perception.synth import RowConfig, generate_row
-from bonnbot_opt.perception.tracking import Tracker, box_iou
+from bonnbot_opt.perception.tracking import LeafTrackRule, Tracker, box_iou, leaf_tracks
 
 CAM = PinholeCamera.d455()
 STILL = (0.0, 0.0, 0.0)
@@ -101,3 +102,46 @@ def test_dr_at_least_as_good_as_iou_under_wind_jitter():
             c = run.counts[(m, "odometry")]
             err[m] += abs(c["crop"] - run.truth["crop"]) + abs(c["weed"] - run.truth["weed"])
     assert err["dr"] <= err["iou"], err
+
+
+def _tracks(*specs):
+    """Tracks as leaf_tracks takes them: per track (x, y, first frame, hits, size m, score)."""
+    xy = np.array([[s[0], s[1]] for s in specs])
+    frames = [np.arange(s[2], s[2] + s[3]) for s in specs]
+    return xy, frames, np.array([s[4] for s in specs]), np.array([s[5] for s in specs])
+
+
+def test_a_blade_tip_track_beside_its_plant_is_that_plants_leaf():
+    """Measured shape (sugar-beet lanes, seeds 0–2): a grass tuft's track persists ~24 frames at score ~0.9; its
+    blade tip, 8 cm off, peaks in 3–7 of those frames at ~0.5. The tip is the tuft's leaf; the tuft is nobody's."""
+    xy, frames, size, score = _tracks((1.0, 0.0, 0, 24, 0.07, 0.9), (1.08, 0.0, 10, 4, 0.05, 0.5))
+    owner = leaf_tracks(xy, frames, size, score, ["weed", "weed"])
+    assert list(owner) == [-1, 0]
+
+
+@pytest.mark.parametrize("change", ["persistent", "as_strong", "far", "not_together", "crop"])
+def test_a_track_that_is_no_leaf_stays(change):
+    """Each condition of the rule on its own keeps the short track: two weeds 3 cm apart both in view for as long
+    (persistent), a short track scoring like its neighbour, one beyond the reach of the plant's size, one seen
+    while the big one was not, and crops (whose leaves reach their neighbours' stems)."""
+    tip = {"persistent": (1.03, 0.0, 0, 22, 0.05, 0.5), "as_strong": (1.08, 0.0, 10, 4, 0.05, 0.85),
+           "far": (1.16, 0.0, 10, 4, 0.1, 0.5), "not_together": (1.08, 0.0, 30, 4, 0.05, 0.5),
+           "crop": (1.08, 0.0, 10, 4, 0.05, 0.5)}[change]
+    xy, frames, size, score = _tracks((1.0, 0.0, 0, 24, 0.07, 0.9), tip)
+    labels = ["crop", "crop"] if change == "crop" else ["weed", "weed"]
+    assert list(leaf_tracks(xy, frames, size, score, labels)) == [-1, -1]
+
+
+def test_two_weeds_3_cm_apart_stay_two_even_when_one_is_a_tip_shape():
+    """Two persistent weeds 3 cm apart, each with a tip: four tracks, two leaves, each owned by its own plant."""
+    xy, frames, size, score = _tracks((1.0, 0.0, 0, 24, 0.04, 0.9), (1.03, 0.0, 0, 23, 0.04, 0.88),
+                                      (0.95, 0.0, 5, 3, 0.03, 0.4), (1.09, 0.0, 5, 3, 0.03, 0.4))
+    owner = leaf_tracks(xy, frames, size, score, ["weed"] * 4)
+    assert list(owner[:2]) == [-1, -1] and list(owner[2:]) == [0, 1]
+
+
+def test_leaf_rule_bad_values_name_the_field():
+    with pytest.raises(InvalidInputError, match="leaf_rule.reach"):
+        LeafTrackRule(reach=-1.0).validate()
+    with pytest.raises(InvalidInputError, match="leaf_rule.overlap"):
+        LeafTrackRule(overlap=1.5).validate()

@@ -27,11 +27,14 @@ import pytest
 from sim_helpers import small_config
 
 from bonnbot_opt.cli import main
+from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.localization.sensors import OdometryConfig
 from bonnbot_opt.sim.metrics import run_metrics
 from bonnbot_opt.sim.perception_link import (
     LaneFrame,
     PerceptionSpec,
+    TrackEvents,
+    drop_leaves,
     geometry,
     perceive_lane,
     perception_metrics,
@@ -237,3 +240,33 @@ def test_geometry_rejects_a_too_wide_stroke():
         geometry(small_config({"platform.stroke": [0.0, 2.5]}), PerceptionSpec())
     with pytest.raises(InvalidInputError, match="perception.detector"):
         PerceptionSpec(detector="sonar").validate()
+
+
+def _events(i, first, hits, score, size_px=30.0, end=None):
+    """A weed track's events: observed in frames first … first + hits − 1, boxes size_px, scores score."""
+    f = np.arange(first, first + hits, dtype=float)
+    obs = np.column_stack((f, np.full(hits, 320.0), np.full(hits, 180.0)))
+    return TrackEvents(i, first + 2, int(end if end is not None else first + hits + 10), "weed", "weed", hits, obs,
+                       np.ones(hits, dtype=bool), np.full((hits, 2), size_px), np.full(hits, score))
+
+
+def test_a_blade_tip_track_is_no_target_and_a_neighbour_waits_for_its_plant():
+    """The leaf rule on the perceived tracks: the tip (4 frames at 0.5 beside 24 at 0.9, 6 cm off) is dropped; a
+    real weed 3 cm off, in view with the plant but ended earlier (a shorter track, scoring alike), is kept and
+    reported when the plant's track ends — the rule needs that whole track (DESIGN §12). Without the rule all
+    three stay, each at its own end."""
+    gsd = 0.0022
+    weeds = [_events(0, 0, 24, 0.9), _events(1, 8, 4, 0.5), _events(2, 4, 12, 0.88)]
+    world = np.array([[1.0, 0.0], [1.06, 0.0], [1.0, 0.03]])
+    frames = np.array([ev.end_frame for ev in weeds], dtype=float)
+    keep, rep = drop_leaves(weeds, world, frames, PerceptionSpec(), gsd)
+    assert list(keep) == [0, 2] and list(rep) == [frames[0], frames[0]]
+    keep, rep = drop_leaves(weeds, world, frames, PerceptionSpec(leaf_rule=None), gsd)
+    assert list(keep) == [0, 1, 2] and list(rep) == list(frames)
+    # report "confirmed": judged on what was seen by the confirmation (frame 10: the tip 1 frame of the plant's 11)
+    conf = np.array([ev.confirm_frame for ev in weeds], dtype=float)
+    keep, rep = drop_leaves(weeds, world, conf, PerceptionSpec(report="confirmed"), gsd)
+    assert list(keep) == [0, 2] and list(rep) == [conf[0], conf[2]]
+    with pytest.raises(InvalidInputError, match="perception.leaf_rule"):
+        drop_leaves([dataclasses.replace(w, sizes=np.zeros((0, 2))) for w in weeds], world, frames,
+                    PerceptionSpec(), gsd)
