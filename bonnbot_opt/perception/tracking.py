@@ -112,7 +112,7 @@ class Tracker:
     """DR or IoU tracker over a sequence of frames (see module doc). Poses are ``(x, y, yaw)`` (m, rad)."""
 
     def __init__(self, camera: PinholeCamera, method: str = "dr", *, min_hits: int = 3, max_age: int = 10,
-                 radius: str = "min", dr_gate: float = 1.0, iou_min: float = 0.3) -> None:
+                 radius: str = "min", dr_gate: float = 1.0, iou_min: float = 0.3, same_label: bool = False) -> None:
         if method not in ("dr", "iou"):
             raise InvalidInputError("tracker", f"expected 'dr' or 'iou', got {method!r}")
         if radius not in ("min", "max"):
@@ -126,6 +126,7 @@ class Tracker:
         self.radius = radius
         self.dr_gate = dr_gate
         self.iou_min = iou_min
+        self.same_label = same_label
         self.reset()
 
     def reset(self) -> None:
@@ -188,6 +189,8 @@ class Tracker:
                 iou = box_iou(clipped, db)
                 cost = 1.0 - iou
                 ok = iou >= self.iou_min
+            if self.same_label:
+                ok &= np.array([[t.label == d.label for d in dets] for t in self.active], dtype=bool)
             cost = np.where(ok, cost, _BIG)
             rows, cols = linear_sum_assignment(cost)
             matches = [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if ok[i, j]]

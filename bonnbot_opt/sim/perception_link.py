@@ -730,10 +730,13 @@ def perception_metrics(result: RunResult, prun: PerceptionRun) -> tuple[dict[str
     sprayed_w[wi[matched_lane & sprayed_t]] = True
     hit = result.weed_hit
     hits = int(hit.sum())
-    # sprays per weed hit count the sprays at targets inside the scored lane (along x; what the detector saw):
-    # targets beyond the lane's ends are sprayed too but their weeds are not scored
-    L = float(fld.length)
-    in_lane = (prun.seen_xy[:, 0] >= 0) & (prun.seen_xy[:, 0] <= L) if len(wi) else np.zeros(0, dtype=bool)
+    # sprays per weed hit count the sprays at the scored lane's targets: those matched to one of its weeds, and
+    # the unmatched ones (duplicates, false positives) the detector saw inside it. Weeds beyond the lane's ends
+    # or just beside its stroke are sprayed too (at the stroke's edge, a few mm off) but not scored
+    L, lo, hi = float(fld.length), float(fld.y_lo), float(fld.y_hi)
+    inside = ((prun.seen_xy[:, 0] >= 0) & (prun.seen_xy[:, 0] <= L) & (prun.seen_xy[:, 1] >= lo)
+              & (prun.seen_xy[:, 1] <= hi)) if len(wi) else np.zeros(0, dtype=bool)
+    in_lane = matched_lane | (unmatched & inside)
     lane_sprays = int(in_lane[result.sprays[:, 1].astype(np.int64)].sum()) if len(result.sprays) else 0
     true_lane = fld.weeds[wi[matched_lane]] if matched_lane.any() else np.zeros((0, 2))
     pose_err = prun.link.err[:, :2]

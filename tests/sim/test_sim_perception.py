@@ -270,3 +270,13 @@ def test_a_blade_tip_track_is_no_target_and_a_neighbour_waits_for_its_plant():
     with pytest.raises(InvalidInputError, match="perception.leaf_rule"):
         drop_leaves([dataclasses.replace(w, sizes=np.zeros((0, 2))) for w in weeds], world, frames,
                     PerceptionSpec(), gsd)
+
+
+def test_true_stems_on_the_true_pose_spray_once_per_weed_hit(cfg, perfect):
+    """Every plant at its stem, placed and sprayed with the true pose: each scored weed is sprayed once and hit,
+    so sprays per weed hit is exactly 1. Weeds just beside the stroke (sprayed at its edge, not scored) and beyond
+    the lane's ends are not the lane's sprays (before: counted, 1.06 per hit on the weeding lanes)."""
+    res, m, per = _run(cfg, perfect["truth"])
+    assert per["weeds_hit"] == perfect["truth"].field.n_weeds > 0
+    assert per["lane_sprays"] == per["weeds_hit"] and per["sprays_per_hit"] == 1.0
+    assert per["outside_lane"] > 0  # the lane has weeds beside it, sprayed but not counted
