@@ -11,7 +11,14 @@ beside ours with the gap; nothing here is fitted to them.
 Detectors: ``oracle`` — the :class:`~bonnbot_opt.perception.detectors.SimulatedDetector` (ground truth
 through an instance-segmentation error model; the stand-in for the paper's Mask R-CNN) and ``exg``
 (the classical detector) and ``stems`` (the learned stem-keypoint net, :mod:`~bonnbot_opt.perception.stems`).
-Overrides (``--set``): ``detectors=oracle,exg,stems``, ``length_m=``, ``rows=``,
+Tracking rates: the camera gives 15 Hz; the trackers run on every frame (``stride`` 1) and on every 5th (3 Hz,
+~17 cm of travel between the frames they see). At 15 Hz the pose changes by 3.3 cm between frames and wheel
+odometry errs by ~2 mm of it, far below any plant's box, so no localisation can change the counts much; the
+paper's effect of localisation on re-projection shows where the frames lie farther apart (DESIGN §12, measured).
+Each result carries its ``stride`` and ``tracking_hz``; the summary's ``direction`` is per detector and rate.
+Counts take out the weed tracks the leaf rule calls a bigger weed's blade tip (:data:`LEAF_RULE`).
+
+Overrides (``--set``): ``detectors=oracle,exg,stems``, ``strides=1,5``, ``length_m=``, ``rows=``,
 ``wind=``, ``max_age=``, ``min_hits=``.
 
 Outputs in ``options.out``: ``monitoring.csv`` (the table), ``monitoring_rows.csv`` (per row and
@@ -32,7 +39,7 @@ from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.experiments import ExperimentOptions, ExperimentResult, experiment
 from bonnbot_opt.io import csv_text, savefig_atomic, write_text_atomic
 from bonnbot_opt.perception.metrics import nae, r2
-from bonnbot_opt.perception.pipeline import process_row
+from bonnbot_opt.perception.pipeline import LEAF_RULE, process_row
 from bonnbot_opt.perception.synth import RowConfig, SyntheticRow, generate_row
 
 log = logging.getLogger(__name__)
@@ -45,6 +52,7 @@ TRACKERS = ("dr", "iou")
 LOCALIZATIONS = ("odometry", "ekf", "vo")
 EXTRA_LOCALIZATIONS = ("ekf-posterior", "truth")
 WEED_DENSITIES = (6.0, 10.0, 15.0)
+STRIDES = (1, 5)
 
 
 def evaluation_rows(quick: bool, seed: int, n_rows: int = 3, length_m: float | None = None,
@@ -71,6 +79,12 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
     for d in detectors:
         if d not in ("oracle", "exg", "stems", "fcn"):
             raise InvalidInputError("--set detectors", f"unknown detector {d!r} (oracle, exg, stems, fcn)")
+    try:
+        strides = [int(v) for v in str(ov.get("strides", ",".join(map(str, STRIDES)))).split(",") if v.strip()]
+    except ValueError:
+        raise InvalidInputError("--set strides", f"expected integers >= 1, got {ov['strides']!r}") from None
+    if not strides or any(v < 1 for v in strides):
+        raise InvalidInputError("--set strides", f"expected integers >= 1, got {ov.get('strides')!r}")
     n_rows = int(_float(ov, "rows", 3) or 3)
     length = _float(ov, "length_m", None)
     row_kw: dict[str, Any] = {}
@@ -83,7 +97,7 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
     configs = evaluation_rows(options.quick, options.seed, n_rows, length, **row_kw)
     locs = LOCALIZATIONS + EXTRA_LOCALIZATIONS
     per_row: list[dict[str, Any]] = []
-    counts: dict[tuple[str, str, str], list[tuple[int, int, int, int]]] = {}
+    counts: dict[tuple[str, int, str, str], list[tuple[int, int, int, int]]] = {}
     det_scores: dict[str, list[float]] = {}
     t_start = time.perf_counter()
     figure_data: dict[str, Any] = {}
@@ -95,33 +109,37 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
     for r_i, cfg in it:
         row = generate_row(cfg)
         for det in detectors:
-            hook = _FigureHook(row) if (r_i == 0 and det == detectors[0]) else None
             detector: Any = det
             if det in ("fcn", "stems"):
                 from bonnbot_opt.perception.detectors import make_detector
 
                 detector = make_detector(det, row.camera, weights=str(ov.get("weights", "")) or None)
-            run = process_row(row, detector, trackers=TRACKERS, localizations=locs, tracker_kw=tracker_kw,
-                              on_frame=hook)
-            det_scores.setdefault(det, []).extend([run.detection.precision, run.detection.recall])
-            if hook is not None:
-                figure_data = {"row": row, "run": run, "hook": hook, "detector": det}
-            for (trk, loc), c in run.counts.items():
-                counts.setdefault((det, trk, loc), []).append((run.truth["crop"], c["crop"], run.truth["weed"],
-                                                               c["weed"]))
-                for cls in ("crop", "weed"):
-                    per_row.append({"row": r_i, "seed": cfg.seed, "weed_density": cfg.weed_density, "detector": det,
-                                    "tracker": trk, "localization": loc, "class": cls, "truth": run.truth[cls],
-                                    "count": c[cls], "nae_pct": round(100 * nae(c[cls], run.truth[cls]), 3)})
+            for stride in strides:
+                hook = _FigureHook(row) if (r_i == 0 and det == detectors[0] and stride == strides[0]) else None
+                run = process_row(row, detector, trackers=TRACKERS, localizations=locs, tracker_kw=tracker_kw,
+                                  on_frame=hook, stride=stride, leaf_rule=LEAF_RULE)
+                if stride == strides[0]:
+                    det_scores.setdefault(det, []).extend([run.detection.precision, run.detection.recall])
+                if hook is not None:
+                    figure_data = {"row": row, "run": run, "hook": hook, "detector": det}
+                for (trk, loc), c in run.counts.items():
+                    counts.setdefault((det, stride, trk, loc), []).append((run.truth["crop"], c["crop"],
+                                                                           run.truth["weed"], c["weed"]))
+                    for cls in ("crop", "weed"):
+                        per_row.append({"row": r_i, "seed": cfg.seed, "weed_density": cfg.weed_density,
+                                        "detector": det, "stride": stride, "tracker": trk, "localization": loc,
+                                        "class": cls, "truth": run.truth[cls], "count": c[cls],
+                                        "nae_pct": round(100 * nae(c[cls], run.truth[cls]), 3)})
     rows: list[dict[str, Any]] = []
     extra: list[dict[str, Any]] = []
-    for (det, trk, loc), cs in counts.items():
+    for (det, stride, trk, loc), cs in counts.items():
         a = np.asarray(cs, float)
         n_crop = [nae(e, t) for t, e in zip(a[:, 0], a[:, 1], strict=True)]
         n_weed = [nae(e, t) for t, e in zip(a[:, 2], a[:, 3], strict=True)]
         truths = np.concatenate([a[:, 0], a[:, 2]])
         ests = np.concatenate([a[:, 1], a[:, 3]])
-        rec: dict[str, Any] = {"detector": det, "tracker": trk, "localization": loc,
+        rec: dict[str, Any] = {"detector": det, "stride": stride, "tracking_hz": round(configs[0].fps / stride, 3),
+               "tracker": trk, "localization": loc,
                "nae_pct": round(100 * float(np.mean(n_crop + n_weed)), 2),
                "nae_crop_pct": round(100 * float(np.mean(n_crop)), 2),
                "nae_weed_pct": round(100 * float(np.mean(n_weed)), 2),
@@ -135,7 +153,7 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
         else:
             extra.append(rec)
     order = {d: i for i, d in enumerate(detectors)}
-    rows.sort(key=lambda r: (order[r["detector"]], TRACKERS.index(r["tracker"]),
+    rows.sort(key=lambda r: (order[r["detector"]], strides.index(r["stride"]), TRACKERS.index(r["tracker"]),
                              LOCALIZATIONS.index(r["localization"])))
     out = Path(options.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,8 +170,8 @@ def monitoring(options: ExperimentOptions) -> ExperimentResult:
         "paper_nae_pct": {f"{k[0]}/{k[1]}": v for k, v in PAPER_NAE.items()},
         "wall_s": round(time.perf_counter() - t_start, 2),
     }
-    cols = ["detector", "tracker", "localization", "nae_pct", "nae_crop_pct", "nae_weed_pct", "r2", "count", "truth",
-            "paper_nae_pct", "gap_pct"]
+    cols = ["detector", "tracking_hz", "tracker", "localization", "nae_pct", "nae_crop_pct", "nae_weed_pct", "r2",
+            "count", "truth", "paper_nae_pct", "gap_pct"]
     return ExperimentResult("monitoring", _no_nan(rows), files, _no_nan(summary), cols)
 
 
@@ -175,11 +193,13 @@ def generate_row_len(cfg: RowConfig) -> range:
 
 
 def _direction(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Does the paper's direction hold per detector? (EKF < odometry for both trackers; DR < IoU.)"""
+    """Does the paper's direction hold per detector and tracking rate (``"15 Hz"``, …)? (EKF < odometry for both
+    trackers; DR < IoU.)"""
     out: dict[str, Any] = {}
-    for det in sorted({r["detector"] for r in rows}):
-        v = {(r["tracker"], r["localization"]): r["nae_pct"] for r in rows if r["detector"] == det}
-        out[det] = {
+    for det, hz in sorted({(r["detector"], r["tracking_hz"]) for r in rows}, key=lambda k: (k[0], -k[1])):
+        v = {(r["tracker"], r["localization"]): r["nae_pct"] for r in rows
+             if r["detector"] == det and r["tracking_hz"] == hz}
+        out.setdefault(det, {})[f"{hz:g} Hz"] = {
             "ekf_lowers_dr": v[("dr", "ekf")] < v[("dr", "odometry")],
             "ekf_lowers_iou": v[("iou", "ekf")] < v[("iou", "odometry")],
             "vo_lowers_dr": v[("dr", "vo")] < v[("dr", "odometry")],

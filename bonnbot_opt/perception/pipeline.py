@@ -31,11 +31,13 @@ from bonnbot_opt.perception.detectors import (
 )
 from bonnbot_opt.perception.metrics import DetectionScore, match_detections
 from bonnbot_opt.perception.synth import GroundTruthCounter, SyntheticRow
-from bonnbot_opt.perception.tracking import Track, Tracker
+from bonnbot_opt.perception.tracking import LeafTrackRule, Track, Tracker
 
 log = logging.getLogger(__name__)
 
 LOCALIZATIONS = ("odometry", "ekf", "ekf-posterior", "vo", "truth")
+#: the counts' leaf rule (:func:`~bonnbot_opt.perception.tracking.leaf_tracks`): a blade tip's track is no plant
+LEAF_RULE = LeafTrackRule()
 
 
 def row_visual_odometry(row: SyntheticRow, config: VoConfig | None = None) -> VoLog:
@@ -129,7 +131,8 @@ def default_detector(row: SyntheticRow, name: str = "exg", **kw: Any) -> Detecto
 @dataclass
 class RowRun:
     """Results of :func:`process_row`: ground-truth counts per class, tracker counts per
-    ``(tracker, localization)``, the trackers themselves and the detector's score (IoU ≥ 0.5)."""
+    ``(tracker, localization)`` (less the weed tracks the leaf rule calls a stronger track's leaf), the trackers
+    themselves and the detector's score (IoU ≥ 0.5)."""
 
     truth: dict[str, int]
     counts: dict[tuple[str, str], dict[str, int]]
@@ -146,10 +149,14 @@ def process_row(row: SyntheticRow, detector: Detector | str | None = "exg", *,
                 trackers: Sequence[str] = ("dr", "iou"), localizations: Sequence[str] = ("odometry", "ekf"),
                 tracker_kw: dict[str, Any] | None = None, stride: int = 1,
                 on_frame: Callable[[int, Any, list[Detection], dict[tuple[str, str], Tracker]], None] | None = None,
-                progress: Callable[[Iterable[Any]], Iterable[Any]] | None = None) -> RowRun:
+                progress: Callable[[Iterable[Any]], Iterable[Any]] | None = None,
+                leaf_rule: LeafTrackRule | None = LEAF_RULE) -> RowRun:
     """Run detector and trackers over ``row`` (see module doc). ``detector=None`` uses the ground truth
-    (oracle detections); ``stride`` processes every ``stride``-th frame. ``on_frame(k, frame, dets,
-    trackers)`` is called after each frame (used to draw the figure)."""
+    (oracle detections); ``stride`` processes every ``stride``-th frame (the trackers, the visual odometry and the
+    ground-truth counter see only those). ``on_frame(k, frame, dets, trackers)`` is called after each frame (used
+    to draw the figure). ``leaf_rule`` (``None``: off) takes blade-tip tracks out of the counts."""
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        raise InvalidInputError("stride", f"must be an integer >= 1 (every stride-th frame), got {stride!r}")
     if isinstance(detector, str):
         detector = default_detector(row, detector)
     if isinstance(detector, ExgDetector):
@@ -192,7 +199,7 @@ def process_row(row: SyntheticRow, detector: Detector | str | None = "exg", *,
         if on_frame is not None:
             on_frame(k, frame, dets, trs)
         n += 1
-    return RowRun(truth=gt.counts(), counts={key: tr.counts() for key, tr in trs.items()}, trackers=trs,
+    return RowRun(truth=gt.counts(), counts={key: tr.counts(leaf_rule) for key, tr in trs.items()}, trackers=trs,
                   detection=score, detection_by_class=by_class, frames=n, ground_truth=gt,
                   world_poses={loc: p[1] for loc, p in poses.items()},
                   tracking_poses={loc: p[0] for loc, p in poses.items()})

@@ -112,7 +112,7 @@ class Tracker:
     """DR or IoU tracker over a sequence of frames (see module doc). Poses are ``(x, y, yaw)`` (m, rad)."""
 
     def __init__(self, camera: PinholeCamera, method: str = "dr", *, min_hits: int = 3, max_age: int = 10,
-                 radius: str = "min", dr_gate: float = 1.0, iou_min: float = 0.3, same_label: bool = False) -> None:
+                 radius: str = "min", dr_gate: float = 1.0, iou_min: float = 0.3) -> None:
         if method not in ("dr", "iou"):
             raise InvalidInputError("tracker", f"expected 'dr' or 'iou', got {method!r}")
         if radius not in ("min", "max"):
@@ -126,7 +126,6 @@ class Tracker:
         self.radius = radius
         self.dr_gate = dr_gate
         self.iou_min = iou_min
-        self.same_label = same_label
         self.reset()
 
     def reset(self) -> None:
@@ -189,8 +188,6 @@ class Tracker:
                 iou = box_iou(clipped, db)
                 cost = 1.0 - iou
                 ok = iou >= self.iou_min
-            if self.same_label:
-                ok &= np.array([[t.label == d.label for d in dets] for t in self.active], dtype=bool)
             cost = np.where(ok, cost, _BIG)
             rows, cols = linear_sum_assignment(cost)
             matches = [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if ok[i, j]]
@@ -246,10 +243,19 @@ class Tracker:
     def confirmed_tracks(self) -> list[Track]:
         return [t for t in self.all_tracks() if t.confirmed]
 
-    def counts(self) -> dict[str, int]:
-        """Number of confirmed tracks per class (``crop``, ``weed``)."""
+    def counts(self, leaf_rule: LeafTrackRule | None = None) -> dict[str, int]:
+        """Number of confirmed tracks per class (``crop``, ``weed``); with ``leaf_rule``, less the weed tracks that
+        are a stronger track's leaf (:func:`leaf_tracks`: a blade tip counted as a second plant)."""
+        tracks = self.confirmed_tracks()
+        if leaf_rule is not None and len(tracks) > 1:
+            frames = [np.array([o[0] for o in t._obs]) for t in tracks]
+            sizes = np.array([self.camera.gsd * float(np.median(np.max(t._sizes, axis=1))) for t in tracks])
+            scores = np.array([float(np.mean(t._scores)) for t in tracks])
+            owner = leaf_tracks(np.array([t.world_xy for t in tracks]), frames, sizes, scores,
+                                [t.label for t in tracks], leaf_rule)
+            tracks = [t for t, o in zip(tracks, owner, strict=True) if o < 0]
         out = {"crop": 0, "weed": 0}
-        for t in self.confirmed_tracks():
+        for t in tracks:
             out[t.label] = out.get(t.label, 0) + 1
         return out
 

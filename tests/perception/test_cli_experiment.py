@@ -27,14 +27,19 @@ def test_monitoring_experiment_json(tmp_path, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     res = out["results"]
-    assert {(r["detector"], r["tracker"], r["localization"]) for r in res} == {
-        (d, t, loc) for d in ("oracle", "stems") for t in ("dr", "iou") for loc in ("odometry", "ekf", "vo")}
-    assert set(out["summary"]["direction"]) == {"oracle", "stems"}
+    assert {(r["detector"], r["stride"], r["tracker"], r["localization"]) for r in res} == {
+        (d, s, t, loc) for d in ("oracle", "stems") for s in (1, 5) for t in ("dr", "iou")
+        for loc in ("odometry", "ekf", "vo")}
+    assert {r["tracking_hz"] for r in res} == {15.0, 3.0}
+    direction = out["summary"]["direction"]
+    assert set(direction) == {"oracle", "stems"} and all(set(v) == {"15 Hz", "3 Hz"} for v in direction.values())
     for r in res:
         assert r["nae_pct"] >= 0 and "r2" in r and r["paper_nae_pct"] > 0
     for f in ("monitoring.csv", "monitoring_rows.csv", "monitoring_tracks.png"):
         assert (tmp_path / f).stat().st_size > 100
     assert main(["experiment", "monitoring", "--quick", "--set", "detectors=yolo", "--out", str(tmp_path)]) == 2
+    assert main(["experiment", "monitoring", "--quick", "--set", "strides=0", "--out", str(tmp_path)]) == 2
+    assert "strides" in capsys.readouterr().err
 
 
 def test_weeding_experiment_json(tmp_path, capsys):

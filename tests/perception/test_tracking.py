@@ -145,3 +145,23 @@ def test_leaf_rule_bad_values_name_the_field():
         LeafTrackRule(reach=-1.0).validate()
     with pytest.raises(InvalidInputError, match="leaf_rule.overlap"):
         LeafTrackRule(overlap=1.5).validate()
+
+
+@pytest.mark.parametrize("method", ["dr", "iou"])
+def test_counts_take_a_blade_tip_track_out(method):
+    """A weed seen in 20 frames at score 0.9 and its blade tip, 30 px (~6.6 cm) off, in 4 of them at 0.5: two
+    confirmed tracks, one plant counted with the leaf rule (and two without it)."""
+    tr = Tracker(CAM, method, min_hits=3)
+    for k in range(20):
+        dets = [Detection((270, 130, 300, 160), "weed", 0.9)]
+        if 8 <= k < 12:
+            dets.append(Detection((305, 130, 325, 150), "weed", 0.5))
+        tr.update(dets, STILL)
+    assert tr.counts() == {"crop": 0, "weed": 2}
+    assert tr.counts(LeafTrackRule()) == {"crop": 0, "weed": 1}
+
+
+def test_process_row_refuses_a_bad_stride():
+    row = generate_row(RowConfig(length_m=0.5, seed=1))
+    with pytest.raises(InvalidInputError, match="stride"):
+        process_row(row, None, stride=0)
