@@ -95,7 +95,8 @@ from bonnbot_opt.localization.sensors import wrap_angle
 from bonnbot_opt.perception.detectors import Detection, SimulatedDetector
 from bonnbot_opt.perception.pipeline import default_detector, process_row, row_poses
 from bonnbot_opt.perception.synth import RowConfig, SyntheticRow, generate_row
-from bonnbot_opt.perception.tracking import LeafTrackRule, Tracker, leaf_tracks
+from bonnbot_opt.perception.tracking import LeafTrackRule, Tracker
+from bonnbot_opt.perception.weed_reports import TrackEvents, drop_leaves
 from bonnbot_opt.sim.fields import Field
 from bonnbot_opt.sim.platform import SimConfig
 from bonnbot_opt.sim.simulator import Detections, RunResult, Simulator
@@ -378,25 +379,6 @@ def make_perception_detector(row: SyntheticRow, name: str) -> Any:
     return default_detector(row, name)
 
 
-@dataclass(frozen=True)
-class TrackEvents:
-    """One confirmed track of a perception pass: ``id``; the frames of its confirmation and of its end
-    (``n_frames`` when it was still open at the row's end); its label at each; its observations
-    ``obs`` ``(k, 3)`` = frame, u, v (box centres, px), which were interior (box off the image border), the
-    boxes' ``sizes`` ``(k, 2)`` (w, h px: the plant's visible size) and the detections' ``scores`` ``(k,)``."""
-
-    id: int
-    confirm_frame: int
-    end_frame: int
-    label_confirm: str
-    label_end: str
-    hits: int
-    obs: np.ndarray
-    interior: np.ndarray
-    sizes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
-    scores: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
-
-
 def perceive(row: SyntheticRow, detector: str = "oracle", *, localizations: Sequence[str] = ("ekf",),
              tracker: str = "dr", tracker_kw: Mapping[str, Any] | None = None
              ) -> tuple[dict[str, list[TrackEvents]], dict[str, np.ndarray]]:
@@ -585,56 +567,6 @@ def _build(cfg: SimConfig, spec: PerceptionSpec, geo: Geometry, row: SyntheticRo
                          [weeds[i].label_end for i in order], np.array([weeds[i].hits for i in order]),
                          frames[order].astype(np.int64), map_xy, int((~keep).sum()), truth_w, truth_c, lane_of,
                          match, eff, seen, merged=merged, leaves=leaves)
-
-
-def drop_leaves(weeds: Sequence[TrackEvents], world: np.ndarray, frames: np.ndarray, spec: PerceptionSpec,
-                gsd: float) -> tuple[np.ndarray, np.ndarray]:
-    """The weed tracks (positions ``world``, m; report frames ``frames``) that are no stronger track's leaf
-    (:func:`~bonnbot_opt.perception.tracking.leaf_tracks` with ``spec.leaf_rule``; box sizes through ``gsd``, m per
-    pixel): their indices and report frames. Decided on what is known at the report: with ``report="end"`` a
-    track that ends while one that could own it (near enough, seen with it) is still in view is reported when
-    that one ends; with ``"confirmed"`` on every track's observations up to the confirmation."""
-    rule = spec.leaf_rule
-    if rule is None or len(weeds) < 2:
-        return np.arange(len(weeds)), np.asarray(frames, dtype=float)
-    for ev in weeds:
-        if len(ev.sizes) != len(ev.obs) or len(ev.scores) != len(ev.obs):
-            raise InvalidInputError("perception.leaf_rule", f"needs every track's box sizes and scores (track {ev.id} "
-                                    f"has {len(ev.obs)} observations, {len(ev.sizes)} sizes, {len(ev.scores)} scores)")
-    labels = ["weed"] * len(weeds)
-
-    def owners(upto: float) -> np.ndarray:
-        obs = [ev.obs[:, 0] <= upto for ev in weeds]
-        size = [gsd * float(np.median(ev.sizes[k].max(axis=1))) if k.any() else 0.0 for ev, k in zip(weeds, obs,
-                                                                                                       strict=True)]
-        score = [float(ev.scores[k].mean()) if k.any() else 0.0 for ev, k in zip(weeds, obs, strict=True)]
-        return leaf_tracks(world, [ev.obs[k, 0] for ev, k in zip(weeds, obs, strict=True)], np.array(size),
-                           np.array(score), labels, rule)
-
-    frames = np.asarray(frames, dtype=float).copy()
-    if spec.report == "end":
-        owner = owners(math.inf)
-        # the rule needs the owner's whole track
-        ends = frames.copy()
-        fsets = [set(ev.obs[:, 0].tolist()) for ev in weeds]
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(world)
-        far = rule.reach * gsd * max(float(ev.sizes.max()) for ev in weeds)
-        for i in np.nonzero(owner < 0)[0]:
-            for j in tree.query_ball_point(world[i], far):
-                ev = weeds[j]
-                seen = ev.obs[:, 0] <= ends[i]
-                if (j == i or ends[j] <= ends[i] or not seen.any()
-                        or len(fsets[i] & fsets[j]) < rule.overlap * len(fsets[i])):
-                    continue
-                reach = rule.reach * gsd * float(np.median(ev.sizes[seen].max(axis=1)))
-                if float(np.hypot(*(world[i] - world[j]))) <= reach:
-                    frames[i] = max(frames[i], ends[j])
-    else:
-        owner = np.array([owners(frames[i])[i] for i in range(len(weeds))], dtype=np.int64)
-    keep = np.nonzero(owner < 0)[0]
-    return keep, frames[keep]
 
 
 def merge_targets(xy: np.ndarray, frames: np.ndarray, radius: float) -> np.ndarray:
