@@ -55,6 +55,10 @@ _STRIDE = 4  # frame pixels per output cell
 #: size, and the score ratio below which a peak within it is a leaf (tuned on rows 7101/7102 and lanes 0–2)
 LEAF_REACH = 1.0
 LEAF_RATIO = 0.7
+#: two crop peaks closer than this (m, on the ground) are one plant (DESIGN §12): crops are sown 16–20 cm apart in
+#: the row (the generator's neighbours ≥ 8 cm at 3σ); a corn plant's leaf junction can peak 2–5 cm from its stem.
+#: Chosen among 4/6/8 cm on the monitoring rows of seed 50
+CROP_RADIUS = 0.06
 
 
 class StemNet(SmallFCN):
@@ -81,7 +85,8 @@ class StemNetDetector:
     name = "stems"
 
     def __init__(self, model: StemNet, meta: dict[str, Any] | None = None, camera: PinholeCamera | None = None,
-                 threshold: float = 0.3, nms_cells: int = 5, leaf_reach: float = LEAF_REACH, threads: int = 1) -> None:
+                 threshold: float = 0.3, nms_cells: int = 5, leaf_reach: float = LEAF_REACH, threads: int = 1,
+                 crop_radius_m: float = CROP_RADIUS) -> None:
         self.model = model.eval()
         self.meta = dict(meta or {})
         self.camera = camera
@@ -89,6 +94,7 @@ class StemNetDetector:
         self.nms_cells = int(nms_cells)
         self.leaf_reach = float(leaf_reach)
         self.threads = int(threads)
+        self.crop_radius_m = float(crop_radius_m)
 
     @classmethod
     def load(cls, path: str | Path | None = None, camera: PinholeCamera | None = None, **kw: Any) -> StemNetDetector:
@@ -119,14 +125,17 @@ class StemNetDetector:
 
     def detect(self, rgb: np.ndarray) -> list[Detection]:
         check_image(rgb, self.camera.width if self.camera else None, self.camera.height if self.camera else None)
-        return decode(self.heatmaps(rgb), self.threshold, rgb.shape[1], rgb.shape[0], self.nms_cells, self.leaf_reach)
+        cam = self.camera or PinholeCamera.d455(rgb.shape[1], rgb.shape[0])
+        return decode(self.heatmaps(rgb), self.threshold, rgb.shape[1], rgb.shape[0], self.nms_cells, self.leaf_reach,
+                      self.crop_radius_m / cam.gsd)
 
 
 def decode(out: np.ndarray, threshold: float, width: int, height: int, nms_cells: int = 3,
-           leaf_reach: float = 0.0) -> list[Detection]:
+           leaf_reach: float = 0.0, crop_radius_px: float = 0.0) -> list[Detection]:
     """Detections from a net output ``(6, h, w)`` (heatmaps already through the sigmoid; module docstring): peaks
     that are the maximum of their ``nms_cells``×``nms_cells`` neighbourhood (odd; 3 cells = ±8.8 mm); with
-    ``leaf_reach`` > 0, less the peaks :func:`leaf_peaks` calls a stronger plant's leaves."""
+    ``leaf_reach`` > 0, less the peaks :func:`leaf_peaks` calls a stronger plant's leaves; with ``crop_radius_px``
+    > 0, less the crop peaks within that distance (px) of a stronger crop peak (one plant, :data:`CROP_RADIUS`)."""
     heat = out[:2]
     best = heat.max(axis=0)
     cls = heat.argmax(axis=0)
@@ -141,6 +150,14 @@ def decode(out: np.ndarray, threshold: float, width: int, height: int, nms_cells
     keep = np.ones(len(u), bool)
     if leaf_reach > 0:
         keep = ~leaf_peaks(np.column_stack((u, v)), size, label, score, leaf_reach)
+    if crop_radius_px > 0:
+        kept: list[int] = []
+        for i in np.argsort(-score, kind="stable"):
+            if keep[i] and label[i] == 0:
+                if any(math.hypot(u[i] - u[j], v[i] - v[j]) < crop_radius_px for j in kept):
+                    keep[i] = False
+                else:
+                    kept.append(int(i))
     dets = []
     for i in np.nonzero(keep)[0]:
         su, sv = float(u[i]), float(v[i])

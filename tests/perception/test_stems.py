@@ -10,6 +10,7 @@ import pytest
 
 from bonnbot_opt.perception.stem_quality import held_out_rows, stem_quality
 from bonnbot_opt.perception.stems import (
+    CROP_RADIUS,
     LEAF_REACH,
     TRAINING,
     WEIGHTS,
@@ -135,3 +136,16 @@ def test_training_command_still_trains_a_working_model(tmp_path, held_out):
     assert q[("stems", "weed")]["recall"] >= 0.3, q
     det = StemNetDetector.load(tmp_path / "s.pt")
     assert det.meta["recipe"]["iterations"] == 200
+
+
+def test_two_crop_peaks_of_one_plant_are_one_crop():
+    """A corn plant's leaf junction peaking 5 cells (20 px, 4.4 cm) from its stem is the same plant: one crop within
+    a 6 cm crop radius, at the stronger peak; its neighbour in the row (18 cells, 15.8 cm) stays; weeds that close
+    stay two; without the radius all five peaks are detections."""
+    out = _peaks((0, 20, 20, 0.9, 60.0), (0, 20, 25, 0.6, 60.0), (0, 20, 38, 0.8, 60.0),
+                 (1, 5, 20, 0.8, 12.0), (1, 5, 25, 0.8, 12.0))
+    dets = decode(out, 0.3, 240, 160, 5, crop_radius_px=CROP_RADIUS / 0.0021875)
+    crops = sorted(d.centre[0] for d in dets if d.label == "crop")
+    assert crops == pytest.approx([20.5 * 4 - 0.5, 38.5 * 4 - 0.5])
+    assert sum(d.label == "weed" for d in dets) == 2
+    assert len(decode(out, 0.3, 240, 160, 5)) == 5
