@@ -280,3 +280,25 @@ def test_true_stems_on_the_true_pose_spray_once_per_weed_hit(cfg, perfect):
     assert per["weeds_hit"] == perfect["truth"].field.n_weeds > 0
     assert per["lane_sprays"] == per["weeds_hit"] and per["sprays_per_hit"] == 1.0
     assert per["outside_lane"] > 0  # the lane has weeds beside it, sprayed but not counted
+
+
+def test_stems_blade_tip_tracks_are_not_sprayed():
+    """The learned detector end to end (seed 42, 3 m at λ = 20, vo; not a tuning lane): without the track leaf rule
+    its blade-tip tracks are sprayed (measured 81 sprays for 71 hits, 1.14 per hit); with it 11 tip tracks are no
+    targets: 73 sprays for 70 hits (1.04)."""
+    from bonnbot_opt.sim.perception_link import _build, field_from_row, generate_row, perceive
+
+    c = small_config({"field.length": 3.0, "field.density": 20.0, "run.seed": 42})
+    spec = PerceptionSpec(detector="stems")
+    geo = geometry(c, spec)
+    row = generate_row(geo.row_config)
+    fld = field_from_row(row, geo.frame, c)
+    tracks, world = perceive(row, "stems", localizations=("vo",))
+    out = {}
+    for rule in (None, spec.leaf_rule):
+        prun = _build(c, dataclasses.replace(spec, leaf_rule=rule), geo, row, fld, tracks["vo"], world["vo"])
+        _, _, out[rule is not None] = _run(c, prun)
+    off, on = out[False], out[True]
+    assert on["leaf_tracks"] >= 5 and off["leaf_tracks"] == 0
+    assert on["sprays_per_hit"] <= 1.1 < off["sprays_per_hit"], (on["sprays_per_hit"], off["sprays_per_hit"])
+    assert on["lane_sprays"] <= off["lane_sprays"] - 5 and on["weeds_hit"] >= off["weeds_hit"] - 2
