@@ -1,4 +1,4 @@
-"""``ros controller|localization|play-sim|bringup``: the ROS 2 nodes (needs the ``[ros]`` extra).
+"""``ros controller|localization|detector|play-sim|bringup``: the ROS 2 nodes (needs the ``[ros]`` extra).
 
 Everything after ``--ros-args`` goes to rclpy unchanged (``--params-file FILE.yaml``, ``-p name:=value``,
 ``-r from:=to``, ``__node:=name``). ``--config FILE.toml`` gives the defaults the ROS parameters start from.
@@ -13,7 +13,7 @@ from bonnbot_opt.errors import InvalidInputError
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    r = sub.add_parser("ros", help="ROS 2 nodes: controller, localization, play-sim, bringup",
+    r = sub.add_parser("ros", help="ROS 2 nodes: controller, localization, detector, play-sim, bringup",
                        description="The intervention controller and the localisation EKF as ROS 2 nodes, and a "
                                    "simulation player. ROS arguments follow --ros-args.")
     rs = r.add_subparsers(dest="ros_command", metavar="NODE", parser_class=type(r))
@@ -35,6 +35,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                                    "odometry/filtered with covariance.")
     _common(lo)
     lo.set_defaults(func=_localization)
+
+    de = rs.add_parser("detector", help="the weed detector node (camera images + odometry -> weeds)",
+                       description="Subscribes the nadir camera's RGB images (detector.image_topic, rgb8/bgr8 "
+                                   "640x360) and odometry (detector.odometry_topic, default odometry/local); runs "
+                                   "the detector (-p detector.name:=stems|exg|fcn, default stems) and the DR "
+                                   "tracker; publishes each weed when its track ends on weeds (PoseArray, in the "
+                                   "odometry's frame) and /diagnostics.")
+    _common(de)
+    de.set_defaults(func=_detector)
 
     p = rs.add_parser("play-sim", help="play a simulated field on the nodes' topics and score the sprays",
                       description="Publishes a simulated field's detections, wheel odometry and GNSS at real rate; "
@@ -58,6 +67,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     b.add_argument("--params", action="append", default=[], metavar="FILE.yaml",
                    help="ROS parameter file for every node (--params-file); repeatable")
     b.add_argument("--player", action="store_true", help="also play a simulated field (ends when it is done)")
+    b.add_argument("--detector", action="store_true",
+                   help="also start the detector node (weeds from the camera's images instead of another source)")
     b.add_argument("--report", default=None, help="with --player: write its JSON report to this file")
     b.add_argument("--drives", default=None, metavar="emulate|HOST:PORT,...", help="the controller's --drives")
     b.add_argument("--valves", default=None, metavar="gpio:PIN,...[,active-low]", help="the controller's --valves")
@@ -168,6 +179,16 @@ def _localization(args: argparse.Namespace) -> int:
     return localization_node.main(base, args.ros_args)
 
 
+def _detector(args: argparse.Namespace) -> int:
+    from bonnbot_opt.ros import config as rcfg
+
+    base = rcfg.load("detector", args.config)
+    _require_ros()
+    from bonnbot_opt.ros import detector_node
+
+    return detector_node.main(base, args.ros_args)
+
+
 def _play(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import config as rcfg
 
@@ -204,7 +225,11 @@ def _bringup(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import bringup
     from bonnbot_opt.ros import config as rcfg
 
-    nodes = ["localization", "controller"] + (["player"] if args.player else [])
+    if args.detector and args.player:
+        raise InvalidInputError("--detector", "the player publishes the simulator's weeds itself and no RGB images: "
+                                              "use --detector with a camera, --player without it")
+    nodes = ["localization", "controller"] + (["detector"] if args.detector else []) + \
+        (["player"] if args.player else [])
     for name in nodes:  # every node's TOML view checked here, in one line, before anything starts
         rcfg.load(name, args.config)
     for p in args.params:

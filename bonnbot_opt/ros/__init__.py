@@ -1,6 +1,6 @@
 """ROS 2 integration: the intervention controller and the localisation EKF as rclpy nodes, and a simulation player.
 
-Nodes (``bonnbot-opt ros controller|localization|play-sim``; ROS arguments after ``--ros-args``):
+Nodes (``bonnbot-opt ros controller|localization|detector|play-sim``; ROS arguments after ``--ros-args``):
 
 * :mod:`.controller_node` — the plug-in :class:`~bonnbot_opt.controller.InterventionController` (through
   :mod:`.adapter`): subscribes ``weeds`` (``geometry_msgs/PoseArray``, world frame) and ``odometry/filtered``
@@ -10,6 +10,9 @@ Nodes (``bonnbot-opt ros controller|localization|play-sim``; ROS arguments after
   its inputs, parameters and TF are not: see the module): ``gnss/fix`` (``sensor_msgs/NavSatFix``), ``gnss/heading``
   (``sensor_msgs/Imu`` orientation by default, or ``std_msgs/Float64`` yaw with ``gnss.heading_type:=float64``)
   and ``wheel/odometry`` in, ``odometry/filtered`` out.
+* :mod:`.detector_node` — the weed detector (``stems`` by default) on the nadir camera's RGB images and
+  ``odometry/local``: publishes each weed on ``weeds`` (``geometry_msgs/PoseArray``, the odometry's frame) when its
+  track ends.
 * :mod:`.player` — plays a simulated field (detections, wheel odometry, GNSS) at real rate and scores what the
   controller sprays.
 

@@ -1,5 +1,5 @@
-"""``ros bringup``: start the localisation and controller nodes (and optionally the player) together, stop them in
-order (no ROS import here: the nodes are child processes).
+"""``ros bringup``: start the localisation and controller nodes (and optionally the detector or the player)
+together, stop them in order (no ROS import here: the nodes are child processes).
 
 No launch system installs here (``ros2 launch`` is not on the package index), so this module replaces the launch
 file: every node is a ``bonnbot-opt ros NODE`` child process with the same ``--config`` and ``--params-file``
@@ -7,10 +7,11 @@ arguments (each node takes its own section of the YAML, by node name, and ``/**`
 that a Ctrl-C at the terminal reaches only this supervisor. Processes, not one process with several nodes: the
 controller's cycle must not wait for the EKF's callbacks (both are single-threaded executors, DESIGN §6.7).
 
-Order. Start: localisation, controller, then the player once both subscribed (the player waits for them
+Order. Start: localisation, detector, controller, then the player once both subscribed (the player waits for them
 itself). Stop (SIGINT/SIGTERM, or any node exiting): the **controller first** — it closes the valves and halts the
 drives before anything else and publishes the closed state — and only when it has exited (or after
-``grace_s``, then SIGKILL) the player and the localisation node, whose pose the controller needed until then.
+``grace_s``, then SIGKILL) the player, the detector and the localisation node, whose pose the controller needed
+until then.
 The exit code is the first failing node's, else 130 after SIGINT, else 0 (a player that finished).
 """
 
@@ -27,9 +28,9 @@ from dataclasses import dataclass, field
 log = logging.getLogger(__name__)
 
 #: Start order; the stop order is :data:`STOP_ORDER`.
-START_ORDER = ("localization", "controller", "player")
+START_ORDER = ("localization", "detector", "controller", "player")
 #: The controller first: its shutdown closes the valves while the pose is still coming.
-STOP_ORDER = ("controller", "player", "localization")
+STOP_ORDER = ("controller", "player", "detector", "localization")
 
 
 @dataclass

@@ -13,6 +13,7 @@ One TOML file can configure every node. Its sections are the simulator's (``[pla
                    arm and heading offset
 ``[localization]`` :class:`LocalizationSettings` — the localisation node's output rate
 ``[vo]``           :class:`VoSettings` — the camera's image topics and model for visual odometry
+``[detector]``     :class:`DetectorSettings` — the detector node: detector, camera topic and model, tracking
 ``[player]``       :class:`PlayerSettings` — rates and options of the simulation player
 ``[odometry_model]`` / ``[gnss_model]``  the player's sensor error models (:mod:`bonnbot_opt.localization.sensors`)
 =================  ======================================================================================
@@ -186,6 +187,121 @@ class VoSettings:
 
 
 @dataclass(frozen=True)
+class DetectorSettings:
+    """The detector node (DESIGN §8): ``name`` the detector (``stems``: the learned stem detector with its committed
+    weights; ``exg``; ``fcn``, which needs ``weights``; :func:`~bonnbot_opt.perception.detectors.make_detector`),
+    ``weights`` a weights file (``""``: the detector's default), ``threads`` torch threads; ``image_topic``
+    (``sensor_msgs/Image``, ``rgb8``/``bgr8``) of ``width`` × ``height`` pixels seeing ``view_width_m`` across at
+    ``height_m``, mounted ``mount_x`` ahead of ``base_link`` (``mount_y`` left; the D455 model, square pixels,
+    centred principal point: :meth:`~bonnbot_opt.perception.camera.PinholeCamera.d455`; ``camera_info`` is not
+    read); ``odometry_topic`` (``nav_msgs/Odometry``) the pose the tracker re-projects with and the weeds are
+    placed in (its frame is the weeds' frame). An image is placed with the odometry interpolated to its stamp;
+    with no odometry sample within ``pose_tolerance_s`` of it (after waiting ``pose_wait_s`` for one past it) it
+    is dropped: no pose, no weeds. ``row_spacing_m``, ``crop_spacing_m``: the crop lines' and plants' spacing
+    (``exg`` only); ``min_hits``, ``max_age``: the DR tracker's (frames); ``leaf_rule``: drop a short weed track
+    beside a persistent one (its blade tip; :class:`~bonnbot_opt.perception.tracking.LeafTrackRule`);
+    ``merge_radius_m``: a weed this close to one already reported is not reported again; ``max_queue``: images
+    waiting for their pose or for the detector (older ones are dropped); ``timeout_s``: no image for this long is
+    an error on ``/diagnostics``; ``diagnostics_rate`` (Hz)."""
+
+    name: str = "stems"
+    weights: str = ""
+    threads: int = 1
+    image_topic: str = "camera/color/image_raw"
+    odometry_topic: str = "odometry/local"
+    width: int = 640
+    height: int = 360
+    view_width_m: float = 1.4
+    height_m: float = 0.78
+    mount_x: float = 0.7
+    mount_y: float = 0.0
+    pose_tolerance_s: float = 0.1
+    pose_wait_s: float = 0.2
+    row_spacing_m: float = 0.75
+    crop_spacing_m: float = 0.16
+    min_hits: int = 3
+    max_age: int = 10
+    leaf_rule: bool = True
+    merge_radius_m: float = 0.02
+    max_queue: int = 5
+    timeout_s: float = 1.0
+    diagnostics_rate: float = 1.0
+
+    def validate(self) -> DetectorSettings:
+        choice(self.name, "detector.name", DETECTOR_NAMES)
+        if not isinstance(self.weights, str):
+            raise InvalidInputError("detector.weights", f"must be a file name or empty, got {self.weights!r}")
+        if self.name == "fcn" and not self.weights:
+            raise InvalidInputError("detector.weights", "the fcn detector needs a weights file (bonnbot-opt "
+                                    "train-detector)")
+        for k in ("image_topic", "odometry_topic"):
+            v = getattr(self, k)
+            if not isinstance(v, str) or not v or any(c.isspace() for c in v):
+                raise InvalidInputError(f"detector.{k}", f"must be a topic name without spaces, got {v!r}")
+        if self.image_topic == self.odometry_topic:
+            raise InvalidInputError("detector.odometry_topic", "must differ from detector.image_topic")
+        for k, lo, hi in (("width", 32, 4096), ("height", 32, 4096), ("threads", 1, 64), ("min_hits", 1, 100),
+                          ("max_age", 0, 1000), ("max_queue", 1, 100)):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise InvalidInputError(f"detector.{k}", f"must be an integer in [{lo}, {hi}], got {v!r}")
+        number(self.view_width_m, "detector.view_width_m", lo=0.0, strict=True, hi=20.0, unit="m")
+        number(self.height_m, "detector.height_m", lo=0.0, strict=True, hi=10.0, unit="m")
+        number(self.mount_x, "detector.mount_x", lo=-10.0, hi=10.0, unit="m")
+        number(self.mount_y, "detector.mount_y", lo=-10.0, hi=10.0, unit="m")
+        number(self.pose_tolerance_s, "detector.pose_tolerance_s", lo=0.0, strict=True, hi=1.0, unit="s")
+        number(self.pose_wait_s, "detector.pose_wait_s", lo=0.0, hi=2.0, unit="s")
+        number(self.row_spacing_m, "detector.row_spacing_m", lo=0.0, strict=True, hi=5.0, unit="m")
+        number(self.crop_spacing_m, "detector.crop_spacing_m", lo=0.0, strict=True, hi=5.0, unit="m")
+        if not isinstance(self.leaf_rule, bool):
+            raise InvalidInputError("detector.leaf_rule", f"must be true or false, got {self.leaf_rule!r}")
+        number(self.merge_radius_m, "detector.merge_radius_m", lo=0.0, hi=1.0, unit="m")
+        number(self.timeout_s, "detector.timeout_s", lo=0.0, strict=True, unit="s")
+        number(self.diagnostics_rate, "detector.diagnostics_rate", lo=0.0, hi=100.0, unit="Hz")
+        return self
+
+    def camera(self) -> Any:
+        """The :class:`~bonnbot_opt.perception.camera.PinholeCamera` these settings describe."""
+        from dataclasses import replace
+
+        from bonnbot_opt.perception.camera import PinholeCamera
+
+        cam = PinholeCamera.d455(self.width, self.height, view_width_m=self.view_width_m, height_m=self.height_m,
+                                 mount_x=self.mount_x)
+        return replace(cam, mount_y=self.mount_y)
+
+    def report_settings(self) -> Any:
+        """The :class:`~bonnbot_opt.perception.weed_reports.ReportSettings` of the tracking keys."""
+        from bonnbot_opt.perception.tracking import LeafTrackRule
+        from bonnbot_opt.perception.weed_reports import ReportSettings
+
+        return ReportSettings(leaf_rule=LeafTrackRule() if self.leaf_rule else None,
+                              merge_radius_m=float(self.merge_radius_m), min_hits=self.min_hits,
+                              max_age=self.max_age).validate()
+
+    def detector(self, camera: Any) -> Any:
+        """The detector (:func:`~bonnbot_opt.perception.detectors.make_detector`); a missing or bad weights file is
+        an ``InvalidInputError`` naming ``detector.weights``."""
+        from bonnbot_opt.perception.detectors import make_detector
+
+        kw: dict[str, Any] = {}
+        if self.weights:
+            kw["weights"] = self.weights
+        if self.name == "exg":
+            kw.update(row_spacing_m=float(self.row_spacing_m), crop_spacing_m=float(self.crop_spacing_m))
+        elif self.name == "stems":
+            kw["threads"] = self.threads
+        try:
+            return make_detector(self.name, camera, **kw)
+        except InvalidInputError as exc:
+            raise InvalidInputError("detector.weights", f"{exc.field}: {exc.rule}") from None
+
+
+#: The detectors the detector node runs (``detector.name``).
+DETECTOR_NAMES = ("stems", "exg", "fcn")
+
+
+@dataclass(frozen=True)
 class Safety:
     """Safety limits: odometry older than ``odometry_timeout_s`` (s) closes every valve and holds the heads
     until fresh odometry arrives; after a drive fault or a lost drive the node holds until ``~/reset``, or, with
@@ -217,7 +333,7 @@ CONTROLLER_RENAMED = {"merge_radius": "merge_radius_m"}
 #: The same as ROS parameter names, per node.
 RENAMED_PARAMETERS: dict[str, dict[str, str]] = {
     "controller": {f"controller.{o}": f"controller.{n}" for o, n in CONTROLLER_RENAMED.items()},
-    "localization": {}, "player": {},
+    "localization": {}, "player": {}, "detector": {},
 }
 
 
@@ -441,7 +557,7 @@ def _validate_plain(obj: Any, section: str) -> Any:
 ROS_SECTIONS: dict[str, type] = {
     "tool": ToolMount, "frames": Frames, "safety": Safety, "controller": ControllerSettings,
     "ekf": EkfSettings, "gnss": GnssSettings, "localization": LocalizationSettings, "player": PlayerSettings,
-    "odometry_model": OdometryConfig, "gnss_model": GnssConfig, "vo": VoSettings,
+    "odometry_model": OdometryConfig, "gnss_model": GnssConfig, "vo": VoSettings, "detector": DetectorSettings,
 }
 
 #: The sections each node declares as ROS parameters.
@@ -449,6 +565,7 @@ NODE_SECTIONS: dict[str, tuple[str, ...]] = {
     "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller"),
     "localization": ("frames", "ekf", "gnss", "localization", "vo"),
     "player": (*SIM_SECTIONS, "tool", "frames", "gnss", "player", "odometry_model", "gnss_model", "vo"),
+    "detector": ("detector",),
 }
 
 
@@ -466,6 +583,7 @@ LIVE_PARAMETERS: dict[str, frozenset[str]] = {
         "ekf.sigma_heading", "ekf.gate_prob", "ekf.gating", "gnss.use_fix_covariance", "gnss.min_status",
         "gnss.antenna_x", "gnss.antenna_y", "gnss.heading_offset", "localization.diagnostics_rate"}),
     "player": frozenset(),
+    "detector": frozenset({"detector.diagnostics_rate"}),
 }
 
 
@@ -535,6 +653,10 @@ class NodeConfig:
     @property
     def vo(self) -> VoSettings:
         return self._get("vo")
+
+    @property
+    def detector(self) -> DetectorSettings:
+        return self._get("detector")
 
     def flat(self) -> dict[str, Any]:
         """Every parameter as ``section.key`` → value (lists for tuples)."""

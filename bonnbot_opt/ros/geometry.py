@@ -12,6 +12,7 @@ coordinate ``y_s`` lies at ``base_link`` ``y = mount.y + y_s`` (so ``mount.y = -
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -67,3 +68,60 @@ def inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
     """The inverse pose of ``a``."""
     c, s = math.cos(a[2]), math.sin(a[2])
     return -c * a[0] - s * a[1], s * a[0] - c * a[1], wrap(-a[2])
+
+
+class PoseHistory:
+    """The last ``keep_s`` seconds of a stamped pose stream (odometry: stamp s, ``(x, y, yaw)`` m, rad, forward speed
+    m/s, yaw rate rad/s), to place a camera image at its own stamp (:meth:`at`)."""
+
+    def __init__(self, keep_s: float = 2.0) -> None:
+        self.keep_s = float(keep_s)
+        self.t: list[float] = []
+        self.poses: list[tuple[float, float, float, float, float]] = []
+
+    def add(self, t: float, x: float, y: float, yaw: float, v: float = 0.0, w: float = 0.0) -> bool:
+        """Append a sample; ``False`` (nothing kept) when its stamp is not after the last one."""
+        if self.t and t <= self.t[-1]:
+            return False
+        self.t.append(float(t))
+        self.poses.append((float(x), float(y), float(yaw), float(v), float(w)))
+        cut = 0
+        while cut < len(self.t) - 2 and self.t[cut] < t - self.keep_s:
+            cut += 1
+        if cut:
+            del self.t[:cut], self.poses[:cut]
+        return True
+
+    @property
+    def latest(self) -> float:
+        """The last sample's stamp (s; ``-inf`` before any)."""
+        return self.t[-1] if self.t else -math.inf
+
+    def at(self, t: float, tolerance_s: float, *, carry: bool = False) -> tuple[tuple[float, float, float] | None,
+                                                                             str]:
+        """The pose at stamp ``t`` (s) and why not: interpolated between the samples around ``t`` when both lie
+        within ``tolerance_s`` of it (``"ok"``); ``"ahead"`` when no sample is past ``t`` yet, none at all included
+        (with ``carry``: the last one carried to ``t`` at its twist, when within ``tolerance_s``); else ``"no pose"``
+        (no sample within ``tolerance_s`` on either side; none at all, with ``carry``)."""
+        ts = self.t
+        if not ts:
+            return None, "no pose" if carry else "ahead"
+        j = bisect.bisect_left(ts, t)
+        if j < len(ts) and ts[j] == t:
+            x, y, yaw, _, _ = self.poses[j]
+            return (x, y, yaw), "ok"
+        if j == len(ts):  # after the last sample
+            if not carry:
+                return None, "ahead"
+            dt = t - ts[-1]
+            if dt > tolerance_s:
+                return None, "no pose"
+            x, y, yaw, v, w = self.poses[-1]
+            mid = yaw + 0.5 * w * dt
+            return (x + v * dt * math.cos(mid), y + v * dt * math.sin(mid), wrap(yaw + w * dt)), "ok"
+        if j == 0 or t - ts[j - 1] > tolerance_s or ts[j] - t > tolerance_s:
+            return None, "no pose"
+        a, b = self.poses[j - 1], self.poses[j]
+        f = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
+        yaw = a[2] + f * wrap(b[2] - a[2])
+        return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), wrap(yaw)), "ok"

@@ -28,7 +28,7 @@ __all__ = [
     "MalformedMessage", "stamp_s", "time_msg", "duration_msg", "weeds_from_msg", "pose_array", "odometry_2d",
     "odometry_msg", "navsatfix_msg", "fix_from_msg", "imu_heading_msg", "yaw_from_imu", "joint_trajectory",
     "valves_trajectory", "valve_states", "trajectory_arrays", "diagnostic_array", "status", "LEVELS",
-    "image_msg", "grey_from_msg", "depth_from_msg", "Image", "transform_msg", "TransformStamped",
+    "image_msg", "grey_from_msg", "rgb_from_msg", "depth_from_msg", "Image", "transform_msg", "TransformStamped",
 ]
 
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
@@ -188,12 +188,13 @@ def image_msg(stamp: float, frame_id: str, img: np.ndarray, encoding: str) -> Im
     return msg
 
 
-def _image_array(msg: Image, width: int, height: int, allowed: tuple[str, ...]) -> np.ndarray:
+def _image_array(msg: Image, width: int, height: int, allowed: tuple[str, ...], section: str = "vo"
+                 ) -> np.ndarray:
     if msg.encoding not in allowed:
         raise MalformedMessage("encoding", f"{msg.encoding!r} is not one of {', '.join(allowed)}")
     if (msg.width, msg.height) != (width, height):
-        raise MalformedMessage("size", f"{msg.width}x{msg.height}, the camera model (vo.width, vo.height) is "
-                               f"{width}x{height}")
+        raise MalformedMessage("size", f"{msg.width}x{msg.height}, the camera model ({section}.width, "
+                               f"{section}.height) is {width}x{height}")
     ch, dtype = _ENCODINGS[msg.encoding]
     row = width * ch * np.dtype(dtype).itemsize
     if msg.step < row or len(msg.data) < msg.step * height or msg.is_bigendian:
@@ -211,6 +212,15 @@ def grey_from_msg(msg: Image, width: int, height: int) -> tuple[float, np.ndarra
     arr = _image_array(msg, width, height, ("mono8", "rgb8", "bgr8"))
     if arr.ndim == 3:
         arr = cv2.cvtColor(arr, cv2.COLOR_RGB2GRAY if msg.encoding == "rgb8" else cv2.COLOR_BGR2GRAY)
+    return stamp_s(msg.header.stamp), arr
+
+
+def rgb_from_msg(msg: Image, width: int, height: int, section: str = "detector") -> tuple[float, np.ndarray]:
+    """``(stamp s, H×W×3 uint8 RGB)`` of an ``rgb8`` or ``bgr8`` image of the expected size (``section`` names the
+    keys of the size in the error)."""
+    arr = _image_array(msg, width, height, ("rgb8", "bgr8"), section)
+    if msg.encoding == "bgr8":
+        arr = np.ascontiguousarray(arr[:, :, ::-1])
     return stamp_s(msg.header.stamp), arr
 
 

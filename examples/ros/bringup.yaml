@@ -34,3 +34,9 @@ localization:
       heading_offset: 0.0
     localization:
       frequency: 0.0
+detector:                       # bonnbot-opt ros bringup --detector (weeds from the camera; frames.spray: odom)
+  ros__parameters:
+    detector:
+      name: stems               # stems | exg | fcn (fcn needs weights)
+      image_topic: camera/color/image_raw   # sensor_msgs/Image rgb8/bgr8, 640 x 360
+      odometry_topic: odometry/local

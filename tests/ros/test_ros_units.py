@@ -426,7 +426,7 @@ def test_example_parameter_files_are_valid_for_their_nodes(name: str) -> None:
 
     data = yaml.safe_load((Path(__file__).resolve().parents[2] / "examples" / "ros" / name).read_text())
     used = 0
-    for node in ("controller", "localization", "player"):
+    for node in ("controller", "localization", "player", "detector"):
         flat: dict[str, object] = {}
         for section in ("/**", node):
             flat.update(rcfg.flatten(data.get(section, {}).get("ros__parameters", {})))
