@@ -73,6 +73,10 @@ middle head would land, through the pose error) against the matched weed's true 
 ``map_rmse_m``: the map position itself in the lane frame (odometry's drifts); ``pose_rmse_m``: the estimated
 pose's position error over the row's frames. The lane's misses split into ``missed_undetected`` (no target),
 ``missed_unsprayed`` (a target the planner dropped) and ``missed_aim`` (sprayed, the footprint missed).
+``sprays_per_hit``: the sprays at the lane's targets (matched to one of its weeds, or unmatched and seen inside it)
+per weed hit; weeds beyond its ends or just beside its stroke are sprayed but not scored, so not counted.
+Before they become targets, weed tracks lose the ones the leaf rule calls a stronger track's blade tip
+(``leaf_tracks``) and merge within ``merge_radius_m`` (``merged_duplicates``) — DESIGN §12.
 
 Size: the frames, the clock match, the pose link and the scoring of one perception-fed run belong together:
 each step's docstring states its frame, and a split would put one conversion's two halves in two modules.
