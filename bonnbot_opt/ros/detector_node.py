@@ -33,8 +33,9 @@ the pose, and the simulator's perception link's rule for when a weed is reported
 the view), at the mean of its interior observations back-projected with their frames' poses, unless the leaf
 rule calls it a stronger weed's blade tip or it lies within ``detector.merge_radius_m`` of a weed already
 reported. Images are processed in stamp order; when the detector falls behind, the oldest waiting images beyond
-``detector.max_queue`` are dropped (``behind``). No image for ``detector.timeout_s`` (from the start, too) is an
-error on ``/diagnostics``; so is an image dropped for want of a pose, until one is placed again.
+``detector.max_queue`` are dropped (``behind``). No image, or none of the right encoding and size, for
+``detector.timeout_s`` (from the start, too) is an error on ``/diagnostics``; so is an image dropped for want of a
+pose, until one is placed again.
 """
 
 from __future__ import annotations
@@ -79,6 +80,7 @@ class DetectorNode(Node):
         self._queue: collections.deque[tuple[float, np.ndarray, float]] = collections.deque()
         self._last_stamp = -math.inf  # stamp of the last image processed or dropped for its pose
         self._last_image_rx = _node.now_s(self)  # receipt of the last image (the node's start before any)
+        self._last_good_rx = self._last_image_rx  # ... of the last one of the right encoding and size
         self._done_times: collections.deque[float] = collections.deque(maxlen=30)
         self._blind = False  # the last image was dropped for want of a pose
         self.counts: dict[str, int] = dict.fromkeys(("images", "odometry", "frames", "weeds", "weed_msgs"), 0)
@@ -132,6 +134,7 @@ class DetectorNode(Node):
         except M.MalformedMessage as exc:
             self._drop(d.image_topic, exc.reason, str(exc).split(": ", 1)[-1])
             return
+        self._last_good_rx = self._last_image_rx
         self.counts["images"] += 1
         if t <= self._last_stamp or (self._queue and t <= self._queue[-1][0]):
             self._drop(d.image_topic, "time", f"stamp {t:.3f} s not after the last image's")
@@ -197,8 +200,12 @@ class DetectorNode(Node):
         if self._blind:
             level, text = "error", (f"no pose: images dropped (no {d.odometry_topic} within {d.pose_tolerance_s:g} s "
                                     "of their stamps): no weeds")
+        good_age = now - self._last_good_rx
         if age > d.timeout_s:
             level, text = "error", f"no image on {d.image_topic} for {age:.1f} s: no weeds"
+        elif good_age > d.timeout_s:
+            level, text = "error", (f"no usable image on {d.image_topic} for {good_age:.1f} s ({self.last_drop}): "
+                                    "no weeds")
         st = M.status(f"bonnbot_detector: {d.name}", level, text, values)
         self.diag_pub.publish(M.diagnostic_array(now, [st]))
 

@@ -120,13 +120,18 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
         pr.spin_for(1 / 15.0)
     assert pr.spin_until(lambda: int(det().get("dropped.camera/rgb.no_pose", 0)) >= 6, 5.0), (det(), ros.logs())
     assert det()["_level"] == "2" and "no pose" in det()["_message"] and det()["detector"] == "stems", det()
-    # a grey image and one of the wrong size: dropped, the rule named
-    for _ in range(20):
+    # grey images and ones of the wrong size: dropped, the rule named; only those for 1 s: an error
+    def unusable() -> bool:
+        return "no usable image on camera/rgb" in det().get("_message", "")
+
+    for _ in range(40):
         p_img.publish(M.image_msg(t0 - 1.0, "camera", frames[0].rgb[:, :, 0], "mono8"))
         p_img.publish(M.image_msg(t0 - 1.0, "camera", frames[0].rgb[::2, ::2], "rgb8"))
-        if pr.spin_until(lambda: "dropped.camera/rgb.size" in det() and "dropped.camera/rgb.encoding" in det(), 0.3):
+        if pr.spin_until(unusable, 1 / 15.0):
             break
-    assert "dropped.camera/rgb.encoding" in det() and "dropped.camera/rgb.size" in det(), det()
+    assert unusable() and det()["_level"] == "2", det()
+    assert int(det()["dropped.camera/rgb.encoding"]) > 3 and int(det()["dropped.camera/rgb.size"]) > 3, det()
+    assert any(rule in det()["last_drop"] for rule in ("is not one of rgb8, bgr8", "(detector.width, detector.height)"))
     assert len(weeds) == 0
     # the row at real rate: odometry/local (the true poses, 50 Hz) and its frames (15 Hz, rgb8) by stamp
     tx, ty, tyaw = row.trajectory.at(np.arange(0.0, float(row.frame_times[-1]) + 0.2, 1.0 / RATE))
