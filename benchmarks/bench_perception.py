@@ -106,6 +106,18 @@ def run(quick: bool) -> list[Row]:
     rows.append(_rate_row("perception", "stems detector (keypoints + class), 640x360 (net at 320x180)", t_stems,
                           t_blur, "cv2 blur 5x5", "fps", 15.0, f"torch CPU, {stems.threads} thread; exg above"))
 
+    from bonnbot_opt.perception.weed_reports import LiveWeedReporter
+
+    def stems_live() -> None:  # what the ROS detector node runs per image
+        rep = LiveWeedReporter(stems, cam)
+        for k, im in enumerate(rgbs):
+            rep.step(im, tuple(poses[k]), k / 15.0)
+
+    t_live = median_time(stems_live, repeat=3, min_time=0.1) / len(rgbs)
+    rows.append(_rate_row("perception", "stems + live weed reporter (DR tracker, leaf rule, merge): the detector "
+                          "node's frame", t_live, t_blur, "cv2 blur 5x5", "fps", 15.0,
+                          f"{1e3 * (t_live - t_stems):.1f} ms/frame beyond the detector"))
+
     import torch
 
     from bonnbot_opt.localization.visual_odometry import VisualOdometry
