@@ -93,7 +93,7 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
     from nav_msgs.msg import Odometry
-    from ros_probe import latest_diag
+    from ros_probe import latest_diag, set_parameter
     from sensor_msgs.msg import Image
 
     from bonnbot_opt.perception.synth import GroundTruthCounter, RowConfig, generate_row
@@ -173,3 +173,9 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
           + str({k: v for k, v in det().items() if k.startswith(("dropped", "tracks", "frames_per", "detect_ms"))}))
     assert n_true > 30, n_true
     assert recall >= 0.85 and precision >= 0.75, (precision, recall, n_rep, n_true, det())
+    # parameters: the diagnostics rate is live (checked by the section's rule), the rest read-only
+    assert set_parameter(pr, "detector", "detector.diagnostics_rate", 2.0).successful
+    bad = set_parameter(pr, "detector", "detector.diagnostics_rate", -1.0)
+    assert not bad.successful and bad.reason.startswith("detector.diagnostics_rate: must be"), bad.reason
+    ro = set_parameter(pr, "detector", "detector.name", "exg")
+    assert not ro.successful and "read-only" in ro.reason, ro.reason
