@@ -1,6 +1,7 @@
 """The detector node in its own process: a rendered sugar-beet row's RGB frames and its true poses (as
 ``odometry/local``) in, ``weeds`` out — the row's weed stems, when each weed left the view; images without a pose
-give no weeds and an error on ``/diagnostics``, and so does a camera that stopped.
+give no weeds and an error on ``/diagnostics``, and so does a camera that stopped. The controller node beside it
+(``frames.spray = odom``) takes every ``weeds`` message and its sprays land on the reported weeds it passed.
 
 Also the ROS-free parts the node is made of: the pose at an image's stamp (:class:`PoseHistory`) and the
 ``[detector]`` section's rules.
@@ -12,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.ros import config as rcfg
@@ -95,6 +97,7 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
     from nav_msgs.msg import Odometry
     from ros_probe import latest_diag, set_parameter
     from sensor_msgs.msg import Image
+    from trajectory_msgs.msg import JointTrajectory
 
     from bonnbot_opt.perception.synth import GroundTruthCounter, RowConfig, generate_row
     from bonnbot_opt.ros import messages as M
@@ -103,18 +106,22 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
     # machine), through rclpy's QoS overrides
     node = ros.start("detector", "ros", "detector", "--ros-args", "-p", "detector.image_topic:=camera/rgb",
                      "-p", "qos_overrides./camera/rgb.subscription.reliability:=reliable")
+    # the controller sprays what the detector reports, in odom with odometry/local
+    ctrl = ros.start("controller", "ros", "controller", "--ros-args", "-p", "frames.spray:=odom")
     pr = ros.probe
     p_img, p_odom = pr.publisher(Image, "camera/rgb"), pr.publisher(Odometry, "odometry/local")
     weeds, diag = pr.record(PoseArray, "weeds"), pr.record(DiagnosticArray, "diagnostics")
+    valves, heads = pr.record(JointTrajectory, "tool/valves"), pr.record(JointTrajectory, "tool/trajectory")
     row = generate_row(RowConfig(length_m=2.5, crop="sugar_beet", seed=SEED))
     frames = [row.render(k) for k in range(len(row))]
-    assert pr.wait_matched(p_img, 40.0) and pr.wait_matched(p_odom, 10.0), ros.logs()
+    assert pr.wait_matched(p_img, 40.0), ros.logs()
+    assert pr.spin_until(lambda: p_odom.get_subscription_count() >= 2, 40.0), ros.logs()  # detector, controller
 
     def det() -> dict[str, str]:
         return latest_diag(diag, "bonnbot_detector") or {}
 
     # images, but no odometry yet: each dropped (no pose), an error, no weeds
-    t0 = math.floor(pr.now()) - 50.0
+    t0 = pr.now()  # the stamps before the row's are in the past, with no odometry then
     for k in range(12):
         p_img.publish(M.image_msg(t0 - 2.0 + k / 15.0, "camera", frames[k].rgb, "rgb8"))
         pr.spin_for(1 / 15.0)
@@ -137,7 +144,7 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
     tx, ty, tyaw = row.trajectory.at(np.arange(0.0, float(row.frame_times[-1]) + 0.2, 1.0 / RATE))
     ev = [(j / RATE, 1, j) for j in range(len(tx))] + [(float(t), 0, k) for k, t in enumerate(row.frame_times)]
     ev.sort()
-    wall0 = pr.now()
+    t0 = wall0 = pr.now()  # the row's stamps are the clock's: the controller takes odometry as fresh
     for t, kind, k in ev:
         while pr.now() - wall0 < t:
             pr.spin_for(0.002)
@@ -173,6 +180,42 @@ def test_detector_node_reports_the_rows_weeds_and_fails_closed_without_a_pose(ro
           + str({k: v for k, v in det().items() if k.startswith(("dropped", "tracks", "frames_per", "detect_ms"))}))
     assert n_true > 30, n_true
     assert recall >= 0.85 and precision >= 0.75, (precision, recall, n_rep, n_true, det())
+    # the controller sprayed the weeds the detector reported: each valve opening's nozzle (true pose, commanded
+    # head position) against the row's weeds, as the player scores (ros/scenario.py)
+    from bonnbot_opt.ros.geometry import tool_to_world
+    from bonnbot_opt.ros.scenario import Timeline
+
+    assert ctrl.alive(), ros.logs()
+    cc = rcfg.load("controller")
+    offsets, mount = cc.sim.platform.offsets(), cc.tool
+    tl_v, tl_h = Timeline(), Timeline()
+    for rec, tl in ((valves, tl_v), (heads, tl_h)):
+        for m in rec.msgs:
+            st, _names, t_rel, P, _V, _A = M.trajectory_arrays(m)
+            tl.add(st, t_rel, P)
+    sprays = [(i, tc) for i, tc in tl_v.rising_edges(len(offsets)) if tc - t0 <= float(row.frame_times[-1])]
+    centres = np.array([tool_to_world(-float(offsets[i]), tl_h.value_at(i, tc, 0.0, interpolate=True),
+                                      tuple(float(v) for v in row.trajectory.at(tc - t0)), mount.x, mount.y)[0]
+                        for i, tc in sprays]).reshape(-1, 2)
+    r = float(cc.sim.platform.footprint) / 2
+    weed_xy = np.array([(p.x, p.y) for p in row.plants if p.cls == "weed"])
+    d, j = cKDTree(weed_xy).query(centres) if len(centres) else (np.zeros(0), np.zeros(0, dtype=int))
+    hit_weeds = {int(k) for k in j[d <= r]}
+    ctrl_in = next((v for v in (latest_diag(diag, f"bonnbot_controller: {n}") for n in ("planner", "input", "safety"))
+                    if v is not None and "weeds_msgs" in v), {})
+    # the reported weeds the last head passed (and within the stroke) before the row ended
+    end = tuple(float(v) for v in row.trajectory.at(float(row.frame_times[-1])))
+    lo, hi = (float(v) for v in cc.sim.platform.stroke)
+    rel = np.array([(np.cos(end[2]) * (x - end[0]) + np.sin(end[2]) * (y - end[1]), y - end[1]) for x, y in xy])
+    passed = (rel[:, 0] < mount.x - float(np.max(offsets)) - 0.05) & (rel[:, 1] - mount.y >= lo) & \
+        (rel[:, 1] - mount.y <= hi) if len(rel) else np.zeros(0, dtype=bool)
+    print(f"controller: {len(sprays)} sprays in the row, {int((d <= r).sum())} on a weed, {len(hit_weeds)} weeds hit "
+          f"of {n_rep} reported, {int(passed.sum())} of them passed by the heads; "
+          + str({k: ctrl_in.get(k) for k in ("weeds_msgs", "weeds_new", "targets_sprayed", "deadline_overruns")}))
+    assert int(ctrl_in.get("weeds_msgs", -1)) == len(weeds.msgs), ctrl_in  # every message taken, none dropped
+    assert int(ctrl_in.get("weeds_new", -1)) == len(xy), ctrl_in
+    assert passed.sum() > 25 and len(hit_weeds) >= 0.8 * passed.sum(), (len(hit_weeds), int(passed.sum()))
+    assert np.mean(d <= r) >= 0.7, (len(sprays), np.round(d, 3))  # the other sprays: the blade-tip reports
     # parameters: the diagnostics rate is live (checked by the section's rule), the rest read-only
     assert set_parameter(pr, "detector", "detector.diagnostics_rate", 2.0).successful
     bad = set_parameter(pr, "detector", "detector.diagnostics_rate", -1.0)
