@@ -398,9 +398,12 @@ class InterventionController:
         return self.map.forgotten
 
     # -- lifetime -----------------------------------------------------------------------------------
-    def start(self, *, home: bool = True, home_speed_mps: float = 0.5, warm_up: bool = True) -> None:
+    def start(self, *, home: bool = True, home_speed_mps: float = 0.5, warm_up: bool = True, arm: bool = True
+              ) -> None:
         """Enable (and home, if not homed) every axis, read where the heads are, build the QP problems of every
-        size a move can have (so that the first cycles meet their deadline); then RUNNING."""
+        size a move can have (so that the first cycles meet their deadline); then RUNNING. With ``arm=False`` it
+        stays IDLE until :meth:`arm` (a caller with slow start-up work of its own left, which would starve the
+        drive watchdog's pollers: the ROS node's garbage collection before it spins)."""
         now = self.clock()
         for h, y in zip(self.heads, self._bring_up(home=home, home_speed_mps=home_speed_mps), strict=True):
             h.rest_y = y
@@ -416,6 +419,11 @@ class InterventionController:
                             (Head(self.heads[0].id, self.config.axis.stroke_lo, 0.0, 0.0),),
                             (Weed(0, 1.0, self.config.axis.stroke_lo),))
             plan_instance(inst, assign=self.config.assign, solver=self.config.solver)
+        if arm:
+            self.arm()
+
+    def arm(self) -> None:
+        """Arm the drive watchdog (fresh readings first) and run: the end of :meth:`start`."""
         self._arm()
         self.state = ControllerState.RUNNING
         self.fault = None

@@ -164,17 +164,22 @@ class _Stop:
 
 
 def spin(node: Node, shutdown: Callable[[], None], *, until: Callable[[], bool] | None = None,
-         step_s: float = 0.02) -> int:
+         step_s: float = 0.02, ready: Callable[[], None] | None = None) -> int:
     """Spin ``node`` (single-threaded executor) until SIGINT/SIGTERM (or ``until()`` is true), then ``shutdown()``,
     destroy the node and shut rclpy down. Returns 0 (130 after SIGINT, like a shell).
 
     Before spinning, everything the start-up made (modules, solver structures: ~10⁶ objects) is moved out of the
     cyclic garbage collector's way (``gc.freeze``): otherwise each full collection walks them all and stalls a
-    cycle for ~50 ms, a couple of times a second (measured: 1.5 s of 15 s; 39 ms with the freeze)."""
+    cycle for ~50 ms, a couple of times a second (measured: 1.5 s of 15 s; 39 ms with the freeze). That one
+    collection holds the process for 0.1–0.3 s, so what must not be starved starts after it: ``ready()`` (the
+    controller arms its drive watchdog, which trips after 250 ms without an answer)."""
     import gc
 
     gc.collect()
     gc.freeze()
+    if ready is not None:
+        ready()
+        gc.freeze()  # what ready() made, too (no collection: cheap)
     stop = _Stop()
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     from rclpy.executors import SingleThreadedExecutor

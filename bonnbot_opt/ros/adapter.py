@@ -102,9 +102,14 @@ class ControllerAdapter:
                 for k, (host, port) in enumerate(endpoints)]
 
     # ------------------------------------------------------------------ lifetime
-    def start(self) -> None:
-        """Bring the axes up (enable, home if needed), warm the solvers up; the controller runs."""
-        self.ctl.start(home=True, home_speed_mps=self.home_speed)
+    def start(self, *, arm: bool = True) -> None:
+        """Bring the axes up (enable, home if needed), warm the solvers up; the controller runs (with ``arm=False``
+        once :meth:`arm` is called)."""
+        self.ctl.start(home=True, home_speed_mps=self.home_speed, arm=arm)
+
+    def arm(self) -> None:
+        """Arm the drive watchdog; the controller runs (after ``start(arm=False)``)."""
+        self.ctl.arm()
 
     @property
     def running(self) -> bool:

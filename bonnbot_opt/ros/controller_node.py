@@ -123,7 +123,7 @@ class ControllerNode(Node):
         self.n = self.ad.n
         self.head_names = [f"head_{i}" for i in range(self.n)]
         try:
-            self.ad.start()
+            self.ad.start(arm=False)  # armed by spin(ready=self.arm), after its garbage collection
         except Exception:
             self.ad.shutdown()
             raise
@@ -474,6 +474,10 @@ class ControllerNode(Node):
         self.pub_diag.publish(M.diagnostic_array(now, self.diagnostics(now)))
 
     # ------------------------------------------------------------------ shutdown
+    def arm(self) -> None:
+        """Arm the drive watchdog: the controller runs (the axes came up in the constructor)."""
+        self.ad.arm()
+
     def shutdown(self) -> None:
         """Close the valves first (the bank, then the controller halts the axes), then publish the closed state
         and a standstill."""
@@ -504,4 +508,4 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, drives: Any = Non
         if rclpy.ok():
             rclpy.try_shutdown()
         raise
-    return _node.spin(node, node.shutdown)
+    return _node.spin(node, node.shutdown, ready=node.arm)
