@@ -58,6 +58,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--report", default=None, choices=["end", "confirmed"],
                    help="when a weed becomes known: when its track ends (default) or once it is confirmed")
     g.add_argument("--crop", default=None, choices=["sugar_beet", "corn"], help="the row's crop (default sugar_beet)")
+    g.add_argument("--no-leaf-rule", dest="leaf_rule", action="store_false", default=None,
+                   help="every weed track is a target (default: a short track beside a persistent one is that "
+                        "plant's blade tip and no target; DESIGN §12)")
     add_format_argument(s)
     s.set_defaults(func=_simulate)
 
@@ -119,10 +122,13 @@ def perception_spec(args: argparse.Namespace) -> PerceptionSpec | None:
     from bonnbot_opt.errors import InvalidInputError
 
     given: dict[str, Any] = {k: getattr(args, k, None) for k in PERCEPTION_FLAGS if getattr(args, k, None) is not None}
+    if getattr(args, "leaf_rule", None) is False:
+        given["leaf_rule"] = None
     if not getattr(args, "perception", False):
         if given:
             k = next(iter(given))
-            raise InvalidInputError(f"--{k}", "only applies with --perception")
+            flag = "no-leaf-rule" if k == "leaf_rule" else k
+            raise InvalidInputError(f"--{flag}", "only applies with --perception")
         return None
     if args.field is not None:
         raise InvalidInputError("--field", "does not apply with --perception (it makes its own field, a synthetic "

@@ -29,6 +29,7 @@ from sim_helpers import small_config
 from bonnbot_opt.cli import main
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.localization.sensors import OdometryConfig
+from bonnbot_opt.perception.tracking import LeafTrackRule
 from bonnbot_opt.sim.metrics import run_metrics
 from bonnbot_opt.sim.perception_link import (
     LaneFrame,
@@ -302,3 +303,17 @@ def test_stems_blade_tip_tracks_are_not_sprayed():
     assert on["leaf_tracks"] >= 5 and off["leaf_tracks"] == 0
     assert on["sprays_per_hit"] <= 1.1 < off["sprays_per_hit"], (on["sprays_per_hit"], off["sprays_per_hit"])
     assert on["lane_sprays"] <= off["lane_sprays"] - 5 and on["weeds_hit"] >= off["weeds_hit"] - 2
+
+
+def test_no_leaf_rule_flag_turns_the_track_rule_off(capsys):
+    """``simulate --perception --no-leaf-rule``: every weed track a target (the spec's rule is None); the flag alone
+    is refused in one line, like every perception flag."""
+    from bonnbot_opt.cli import build_parser
+    from bonnbot_opt.commands.sim import perception_spec
+
+    args = build_parser().parse_args(["simulate", "--perception", "--detector", "stems", "--no-leaf-rule"])
+    assert perception_spec(args).leaf_rule is None
+    args = build_parser().parse_args(["simulate", "--perception"])
+    assert perception_spec(args).leaf_rule == LeafTrackRule()
+    assert main(["simulate", "--no-leaf-rule", "--length", "2"]) == 2
+    assert "--no-leaf-rule: only applies with --perception" in capsys.readouterr().err
