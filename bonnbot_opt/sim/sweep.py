@@ -117,6 +117,10 @@ def _worker_init(owner_pid: int) -> None:
 
     with contextlib.suppress(OSError, AttributeError):  # Linux only; elsewhere the pidfd thread is the guard
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    # Ctrl-C reaches the whole process group; the owner handles it (map_local). A worker's KeyboardInterrupt while
+    # it waits for its next task would kill it outside the executor's bookkeeping and hang the pool's shutdown
+    # (CPython gh-125886; measured: a SIGINT-ed sweep that had not exited after 60 s)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         fd = os.pidfd_open(owner_pid)
     except ProcessLookupError:  # the owner is already gone
@@ -142,8 +146,9 @@ def _worker_init(owner_pid: int) -> None:
 def map_local(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | None = None) -> Iterator[tuple[int, Any]]:
     """``(index, fn(task))`` for every task, in completion order, on ``workers`` local processes.
 
-    ``workers = 1`` (or a single task) runs in this process. On ``KeyboardInterrupt`` the pending tasks are
-    cancelled and the pool is shut down before the exception propagates.
+    ``workers = 1`` (or a single task) runs in this process. On ``KeyboardInterrupt`` (the workers ignore SIGINT;
+    only this process handles it) the pending tasks are cancelled, the running ones' workers terminated and the
+    pool is shut down before the exception propagates.
     """
     workers = default_workers() if workers is None else int(workers)
     if workers <= 1 or len(tasks) <= 1:
@@ -157,6 +162,10 @@ def map_local(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int | Non
         futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
         for f in as_completed(futs):
             yield futs[f], f.result()
+    except BaseException:  # Ctrl-C, or the caller stopped: the running tasks' results would be thrown away
+        for proc in list(getattr(pool, "_processes", {}).values()):  # ProcessPoolExecutor.terminate_workers (3.14)
+            proc.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
