@@ -163,6 +163,26 @@ class _Stop:
         self.event.set()
 
 
+def build_node(ros_args: list[str] | None, build: Callable[[], Any]) -> Any:
+    """:func:`init`, then ``build()`` the node; rclpy is shut down again if that raises."""
+    init(ros_args)
+    try:
+        return build()
+    except BaseException:
+        if rclpy.ok():
+            rclpy.try_shutdown()
+        raise
+
+
+def run(ros_args: list[str] | None, build: Callable[[], Any], *, shutdown: Callable[[Any], None] | None = None,
+        ready: Callable[[Any], None] | None = None) -> int:
+    """A node's command: :func:`build_node`, then :func:`spin` it with ``shutdown(node)`` and ``ready(node)``.
+    Returns :func:`spin`'s exit code."""
+    node = build_node(ros_args, build)
+    return spin(node, (lambda: shutdown(node)) if shutdown is not None else (lambda: None),
+                ready=(lambda: ready(node)) if ready is not None else None)
+
+
 def spin(node: Node, shutdown: Callable[[], None], *, until: Callable[[], bool] | None = None,
          step_s: float = 0.02, ready: Callable[[], None] | None = None) -> int:
     """Spin ``node`` (single-threaded executor) until SIGINT/SIGTERM (or ``until()`` is true), then ``shutdown()``,

@@ -110,6 +110,24 @@ class Frames:
         return "odometry/local" if self.spray == "odom" else "odometry/filtered"
 
 
+def _check_nadir_camera(s: Any, section: str) -> None:
+    """The nadir camera's geometry keys (``view_width_m``, ``height_m``, ``mount_x``, ``mount_y``, m) of a section
+    that describes one (``vo``, ``detector``), each named ``section.key``."""
+    number(s.view_width_m, f"{section}.view_width_m", lo=0.0, strict=True, hi=20.0, unit="m")
+    number(s.height_m, f"{section}.height_m", lo=0.0, strict=True, hi=10.0, unit="m")
+    number(s.mount_x, f"{section}.mount_x", lo=-10.0, hi=10.0, unit="m")
+    number(s.mount_y, f"{section}.mount_y", lo=-10.0, hi=10.0, unit="m")
+
+
+def _nadir_camera(s: Any, rate_hz: float = 15.0) -> Any:
+    """The D455-model :class:`~bonnbot_opt.perception.camera.PinholeCamera` of such a section's keys."""
+    from bonnbot_opt.perception.camera import PinholeCamera
+
+    cam = PinholeCamera.d455(s.width, s.height, view_width_m=s.view_width_m, height_m=s.height_m,
+                             mount_x=s.mount_x, rate_hz=rate_hz)
+    return dataclasses.replace(cam, mount_y=s.mount_y)
+
+
 @dataclass(frozen=True)
 class VoSettings:
     """Visual odometry from the nadir camera (DESIGN §8, §12). ``image_topic`` (``sensor_msgs/Image``, ``mono8``;
@@ -156,10 +174,7 @@ class VoSettings:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or not 32 <= v <= 4096:
                 raise InvalidInputError(f"vo.{k}", f"must be an integer in [32, 4096] pixels, got {v!r}")
-        number(self.view_width_m, "vo.view_width_m", lo=0.0, strict=True, hi=20.0, unit="m")
-        number(self.height_m, "vo.height_m", lo=0.0, strict=True, hi=10.0, unit="m")
-        number(self.mount_x, "vo.mount_x", lo=-10.0, hi=10.0, unit="m")
-        number(self.mount_y, "vo.mount_y", lo=-10.0, hi=10.0, unit="m")
+        _check_nadir_camera(self, "vo")
         self.vo_config()  # downscale, patches, sigmas: the VO's own rules (named vo.key)
         number(self.timeout_s, "vo.timeout_s", lo=0.0, strict=True, unit="s")
         number(self.max_delay_s, "vo.max_delay_s", lo=0.0, hi=1.0, unit="s")
@@ -171,13 +186,7 @@ class VoSettings:
 
     def camera(self, rate_hz: float = 15.0) -> Any:
         """The :class:`~bonnbot_opt.perception.camera.PinholeCamera` these settings describe."""
-        from dataclasses import replace
-
-        from bonnbot_opt.perception.camera import PinholeCamera
-
-        cam = PinholeCamera.d455(self.width, self.height, view_width_m=self.view_width_m, height_m=self.height_m,
-                                 mount_x=self.mount_x, rate_hz=rate_hz)
-        return replace(cam, mount_y=self.mount_y)
+        return _nadir_camera(self, rate_hz)
 
     def vo_config(self) -> Any:
         from bonnbot_opt.localization.visual_odometry import VoConfig
@@ -245,10 +254,7 @@ class DetectorSettings:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise InvalidInputError(f"detector.{k}", f"must be an integer in [{lo}, {hi}], got {v!r}")
-        number(self.view_width_m, "detector.view_width_m", lo=0.0, strict=True, hi=20.0, unit="m")
-        number(self.height_m, "detector.height_m", lo=0.0, strict=True, hi=10.0, unit="m")
-        number(self.mount_x, "detector.mount_x", lo=-10.0, hi=10.0, unit="m")
-        number(self.mount_y, "detector.mount_y", lo=-10.0, hi=10.0, unit="m")
+        _check_nadir_camera(self, "detector")
         number(self.pose_tolerance_s, "detector.pose_tolerance_s", lo=0.0, strict=True, hi=1.0, unit="s")
         number(self.pose_wait_s, "detector.pose_wait_s", lo=0.0, hi=2.0, unit="s")
         number(self.row_spacing_m, "detector.row_spacing_m", lo=0.0, strict=True, hi=5.0, unit="m")
@@ -262,13 +268,7 @@ class DetectorSettings:
 
     def camera(self) -> Any:
         """The :class:`~bonnbot_opt.perception.camera.PinholeCamera` these settings describe."""
-        from dataclasses import replace
-
-        from bonnbot_opt.perception.camera import PinholeCamera
-
-        cam = PinholeCamera.d455(self.width, self.height, view_width_m=self.view_width_m, height_m=self.height_m,
-                                 mount_x=self.mount_x)
-        return replace(cam, mount_y=self.mount_y)
+        return _nadir_camera(self)
 
     def report_settings(self) -> Any:
         """The :class:`~bonnbot_opt.perception.weed_reports.ReportSettings` of the tracking keys."""

@@ -499,13 +499,5 @@ class ControllerNode(Node):
 
 def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, drives: Any = None, valves: Any = None) -> int:
     """Run the node until SIGINT/SIGTERM (the ``bonnbot-opt ros controller`` command)."""
-    import rclpy
-
-    _node.init(ros_args)
-    try:
-        node = ControllerNode(base, drives, valves=valves)
-    except BaseException:
-        if rclpy.ok():
-            rclpy.try_shutdown()
-        raise
-    return _node.spin(node, node.shutdown, ready=node.arm)
+    return _node.run(ros_args, lambda: ControllerNode(base, drives, valves=valves),
+                     shutdown=lambda n: n.shutdown(), ready=lambda n: n.arm())

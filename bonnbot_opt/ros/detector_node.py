@@ -212,18 +212,4 @@ class DetectorNode(Node):
 
 def main(base: rcfg.NodeConfig, ros_args: list[str] | None) -> int:
     """Run the node until SIGINT/SIGTERM (the ``bonnbot-opt ros detector`` command)."""
-    _node.init(ros_args)
-    try:
-        node = DetectorNode(base)
-    except BaseException:
-        _shutdown_quietly()
-        raise
-    return _node.spin(node, lambda: None)
-
-
-def _shutdown_quietly() -> None:
-    import rclpy
-
-    if rclpy.ok():
-        rclpy.try_shutdown()
-
+    return _node.run(ros_args, lambda: DetectorNode(base))

@@ -539,17 +539,4 @@ def twist_variance(cfg: EkfConfig, k: float, var_k: float, ds: float, span: floa
 
 def main(base: rcfg.NodeConfig, ros_args: list[str] | None) -> int:
     """Run the node until SIGINT/SIGTERM (the ``bonnbot-opt ros localization`` command)."""
-    _node.init(ros_args)
-    try:
-        node = LocalizationNode(base)
-    except BaseException:
-        _shutdown_quietly()
-        raise
-    return _node.spin(node, lambda: None)
-
-
-def _shutdown_quietly() -> None:
-    import rclpy
-
-    if rclpy.ok():
-        rclpy.try_shutdown()
+    return _node.run(ros_args, lambda: LocalizationNode(base))

@@ -394,13 +394,7 @@ def main(base: rcfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
     subscribed within ``player.wait_s``."""
     import rclpy
 
-    _node.init(ros_args)
-    try:
-        node = PlayerNode(base, record=record, replay=replay)
-    except BaseException:
-        if rclpy.ok():
-            rclpy.try_shutdown()
-        raise
+    node = _node.build_node(ros_args, lambda: PlayerNode(base, record=record, replay=replay))
     rc = 0
     try:
         node.render_ahead(PRERENDER_FRAMES)  # while the other nodes start
