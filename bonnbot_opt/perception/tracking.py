@@ -249,7 +249,7 @@ class Tracker:
         tracks = self.confirmed_tracks()
         if leaf_rule is not None and len(tracks) > 1:
             frames = [np.array([o[0] for o in t._obs]) for t in tracks]
-            sizes = np.array([self.camera.gsd * float(np.median(np.max(t._sizes, axis=1))) for t in tracks])
+            sizes = np.array([visible_size_m(t._sizes, self.camera.gsd) for t in tracks])
             scores = np.array([float(np.mean(t._scores)) for t in tracks])
             owner = leaf_tracks(np.array([t.world_xy for t in tracks]), frames, sizes, scores,
                                 [t.label for t in tracks], leaf_rule)
@@ -283,6 +283,13 @@ class LeafTrackRule:
         if self.overlap > 1:
             raise InvalidInputError("leaf_rule.overlap", f"must be at most 1 (a fraction), got {self.overlap!r}")
         return self
+
+
+def visible_size_m(sizes_px: Sequence[Sequence[float]] | np.ndarray, gsd: float) -> float:
+    """A track's plant size for :func:`leaf_tracks` (m): the larger side of its median box, ``sizes_px`` ``(k, 2)``
+    = (w, h) pixels of each observation, at ``gsd`` m per pixel (0 without observations)."""
+    a = np.asarray(sizes_px, dtype=float).reshape(-1, 2)
+    return gsd * float(np.median(a.max(axis=1))) if len(a) else 0.0
 
 
 def leaf_tracks(xy: np.ndarray, frames: Sequence[np.ndarray], sizes_m: np.ndarray, scores: np.ndarray,

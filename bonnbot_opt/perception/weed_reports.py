@@ -27,7 +27,7 @@ import numpy as np
 
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.perception.camera import PinholeCamera
-from bonnbot_opt.perception.tracking import LeafTrackRule, Track, Tracker, leaf_tracks
+from bonnbot_opt.perception.tracking import LeafTrackRule, Track, Tracker, leaf_tracks, visible_size_m
 from bonnbot_opt.perception.types import Detection, Detector
 from bonnbot_opt.target_map import Detection as MapDetection
 from bonnbot_opt.target_map import TargetMap
@@ -81,8 +81,7 @@ def drop_leaves(weeds: Sequence[TrackEvents], world: np.ndarray, frames: np.ndar
 
     def owners(upto: float) -> np.ndarray:
         obs = [ev.obs[:, 0] <= upto for ev in weeds]
-        size = [gsd * float(np.median(ev.sizes[k].max(axis=1))) if k.any() else 0.0 for ev, k in zip(weeds, obs,
-                                                                                                       strict=True)]
+        size = [visible_size_m(ev.sizes[k], gsd) for ev, k in zip(weeds, obs, strict=True)]
         score = [float(ev.scores[k].mean()) if k.any() else 0.0 for ev, k in zip(weeds, obs, strict=True)]
         return leaf_tracks(world, [ev.obs[k, 0] for ev, k in zip(weeds, obs, strict=True)], np.array(size),
                            np.array(score), labels, rule)
@@ -104,7 +103,7 @@ def drop_leaves(weeds: Sequence[TrackEvents], world: np.ndarray, frames: np.ndar
                 if (j == i or ends[j] <= ends[i] or not seen.any()
                         or len(fsets[i] & fsets[j]) < rule.overlap * len(fsets[i])):
                     continue
-                reach = rule.reach * gsd * float(np.median(ev.sizes[seen].max(axis=1)))
+                reach = rule.reach * visible_size_m(ev.sizes[seen], gsd)
                 if float(np.hypot(*(world[i] - world[j]))) <= reach:
                     frames[i] = max(frames[i], ends[j])
     else:
