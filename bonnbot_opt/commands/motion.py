@@ -19,6 +19,7 @@ import argparse
 import logging
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from bonnbot_opt.commands._common import (
@@ -92,6 +93,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     r.add_argument("--sample-every", type=float, default=None, metavar="S",
                    help="sample the process's rss, open fds and threads every S s (default 5 with --chaos or "
                         "--duration)")
+    r.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
+                   help="TOML whose [valves] table (open_delay_s, close_delay_s: one calibrated delay per valve, s) "
+                        "the simulated valve bank compensates: a slow valve's command goes out earlier; only "
+                        "[valves] is read (gpio_pins unused: run's valves are simulated)")
     r.add_argument("--as-applied", type=output_path, default=None, metavar="FILE",
                    help="write the as-applied record: every commanded and every skipped valve pulse and why "
                         "(.geojson: a Point feature per pulse, WGS 84 through the project's datum; .parquet)")
@@ -192,7 +197,18 @@ def _run(args: argparse.Namespace) -> int:
     if args.as_applied is not None and args.as_applied.suffix.lower() not in (".geojson", ".json", ".parquet"):
         raise InvalidInputError("--as-applied",
                                 f"must end in .geojson, .json or .parquet, got {str(args.as_applied)!r}")
+    vcfg = None
+    if args.config is not None:
+        from bonnbot_opt.hardware.valve_service import ValveConfig
+        from bonnbot_opt.io import read_toml
+
+        table = read_toml(args.config, "--config").get("valves", {})
+        if not isinstance(table, dict):
+            raise InvalidInputError("valves", "must be a table ([valves] with keys)")
+        vcfg = ValveConfig.from_mapping(table)  # each delay's range here; one per head in run_field
     if args.chaos is not None:
+        if vcfg is not None:
+            raise InvalidInputError("--config", "applies to one run, not a campaign (--chaos)")
         if args.as_applied is not None:
             raise InvalidInputError("--as-applied", "applies to one run, not a campaign (--chaos)")
         if args.pass_speed or args.assign != "joint":
@@ -214,11 +230,13 @@ def _run(args: argparse.Namespace) -> int:
                         axis_mode=args.mode, footprint=args.footprint, on_cycle=on_cycle,
                         inject=args.inject, inject_duration_s=args.inject_duration,
                         sample_every_s=args.sample_every, pass_speed=args.pass_speed, assign=args.assign,
-                        as_applied=args.as_applied is not None)
+                        as_applied=args.as_applied is not None, valves_config=vcfg)
     finally:
         if bar is not None:
             bar.close()
     out = res.to_dict()
+    if vcfg is not None:
+        out["open_delay_s"], out["close_delay_s"] = list(vcfg.open_delay_s), list(vcfg.close_delay_s)
     if args.as_applied is not None:
         from bonnbot_opt.sim import as_applied
 

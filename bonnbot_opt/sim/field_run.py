@@ -9,6 +9,7 @@ It returns a :class:`FieldRunResult`: which weeds were hit within the spray foot
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -80,7 +81,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
               on_cycle: Any = None, inject: Sequence[str | Injection] = (),
               inject_duration_s: float = 0.3, watchdog: bool | None = None, chaos: ChaosDraws | None = None,
               sample_every_s: float | None = None, reset_trips: bool = False, pass_speed: float = 0.0,
-              assign: str = "joint", as_applied: bool = False) -> FieldRunResult:
+              assign: str = "joint", as_applied: bool = False, valves_config: Any = None) -> FieldRunResult:
     """Drive a uniform field (``length`` m × the 1.3 m stroke, ``density`` weeds/m²) under the robot at
     ``speed`` through the intervention controller; the camera sees weeds ``camera`` = (near, far) m ahead of
     the first axis. ``emulate``: dryve emulator on 127.0.0.1 in real time; otherwise kinematic axes on a
@@ -106,14 +107,17 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     ``pass_speed`` (m/s, fly-through, DESIGN §15; needs ``axis_mode="csp"``): heads may cross weeds at up to this
     speed; the result's ``crossing_speed_err_max_mps`` is then measured from the axes' position samples against each
     crossing's planned velocity (:mod:`bonnbot_opt.sim.crossing_speed`). ``assign``: the controller's assignment.
-    ``as_applied``: also record every commanded and every skipped valve pulse with why (``as_applied``; DESIGN §16)."""
+    ``as_applied``: also record every commanded and every skipped valve pulse with why (``as_applied``; DESIGN §16).
+    ``valves_config``: the valve bank's :class:`~bonnbot_opt.hardware.valve_service.ValveConfig` (per-valve
+    calibrated open/close delays, compensated by the bank; its GPIO pins are not used: the valves are simulated);
+    ``None``: 11 ms to open, 0 to close, every valve."""
     import numpy as np
 
     from bonnbot_opt.control.controller import ControllerConfig, InterventionController
     from bonnbot_opt.control.kinematic_axis import KinematicAxis
     from bonnbot_opt.control.target_map import WeedSighting
     from bonnbot_opt.errors import InvalidInputError
-    from bonnbot_opt.hardware.valves import SimulatedValveBank
+    from bonnbot_opt.hardware.valve_service import ValveConfig
     from bonnbot_opt.model import AxisLimits
     from bonnbot_opt.planning.instances import default_heads
     from bonnbot_opt.sim.fields import FieldSpec, make_field
@@ -133,6 +137,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     sampler = ResourceSampler(sample_every_s) if sample_every_s is not None else None
     if not (math.isfinite(inject_duration_s) and 0 < inject_duration_s <= 10):
         raise InvalidInputError("--inject-duration", f"must be in (0, 10] s, got {inject_duration_s}")
+    vcfg = dataclasses.replace(valves_config or ValveConfig(), gpio_pins=())  # simulated valves, calibrated delays
+    vcfg.bank(heads, threaded=False).shutdown()  # the delays checked against the heads before anything runs
     axis = AxisLimits()  # BonnBot-I's (bonnbot_opt.platform_facts)
     fld = make_field(FieldSpec(kind="uniform", density=density, length=length), (axis.stroke_lo, axis.stroke_hi), seed)
     weeds = np.asarray(fld.weeds, dtype=float).reshape(-1, 2)
@@ -154,7 +160,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         with run_in_thread(axes=heads) as emu:
             drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
                       for k, port in enumerate(emu.ports)]
-            valves = SimulatedValveBank(heads)
+            valves = vcfg.bank(heads)
             ctl = InterventionController(drives, valves, cfg, watchdog=watchdog)
             schedule: InjectionSchedule | ChaosSchedule = InjectionSchedule(emu, injections, inject_duration_s)
             try:
@@ -213,7 +219,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     else:
         clock = _SimClock()
         stand_ins = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
-        valves = SimulatedValveBank(heads, clock=clock, threaded=False)
+        valves = vcfg.bank(heads, clock=clock, threaded=False)
         ctl = InterventionController(stand_ins, valves, cfg, clock=clock)
         ctl.start(home=True)
         injector = _Injector(ctl, injections, inject_duration_s, 0.0, axes=stand_ins, chaos=chaos,
