@@ -119,6 +119,9 @@ class ValveBank(ABC):
         self.permit: Callable[[int, int, float], str | None] | None = None
         #: ``(clock s, valve, ticket or None, reason)`` of every open refused (inhibited or not permitted).
         self.refused: list[tuple[float, int, int | None, str]] = []
+        #: ``(clock s, valve, ticket)`` of every scheduled open issued (past the interlocks), in order: with
+        #: :attr:`refused`, the record of every pulse commanded and skipped (the as-applied record, DESIGN §16).
+        self.opened: list[tuple[float, int, int]] = []
         self._thread: threading.Thread | None = None
         if threaded:
             self._thread = threading.Thread(target=self._worker, name=type(self).__name__, daemon=True)
@@ -259,6 +262,8 @@ class ValveBank(ABC):
                     self.late_commands += 1
                 self._open[i] = on
                 self._set(i, on, now, True)
+                if on:
+                    self.opened.append((now, i, seq))
                 count += 1
         return count
 

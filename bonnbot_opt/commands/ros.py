@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from bonnbot_opt.commands._common import output_file
+from bonnbot_opt.commands._common import output_file, output_path
 from bonnbot_opt.errors import InvalidInputError
 
 
@@ -46,6 +46,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     _common(de)
     de.set_defaults(func=_detector)
 
+    aa = rs.add_parser("as-applied", help="write the controller's as_applied topic to a GeoJSON/Parquet file",
+                       description="Subscribes as_applied (std_msgs/String JSON, one valve pulse each, from the "
+                                   "controller node) and writes the as-applied record (the columns of run "
+                                   "--as-applied) to --output, every --flush seconds and at shutdown.")
+    _common(aa)
+    aa.add_argument("--output", required=True, type=output_path, metavar="FILE",
+                    help="the record: .geojson/.json (a Point feature per pulse) or .parquet")
+    aa.add_argument("--flush", type=float, default=5.0, metavar="S",
+                    help="rewrite the file every S seconds while pulses come in (default 5; 0: only at shutdown)")
+    aa.set_defaults(func=_as_applied)
+
     p = rs.add_parser("play-sim", help="play a simulated field on the nodes' topics and score the sprays",
                       description="Publishes a simulated field's detections, wheel odometry and GNSS at real rate; "
                                   "prints the hit rate of what the controller sprayed as JSON.")
@@ -74,6 +85,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="with --player: write its JSON report to this file")
     b.add_argument("--drives", default=None, metavar="emulate|HOST:PORT,...", help="the controller's --drives")
     b.add_argument("--valves", default=None, metavar="gpio:PIN,...[,active-low]", help="the controller's --valves")
+    b.add_argument("--as-applied", default=None, type=output_path, metavar="FILE",
+                   help="also start the as-applied writer (ros as-applied --output FILE): every valve pulse the "
+                        "controller commanded or skipped, .geojson or .parquet; started before the controller, "
+                        "stopped after it")
     b.add_argument("--grace", type=float, default=15.0, metavar="S",
                    help="how long each node may take to stop before it is killed (s, default 15)")
     b.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
@@ -161,6 +176,11 @@ def _controller(args: argparse.Namespace) -> int:
     assert base.sim is not None  # the controller's config always has the platform sections
     drives = parse_drives(args.drives, int(base.sim.platform.heads))
     valves = parse_valves(args.valves, int(base.sim.platform.heads))
+    from bonnbot_opt.hardware.valves import DEFAULT_OPEN_LATENCY_S, per_valve_delays
+
+    vc = base.valves.valve_config()  # one delay per head (checked again after the ROS parameters: the adapter)
+    per_valve_delays(vc.open_delay_s, int(base.sim.platform.heads), DEFAULT_OPEN_LATENCY_S, "valves.open_delay_s")
+    per_valve_delays(vc.close_delay_s, int(base.sim.platform.heads), 0.0, "valves.close_delay_s")
     lo = float(base.sim.platform.stroke[0])
     if drives is not None and lo != 0.0:  # checked again after the ROS parameters (the adapter)
         raise InvalidInputError("platform.stroke", f"drives count from 0: with --drives the stroke must start at 0, "
@@ -189,6 +209,30 @@ def _detector(args: argparse.Namespace) -> int:
     from bonnbot_opt.ros import detector_node
 
     return detector_node.main(base, args.ros_args)
+
+
+def _check_as_applied(path: object, flag: str) -> None:
+    from pathlib import Path
+
+    from bonnbot_opt.sim.as_applied import FORMATS
+
+    if Path(str(path)).suffix.lower() not in FORMATS:
+        raise InvalidInputError(flag, f"must end in {', '.join(FORMATS)}, got {str(path)!r}")
+
+
+def _as_applied(args: argparse.Namespace) -> int:
+    from bonnbot_opt.validation import number
+
+    _check_as_applied(args.output, "--output")
+    number(args.flush, "--flush", lo=0.0, hi=3600.0, unit="s")
+    if args.config is not None:
+        from bonnbot_opt.ros import node_config as ncfg
+
+        ncfg.load("controller", args.config)  # the same file as the controller's: checked, nothing taken from it
+    _require_ros()
+    from bonnbot_opt.ros import as_applied_node
+
+    return as_applied_node.main(args.output, args.ros_args, float(args.flush))
 
 
 def _play(args: argparse.Namespace) -> int:
@@ -232,9 +276,12 @@ def _bringup(args: argparse.Namespace) -> int:
         raise InvalidInputError("--detector", "the player publishes the simulator's weeds itself and no RGB images: "
                                               "use --detector with a camera, --player without it")
     nodes = ["localization", "controller"] + (["detector"] if args.detector else []) + \
-        (["player"] if args.player else [])
+        (["player"] if args.player else []) + (["as_applied"] if args.as_applied is not None else [])
     for name in nodes:  # every node's TOML view checked here, in one line, before anything starts
-        ncfg.load(name, args.config)
+        if name != "as_applied":
+            ncfg.load(name, args.config)
+    if args.as_applied is not None:
+        _check_as_applied(args.as_applied, "--as-applied")
     for p in args.params:
         if not Path(p).is_file():
             raise InvalidInputError("--params", f"no such file: {p}")
@@ -244,6 +291,8 @@ def _bringup(args: argparse.Namespace) -> int:
         raise InvalidInputError("--grace", f"must be > 0 s, got {args.grace}")
     _require_ros()
     extra: dict[str, list[str]] = {"controller": [], "player": []}
+    if args.as_applied is not None:
+        extra["as_applied"] = ["--output", str(args.as_applied)]
     if args.drives is not None:
         extra["controller"] += ["--drives", args.drives]
     if args.valves is not None:

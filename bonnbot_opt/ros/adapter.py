@@ -25,6 +25,7 @@ valve bank use; the node converts to ROS time.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -50,7 +51,7 @@ class ControllerAdapter:
                  valves: tuple[Sequence[int], bool] | None = None) -> None:
         from bonnbot_opt.control.controller import InterventionController
         from bonnbot_opt.control.kinematic_axis import KinematicAxis
-        from bonnbot_opt.hardware.valves import GpioValveBank, SimulatedValveBank
+        from bonnbot_opt.hardware.valve_service import ValveConfig
 
         p, c = cfg.sim.platform, cfg.controller
         axis, spray = p.axis()
@@ -77,13 +78,16 @@ class ControllerAdapter:
                                                            f"start at 0, got [{axis.stroke_lo}, {axis.stroke_hi}]")
             axes = self._open_drives(drives, axis)
             self.drives = axes
-        if valves is None:
-            self.valves: Any = SimulatedValveBank(self.n, clock=clock)
-        else:
+        vcfg = cfg.sections["valves"].valve_config() if "valves" in cfg.sections else ValveConfig()
+        if valves is not None:
             pins, active_high = valves
             if len(pins) != self.n:
                 raise InvalidInputError("--valves", f"needs one GPIO pin per head ({self.n}), got {len(pins)}")
-            self.valves = GpioValveBank(list(pins), active_high=active_high)  # on time.monotonic, as the drives
+            vcfg = dataclasses.replace(vcfg, gpio_pins=tuple(pins), active_high=bool(active_high))
+        # the [valves] delays (calibrated per valve, compensated by the bank); GPIO on time.monotonic, as the drives
+        self.valves: Any = vcfg.bank(self.n, clock=clock)
+        self._seen_opened = self._seen_refused = 0
+        self._seen_aborted: set[Any] = set()
         self.ctl = InterventionController(axes, self.valves, self.config, clock=clock)
         self.axes = axes
 
@@ -185,6 +189,74 @@ class ControllerAdapter:
     def counts(self) -> dict[str, int]:
         return self.ctl.counts()
 
+    def pulses(self, pose_at: Callable[[float], tuple[float, float, float] | None],
+               lane_pose: tuple[float, float, float] | None, datum: Any = None) -> list[dict[str, Any]]:
+        """The as-applied rows (:data:`bonnbot_opt.sim.as_applied.COLUMNS`) of the pulses since the last call, in
+        time order: every open the valve bank issued (``commanded``), every open it refused and every committed pulse
+        a trip cancelled before its open (``commanded`` false, ``skip_reason`` the bank's or the trip's reason).
+
+        ``t_s``: the spray's start, controller clock (s): the command's time + the valve's open delay (a cancelled
+        pulse: its planned start). The footprint's centre at that time: the nozzle (``tool.x`` − the head's offset
+        ahead of ``base_link``, stroke ``tool.y`` + the head's commanded position) placed with ``pose_at(t)`` (the
+        robot's world pose at controller time ``t``: the node's odometry extrapolated, as the controller's own), in
+        the world (the spray frame) and in the lane frame: the tool frame at ``lane_pose`` (the first pose the node
+        ran on: x along the robot's heading from the first axis, y the stroke coordinate). ``datum``: a
+        :class:`~bonnbot_opt.localization.nmea.LocalTangentPlane` of the world frame (``None``: no lat/lon).
+        ``targets`` (= ``weeds``): the target map's ids of the head's target whose spray starts within 10 ms of it;
+        ``nearest_crop_m``: to the crops the controller's pulse guard knows (``None``: none known)."""
+        from bonnbot_opt.ros.geometry import tool_to_world
+
+        bank, ctl = self.valves, self.ctl
+        opened, refused = bank.opened[self._seen_opened:], bank.refused[self._seen_refused:]
+        self._seen_opened += len(opened)
+        self._seen_refused += len(refused)
+        raw: list[tuple[float, int, bool, str | None, Any]] = [
+            (float(t) + bank.open_delay(i), int(i), True, None, None) for t, i, _ in opened]
+        raw += [(float(t) + bank.open_delay(i), int(i), False, str(why), None) for t, i, _, why in refused]
+        index = {h.id: h.index for h in ctl.heads}
+        recs: list[Any] = [r for r in ctl.targets.values() if r.t_spray is not None and r.head in index]
+        history = [(float(t) + bank.open_delay(i), int(i)) for t, i, _ in bank.opened] + [
+            (float(t) + bank.open_delay(i), int(i)) for t, i, _, _ in bank.refused]
+        for r in recs:  # a pulse a trip cancelled before its open (one that opened or was refused is a row already)
+            key = (r.id, float(r.t_spray))
+            if str(r.status) != "aborted" or key in self._seen_aborted:
+                continue
+            self._seen_aborted.add(key)
+            t, i = float(r.t_spray), index[r.head]
+            if not any(io == i and abs(t - to) <= 0.01 for to, io in history):
+                trip = ctl.faults[-1][1] if ctl.faults else "unknown"
+                raw.append((t, i, False, f"cancelled by a trip: {trip}", r))
+        raw.sort(key=lambda q: (q[0], q[1]))
+        crops = ctl.crop_guard.crops if ctl.crop_guard is not None else np.zeros((0, 2))
+        out = []
+        for t, i, commanded, why, rec in raw:
+            near = [(abs(float(r.t_spray) - t), r) for r in recs if index[r.head] == i]
+            best = rec if rec is not None else min(near, key=lambda q: q[0], default=(math.inf, None))[1]
+            if rec is None and (best is None or abs(float(best.t_spray) - t) > 0.01):
+                best = None
+            try:
+                y = float(ctl.commanded([t])[0][i, 0])
+            except Exception:  # noqa: BLE001 - before the kept history: the stroke position aimed at
+                y = float(best.y_tool) if best is not None and best.y_tool is not None else math.nan
+            pose = pose_at(t)
+            if pose is None:
+                x_w = y_w = math.nan
+            else:
+                w = tool_to_world(-float(self.offsets[i]), y, pose, self.mount_x, self.mount_y)
+                x_w, y_w = float(w[0, 0]), float(w[0, 1])
+            x_l, y_l = (ctl.to_tool(x_w, y_w, lane_pose) if lane_pose is not None else (math.nan, math.nan))
+            lat = lon = None
+            if datum is not None and math.isfinite(x_w):
+                la, lo, _ = datum.to_geodetic(x_w, y_w, 0.0)
+                lat, lon = float(la), float(lo)
+            tg = [_target_number(best.id)] if best is not None else []
+            nearest = (float(np.sqrt(((crops - (x_w, y_w)) ** 2).sum(axis=1)).min())
+                       if len(crops) and math.isfinite(x_w) else None)
+            out.append({"t_s": t, "head": i, "x_world_m": x_w, "y_world_m": y_w, "x_lane_m": float(x_l),
+                        "y_lane_m": float(y_l), "lat_deg": lat, "lon_deg": lon, "targets": tg, "weeds": tg,
+                        "nearest_crop_m": nearest, "commanded": commanded, "skip_reason": why})
+        return out
+
     def targets(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions ``(n, 2)`` and status codes (:data:`STATUS_CODES`) of the map's targets."""
         recs = list(self.ctl.targets.values())
@@ -231,3 +303,11 @@ class ControllerAdapter:
             except Exception as exc:  # noqa: BLE001 - a lost drive is a status, not an error here
                 out[f"head_{i}"] = f"no answer: {type(exc).__name__}"
         return out
+
+
+def _target_number(tid: Any) -> int:
+    """A target map id as the record's integer: an int as it is, ``"t17"`` (the map's own ids) as 17."""
+    if isinstance(tid, int | np.integer):
+        return int(tid)
+    text = str(tid)
+    return int(text[1:]) if text[:1] == "t" and text[1:].isdigit() else -1

@@ -7,11 +7,11 @@ arguments (each node takes its own section of the YAML, by node name, and ``/**`
 that a Ctrl-C at the terminal reaches only this supervisor. Processes, not one process with several nodes: the
 controller's cycle must not wait for the EKF's callbacks (both are single-threaded executors, DESIGN §6.7).
 
-Order. Start: localisation, detector, controller, then the player once both subscribed (the player waits for them
-itself). Stop (SIGINT/SIGTERM, or any node exiting): the **controller first** — it closes the valves and halts the
-drives before anything else and publishes the closed state — and only when it has exited (or after
-``grace_s``, then SIGKILL) the player, the detector and the localisation node, whose pose the controller needed
-until then.
+Order. Start: localisation, detector, the as-applied writer (``--as-applied FILE``), controller, then the player once
+both subscribed (the player waits for them itself). Stop (SIGINT/SIGTERM, or any node exiting): the **controller
+first** — it closes the valves and halts the drives before anything else and publishes the closed state — and only
+when it has exited (or after ``grace_s``, then SIGKILL) the as-applied writer (which then has its last pulses), the
+player, the detector and the localisation node, whose pose the controller needed until then.
 The exit code is the first failing node's, else 130 after SIGINT, else 0 (a player that finished).
 """
 
@@ -28,9 +28,10 @@ from dataclasses import dataclass, field
 log = logging.getLogger(__name__)
 
 #: Start order; the stop order is :data:`STOP_ORDER`.
-START_ORDER = ("localization", "detector", "controller", "player")
-#: The controller first: its shutdown closes the valves while the pose is still coming.
-STOP_ORDER = ("controller", "player", "detector", "localization")
+START_ORDER = ("localization", "detector", "as_applied", "controller", "player")
+#: The controller first: its shutdown closes the valves while the pose is still coming; the as-applied writer
+#: after it, so that it has the controller's last pulses.
+STOP_ORDER = ("controller", "as_applied", "player", "detector", "localization")
 
 
 @dataclass
@@ -60,7 +61,7 @@ class Bringup:
 
     def argv(self, name: str) -> list[str]:
         """The command line of node ``name``."""
-        cmd = "play-sim" if name == "player" else name
+        cmd = {"player": "play-sim", "as_applied": "as-applied"}.get(name, name)
         argv = [sys.executable, "-m", "bonnbot_opt.cli", "ros", cmd]
         if self.config is not None:
             argv += ["--config", str(self.config)]

@@ -16,6 +16,7 @@ One TOML file can configure every node. Its sections are the simulator's (``[pla
 ``[vo]``           :class:`VoSettings` — the camera's image topics and model for visual odometry
 ``[detector]``     :class:`DetectorSettings` — the detector node: detector, camera topic and model, tracking
 ``[player]``       :class:`PlayerSettings` — rates and options of the simulation player
+``[valves]``       :class:`ValveSettings` — per-valve calibrated open/close delays, GPIO pins (the controller)
 ``[odometry_model]`` / ``[gnss_model]``  the player's sensor error models (:mod:`bonnbot_opt.localization.sensors`)
 =================  ======================================================================================
 
@@ -314,6 +315,37 @@ class Safety:
         return self
 
 
+@dataclass(frozen=True)
+class ValveSettings:
+    """The valve bank (the ``[valves]`` table of ``valves test|flush`` and ``run --config``, DESIGN §16): per-valve
+    calibrated ``open_delay_s`` / ``close_delay_s`` (s, one per head; empty: 11 ms and 0 for every valve), which the
+    bank compensates (a slow valve's command goes out earlier); ``gpio_pins`` (BCM, one per head; empty: a simulated
+    bank; ``--valves gpio:…`` overrides) and ``active_high``. Checked by
+    :meth:`~bonnbot_opt.hardware.valve_service.ValveConfig.from_mapping`'s rules, named ``valves.key``."""
+
+    open_delay_s: tuple[float, ...] = ()
+    close_delay_s: tuple[float, ...] = ()
+    gpio_pins: tuple[float, ...] = ()  # a ROS integer array and a TOML list alike; whole numbers (checked)
+    active_high: bool = True
+
+    def validate(self) -> ValveSettings:
+        self.valve_config()
+        return self
+
+    def valve_config(self) -> Any:
+        """The :class:`~bonnbot_opt.hardware.valve_service.ValveConfig` of these keys."""
+        from bonnbot_opt.hardware.valve_service import ValveConfig
+
+        pins = [int(p) if isinstance(p, float) and p.is_integer() else p for p in self.gpio_pins]
+        return ValveConfig.from_mapping({"open_delay_s": list(self.open_delay_s),
+                                         "close_delay_s": list(self.close_delay_s), "gpio_pins": pins,
+                                         "active_high": self.active_high})
+
+
+#: Variable-length list keys (an empty default): any number of items, each a number.
+VARIABLE_LISTS = frozenset({"valves.open_delay_s", "valves.close_delay_s", "valves.gpio_pins"})
+
+
 #: Renamed keys as ROS parameter names, per node (the old name is still read, with a warning).
 RENAMED_PARAMETERS: dict[str, dict[str, str]] = {
     "controller": {f"controller.{o}": f"controller.{n}" for o, n in CONTROLLER_RENAMED.items()},
@@ -461,11 +493,12 @@ ROS_SECTIONS: dict[str, type] = {
     "tool": ToolMount, "frames": Frames, "safety": Safety, "controller": ControllerSettings,
     "ekf": EkfSettings, "gnss": GnssSettings, "localization": LocalizationSettings, "player": PlayerSettings,
     "odometry_model": OdometryConfig, "gnss_model": GnssConfig, "vo": VoSettings, "detector": DetectorSettings,
+    "valves": ValveSettings,
 }
 
 #: The sections each node declares as ROS parameters.
 NODE_SECTIONS: dict[str, tuple[str, ...]] = {
-    "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller"),
+    "controller": (*SIM_SECTIONS, "tool", "frames", "safety", "controller", "valves", "gnss"),
     "localization": ("frames", "ekf", "gnss", "localization", "vo"),
     "player": (*SIM_SECTIONS, "tool", "frames", "gnss", "player", "odometry_model", "gnss_model", "vo"),
     "detector": ("detector",),

@@ -26,6 +26,15 @@ Topics (relative names; remap with ``--ros-args -r``):
                                                                status per drive, ``hardware_id`` its address);
                                                                absolute, like every ROS diagnostics publisher
 ``markers``            ``visualization_msgs/MarkerArray`` out  targets by state, planned routes, nozzles (RViz)
+``as_applied``         ``std_msgs/String`` out (JSON)          the as-applied record (DESIGN §16): one message per
+                                                               valve pulse the bank opened and per pulse skipped
+                                                               (refused open, or cancelled by a trip), in time order
+                                                               within a cycle: :func:`~bonnbot_opt.ros.messages.
+                                                               as_applied_msg` (``t_s`` the spray's start, ROS time;
+                                                               the footprint's centre in ``frames.spray`` and the
+                                                               lane frame; lat/lon through ``gnss.datum_*`` when
+                                                               ``frames.spray = "world"``); reliable, depth 1000;
+                                                               ``ros as-applied`` writes it to a file
 =====================  =====================================  ===============================================
 
 Inputs are subscribed best effort (which matches reliable and best-effort publishers alike), outputs published
@@ -91,6 +100,8 @@ from bonnbot_opt.ros.geometry import tool_to_world
 log = logging.getLogger(__name__)
 
 QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+#: The as-applied record: reliable and deep, so that a writer keeps every pulse of a busy second.
+AS_APPLIED_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 #: Inputs are subscribed best effort: such a subscription matches reliable and best-effort publishers alike.
 INPUT_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: A trajectory differs from the last one sent when a head's position differs by more than this (m).
@@ -154,7 +165,8 @@ class ControllerNode(Node):
         self.last_drop = ""
         self.counts = {"weeds_msgs": 0, "weeds_new": 0, "weeds_repeated": 0, "odometry": 0, "stale_on_arrival": 0,
                        "odometry_out_of_order": 0, "odometry_duplicate": 0,
-                       "trajectories": 0, "valve_msgs": 0, "cycles_on_weeds": 0, "resets": 0, "rechecks": 0}
+                       "trajectories": 0, "valve_msgs": 0, "cycles_on_weeds": 0, "resets": 0, "rechecks": 0,
+                       "as_applied_pulses": 0, "as_applied_skipped": 0}
         self._dets: list[np.ndarray] = []
         self._last_traj: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, t_rel, P)
         self._last_revision = -1  # the controller's motion revision last sampled for tool/trajectory
@@ -167,6 +179,15 @@ class ControllerNode(Node):
         self.pub_valves = self.create_publisher(JointTrajectory, "tool/valves", QOS)
         self.pub_diag = self.create_publisher(M.DiagnosticArray, "/diagnostics", QOS)  # absolute (REP 107)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", QOS)
+        self.pub_applied = self.create_publisher(M.String, "as_applied", AS_APPLIED_QOS)
+        self._lane_pose: tuple[float, float, float] | None = None  # the first pose run on: the lane frame
+        self._datum = None
+        if self.frames.spray == "world":  # the world frame is the GNSS datum's tangent plane; odom is not
+            from bonnbot_opt.localization.nmea import LocalTangentPlane
+
+            g = cfg.gnss
+            self._datum = LocalTangentPlane(float(g.datum_latitude), float(g.datum_longitude),
+                                            float(g.datum_altitude))
         self.create_subscription(M.PoseArray, "weeds", self._on_weeds, INPUT_QOS)
         self.spray_frame, self.pose_topic = self.frames.spray_frame, self.frames.spray_topic
         self.create_subscription(Odometry, self.pose_topic, self._on_odom, INPUT_QOS)
@@ -321,6 +342,7 @@ class ControllerNode(Node):
         try:
             self._run_cycle(now, mono, trigger)
         finally:
+            self._publish_pulses(now, mono)
             elapsed = time.monotonic() - mono
             self.cycle_times.append(elapsed)
             s = self.settings
@@ -354,6 +376,8 @@ class ControllerNode(Node):
             if self.mode == "hold":
                 self.get_logger().info(f"resuming after {now - self.hold_since:.2f} s of hold ({self.hold_reason})")
             self.mode, self.hold_kind, self.hold_reason = "running", None, ""
+            if self._lane_pose is None:
+                self._lane_pose = self._pose_now(now)
             self._diagnostics_event(now)
         dets = np.vstack(self._dets) if self._dets else np.zeros((0, 2))
         self._dets = []
@@ -395,6 +419,25 @@ class ControllerNode(Node):
             self._diagnostics_event(now)
 
     # ------------------------------------------------------------------ output
+    def _pose_at(self, t_ros: float) -> tuple[float, float, float] | None:
+        """The robot's world pose at ROS time ``t_ros``: the latest odometry carried there at the filtered speed
+        (as :meth:`_pose_now`, at most ``odometry_timeout_s`` either way); ``None`` before the first."""
+        if self.odom is None:
+            return None
+        stamp, x, y, yaw, _v, _r = self.odom
+        dt = min(max(-self.timeout, t_ros - stamp), self.timeout)
+        v = self.speed if math.isfinite(self.speed) else 0.0
+        return x + v * dt * math.cos(yaw), y + v * dt * math.sin(yaw), yaw
+
+    def _publish_pulses(self, now: float, mono: float) -> None:
+        """Every pulse the valve bank opened or skipped since the last cycle, one ``as_applied`` message each."""
+        off = now - mono
+        rows = self.ad.pulses(lambda t: self._pose_at(t + off), self._lane_pose, self._datum)
+        for r in rows:
+            r["t_s"] = float(r["t_s"]) + off
+            self.pub_applied.publish(M.as_applied_msg(r, self.spray_frame))
+            self.counts["as_applied_pulses" if r["commanded"] else "as_applied_skipped"] += 1
+
     def _publish_valves(self, now: float, mono: float, intervals: list[tuple[int, float, float]]) -> None:
         off = now - mono
         ros_iv = [(i, a + off, b + off) for i, a, b in intervals]
@@ -512,6 +555,7 @@ class ControllerNode(Node):
         except Exception:  # noqa: BLE001 - go on: the published closed state matters too
             self.get_logger().error("controller shutdown failed")
         self._publish_valves(now, mono, [])
+        self._publish_pulses(now, mono)  # the pulses since the last cycle, and those the shutdown cancelled
         z = np.zeros_like(P)
         self._send_traj(now, np.zeros(1), P, z, z)
         self.mode, self.hold_kind, self.hold_reason = "hold", "data", "shutdown"

@@ -9,8 +9,10 @@ Times: ROS ``builtin_interfaces/Time`` ↔ float seconds (``stamp_s`` / ``time_m
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -18,7 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image, Imu, NavSatFix, NavSatStatus
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -29,6 +31,7 @@ __all__ = [
     "odometry_msg", "navsatfix_msg", "fix_from_msg", "imu_heading_msg", "yaw_from_imu", "joint_trajectory",
     "valves_trajectory", "valve_states", "trajectory_arrays", "diagnostic_array", "status", "LEVELS",
     "image_msg", "grey_from_msg", "rgb_from_msg", "depth_from_msg", "Image", "transform_msg", "TransformStamped",
+    "as_applied_msg", "as_applied_from_msg", "AS_APPLIED_SCHEMA", "String",
 ]
 
 LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
@@ -41,6 +44,10 @@ class MalformedMessage(ValueError):
     def __init__(self, reason: str, detail: str) -> None:
         self.reason = reason
         super().__init__(f"{reason}: {detail}")
+
+
+#: The ``schema`` of an ``as_applied`` message's JSON (one pulse: the as-applied record's columns, DESIGN §16).
+AS_APPLIED_SCHEMA = "bonnbot-opt/as-applied-pulse/v1"
 
 
 # ------------------------------------------------------------------------------------------------ time
@@ -459,3 +466,38 @@ def markers(stamp: float, frame_id: str, targets_xy: np.ndarray, targets_status:
         hm.color = lm.color
         out.markers.append(hm)
     return out
+
+
+# ------------------------------------------------------------------------------------------------ as-applied
+def as_applied_msg(row: dict[str, Any], frame_id: str) -> String:
+    """One pulse of the as-applied record as a ``std_msgs/String``: a JSON object with ``schema``
+    (:data:`AS_APPLIED_SCHEMA`), ``frame_id`` (the world frame of ``x_world_m``/``y_world_m``) and every column of
+    :data:`bonnbot_opt.sim.as_applied.COLUMNS` (``t_s``: ROS time of the spray's start, s; non-finite numbers as
+    ``null``)."""
+    from bonnbot_opt.sim.as_applied import COLUMNS
+
+    body: dict[str, Any] = {"schema": AS_APPLIED_SCHEMA, "frame_id": frame_id}
+    for k in COLUMNS:
+        v = row[k]
+        body[k] = None if isinstance(v, float) and not math.isfinite(v) else v
+    return String(data=json.dumps(body, allow_nan=False, separators=(",", ":")))
+
+
+def as_applied_from_msg(msg: String) -> dict[str, Any]:
+    """The row of an ``as_applied`` message (:func:`as_applied_msg`); :class:`MalformedMessage` (``json``,
+    ``schema``, ``columns``) when it is not one."""
+    from bonnbot_opt.sim.as_applied import COLUMNS
+
+    try:
+        body = json.loads(msg.data)
+    except ValueError as exc:
+        raise MalformedMessage("json", str(exc).splitlines()[0]) from None
+    if not isinstance(body, dict) or body.get("schema") != AS_APPLIED_SCHEMA:
+        raise MalformedMessage("schema", f"expected schema {AS_APPLIED_SCHEMA!r}")
+    missing = [k for k in COLUMNS if k not in body]
+    if missing:
+        raise MalformedMessage("columns", f"missing {', '.join(missing)}")
+    if not isinstance(body["targets"], list) or not isinstance(body["weeds"], list) or not isinstance(
+            body["commanded"], bool) or not isinstance(body["head"], int):
+        raise MalformedMessage("columns", "targets/weeds must be lists, commanded a bool, head an integer")
+    return {k: body[k] for k in COLUMNS}

@@ -25,6 +25,7 @@ from bonnbot_opt.ros.config import (
     RENAMED_PARAMETERS,
     ROS_SECTIONS,
     SIM_SECTIONS,
+    VARIABLE_LISTS,
     DetectorSettings,
     EkfSettings,
     Frames,
@@ -33,6 +34,7 @@ from bonnbot_opt.ros.config import (
     PlayerSettings,
     Safety,
     ToolMount,
+    ValveSettings,
     VoSettings,
     validate_plain,
 )
@@ -115,6 +117,10 @@ class NodeConfig:
     def detector(self) -> DetectorSettings:
         return self._get("detector")
 
+    @property
+    def valves(self) -> ValveSettings:
+        return self._get("valves")
+
     def flat(self) -> dict[str, Any]:
         """Every parameter as ``section.key`` → value (lists for tuples)."""
         nested: dict[str, dict[str, Any]] = {}
@@ -150,6 +156,10 @@ def _coerce(cls: type, section: str, key: str, value: Any) -> Any:
     default = {f.name: f for f in dataclasses.fields(cls)}[key].default
     if isinstance(default, tuple):
         where = f"{section}.{key}"
+        if where in VARIABLE_LISTS:  # one item per valve: any length, the section's rule checks it
+            if not isinstance(value, list | tuple):
+                raise InvalidInputError(where, f"must be a list of numbers, got {value!r}")
+            return tuple(_coerce_item(x, where) for x in value)
         if not isinstance(value, list | tuple) or len(value) != len(default):
             raise InvalidInputError(where, f"must be a list of {len(default)} numbers, got {value!r}")
         return tuple(_coerce_item(x, where) for x in value)

@@ -160,7 +160,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         with run_in_thread(axes=heads) as emu:
             drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
                       for k, port in enumerate(emu.ports)]
-            valves = vcfg.bank(heads)
+            valves: Any = vcfg.bank(heads)  # simulated: its events are the valve log
             ctl = InterventionController(drives, valves, cfg, watchdog=watchdog)
             schedule: InjectionSchedule | ChaosSchedule = InjectionSchedule(emu, injections, inject_duration_s)
             try:

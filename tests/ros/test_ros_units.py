@@ -485,3 +485,32 @@ def test_twist_covariance_comes_from_the_filter() -> None:
     assert v0 == pytest.approx((sd / 0.02) ** 2) and v1 == pytest.approx(v0 + 0.25 * 0.01)
     assert w0 == pytest.approx(cfg.sigma_dtheta ** 2 / 0.02)
     assert twist_variance(cfg, 1.0, 0.0, 0.02, 0.04)[1] < w0
+
+
+def test_valves_section_reaches_the_controller_valve_bank(tmp_path: Path) -> None:
+    """[valves] (TOML and ROS parameters) is the controller's ValveConfig: the adapter's bank compensates each
+    valve's calibrated delay; a bad value is refused in one line naming the key (issue 25)."""
+    from bonnbot_opt.ros import node_config as ncfg
+    from bonnbot_opt.ros.adapter import ControllerAdapter
+
+    toml = tmp_path / "robot.toml"
+    toml.write_text("[valves]\nopen_delay_s = [0.011, 0.011, 0.016, 0.011]\nclose_delay_s = [0, 0, 0.004, 0]\n"
+                    "gpio_pins = [5, 6, 13, 19]\n", encoding="utf-8")
+    base = ncfg.load("controller", toml)
+    assert base.valves.valve_config().gpio_pins == (5, 6, 13, 19)
+    cfg = ncfg.from_parameters("controller", base, {"valves.gpio_pins": [], "valves.open_delay_s":
+                                                    [0.011, 0.02, 0.016, 0.011]})
+    ad = ControllerAdapter(cfg)
+    try:
+        assert ad.valves.open_delays == (0.011, 0.02, 0.016, 0.011)
+        assert ad.valves.close_delays == (0.0, 0.0, 0.004, 0.0)
+        assert ad.ctl.valves.open_delay(1) == 0.02  # what the controller's crop check and re-timing read
+    finally:
+        ad.shutdown()
+    with pytest.raises(InvalidInputError, match=r"^valves\.open_delay_s\[1\]: must be a delay in \[0, 1\] s"):
+        ncfg.from_parameters("controller", base, {"valves.open_delay_s": [0.011, -0.01, 0.016, 0.011]})
+    with pytest.raises(InvalidInputError, match=r"^valves\.close_delay_s: must be a list"):
+        ncfg.resolve("controller", {"valves": {"close_delay_s": 0.004}})
+    short = ncfg.resolve("controller", {"valves": {"open_delay_s": [0.011, 0.011, 0.011]}})
+    with pytest.raises(InvalidInputError, match=r"^valves\.open_delay_s: needs one delay per valve \(4\)"):
+        ControllerAdapter(short)
