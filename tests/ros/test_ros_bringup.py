@@ -39,3 +39,30 @@ def test_bringup_starts_both_nodes_and_sigint_closes_the_valves_first(ros) -> No
     closed, stopping_loc = err.find("shutdown: valves closed"), err.find("stopping localization")
     assert 0 <= closed < stopping_loc, err[-3000:]
     assert err.find("controller exited (130)") < stopping_loc, err[-3000:]
+
+
+def test_bringup_as_applied_writes_one_feature_per_pulse_the_player_scored(ros, tmp_path) -> None:  # noqa: ANN001
+    """``bringup --player --as-applied FILE``: the writer starts before the controller and stops after it; the file
+    (Parquet) has one commanded row per spray the controller published on ``tool/valves`` (the player's count)."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('[platform]\nmodel = "kinematic"\nheads = 4\n\n[field]\nlength = 2.0\ndensity = 10.0\n',
+                   encoding="utf-8")
+    out, report = tmp_path / "applied.parquet", tmp_path / "report.json"
+    up = ros.start("bringup", "ros", "bringup", "--config", str(cfg), "--params",
+                   str(REPO / "examples" / "ros" / "bringup.yaml"), "--player", "--report", str(report),
+                   "--as-applied", str(out), "--ros-args", "-p", "safety.odometry_timeout_s:=0.5")
+    assert up.wait(240.0) == 0, ros.logs()
+    rep = json.loads(report.read_text(encoding="utf-8"))
+    rows = pq.read_table(out).to_pylist()
+    on = [r for r in rows if r["commanded"]]
+    skips = sorted({str(r["skip_reason"])[:60] for r in rows if not r["commanded"]})
+    print(f"bringup --as-applied: {len(on)} pulses, {len(rows) - len(on)} skipped, player: {rep['sprays']} sprays, "
+          f"{rep['hit']} of {rep['weeds']} hit; skips: {skips}")
+    assert len(on) == rep["sprays"] > 5, (len(on), rep["sprays"])
+    assert all(r["lat_deg"] is not None and len(r["targets"]) == 1 for r in on)
+    stderr = up.stderr()
+    assert stderr.find("controller exited") < stderr.find("as_applied exited"), stderr[-3000:]
