@@ -88,6 +88,7 @@ class ControllerAdapter:
         self.valves: Any = vcfg.bank(self.n, clock=clock)
         self._seen_opened = self._seen_refused = 0
         self._seen_aborted: set[Any] = set()
+        self._ticket_target: dict[int, Any] = {}  # valve ticket → committed target id (pulses())
         self.ctl = InterventionController(axes, self.valves, self.config, clock=clock)
         self.axes = axes
 
@@ -202,17 +203,25 @@ class ControllerAdapter:
         the world (the spray frame) and in the lane frame: the tool frame at ``lane_pose`` (the first pose the node
         ran on: x along the robot's heading from the first axis, y the stroke coordinate). ``datum``: a
         :class:`~bonnbot_opt.localization.nmea.LocalTangentPlane` of the world frame (``None``: no lat/lon).
-        ``targets`` (= ``weeds``): the target map's ids of the head's target whose spray starts within 10 ms of it;
+        ``targets`` (= ``weeds``): the target map's id of the target the pulse was scheduled for (by its valve
+        ticket; one re-timed since the last cycle: the head's target whose spray starts within 10 ms of it);
         ``nearest_crop_m``: to the crops the controller's pulse guard knows (``None``: none known)."""
         from bonnbot_opt.ros.geometry import tool_to_world
 
         bank, ctl = self.valves, self.ctl
+        for h in ctl.heads:  # each commitment is seen in a cycle before its open (commit horizon > one cycle)
+            for c in h.committed:
+                self._ticket_target[c.ticket] = c.target
         opened, refused = bank.opened[self._seen_opened:], bank.refused[self._seen_refused:]
         self._seen_opened += len(opened)
         self._seen_refused += len(refused)
+        def rec_of(ticket: Any) -> Any:  # the target the pulse was scheduled for, by its ticket
+            tid = self._ticket_target.pop(ticket, None)
+            return None if tid is None else ctl.targets.get(tid)
+
         raw: list[tuple[float, int, bool, str | None, Any]] = [
-            (float(t) + bank.open_delay(i), int(i), True, None, None) for t, i, _ in opened]
-        raw += [(float(t) + bank.open_delay(i), int(i), False, str(why), None) for t, i, _, why in refused]
+            (float(t) + bank.open_delay(i), int(i), True, None, rec_of(k)) for t, i, k in opened]
+        raw += [(float(t) + bank.open_delay(i), int(i), False, str(why), rec_of(k)) for t, i, k, why in refused]
         index = {h.id: h.index for h in ctl.heads}
         recs: list[Any] = [r for r in ctl.targets.values() if r.t_spray is not None and r.head in index]
         history = [(float(t) + bank.open_delay(i), int(i)) for t, i, _ in bank.opened] + [
@@ -255,6 +264,8 @@ class ControllerAdapter:
             out.append({"t_s": t, "head": i, "x_world_m": x_w, "y_world_m": y_w, "x_lane_m": float(x_l),
                         "y_lane_m": float(y_l), "lat_deg": lat, "lon_deg": lon, "targets": tg, "weeds": tg,
                         "nearest_crop_m": nearest, "commanded": commanded, "skip_reason": why})
+        live = {c.ticket for h in ctl.heads for c in h.committed}
+        self._ticket_target = {k: v for k, v in self._ticket_target.items() if k in live}  # cancelled ones go
         return out
 
     def targets(self) -> tuple[np.ndarray, np.ndarray]:
