@@ -514,3 +514,74 @@ def test_valves_section_reaches_the_controller_valve_bank(tmp_path: Path) -> Non
     short = ncfg.resolve("controller", {"valves": {"open_delay_s": [0.011, 0.011, 0.011]}})
     with pytest.raises(InvalidInputError, match=r"^valves\.open_delay_s: needs one delay per valve \(4\)"):
         ControllerAdapter(short)
+
+
+@needs_msgs
+def test_adapter_pulses_are_every_open_and_every_skip_at_the_nozzle() -> None:
+    """The controller node's as-applied rows (``ControllerAdapter.pulses``, issue 25) on a simulated clock with true
+    poses: one commanded row per open the bank issued, each over the target it names (its ticket's); the opens refused
+    while the valves were held are rows with the bank's reason; the committed pulses a trip cancelled are rows with
+    the trip's reason; rows in time order, lat/lon through the datum back within 1 mm."""
+    from bonnbot_opt.localization.nmea import LocalTangentPlane
+    from bonnbot_opt.ros.adapter import ControllerAdapter
+
+    c, scn = _scenario()
+    cc = ncfg.with_overrides("controller", ncfg.load("controller"), ["model=kinematic",
+                                                                    "controller.profile_method=analytic"])
+
+    class Clock:
+        t = 0.0
+
+        def __call__(self) -> float:
+            return self.t
+
+    clk = Clock()
+    ad = ControllerAdapter(cc, None, clock=clk, period_s=1 / 15)
+    ad.start()
+    datum = LocalTangentPlane()
+    frames = scn.frame_times.tolist()
+    t_hold, t_trip = frames[len(frames) // 3], frames[2 * len(frames) // 3]
+    rows: list[dict[str, object]] = []
+    seen: dict[object, tuple[float, float]] = {}
+    lane = tuple(scn.truth_pose(frames[0])[0].tolist())
+
+    def pose_at(t: float) -> tuple[float, float, float]:
+        return tuple(scn.truth_pose(t)[0].tolist())  # type: ignore[return-value]
+
+    try:
+        for k, tf in enumerate(frames):
+            while clk.t < tf:  # the bank's commands at their 1 ms ticks
+                clk.t = min(tf, round(clk.t + 0.001, 9))
+                ad.valves.run_pending(clk.t)
+            if abs(tf - t_hold) < 1e-9:
+                ad.valves.inhibit("test hold")
+            if tf >= t_hold + 0.4 and ad.valves.inhibited is not None:
+                ad.valves.release()
+            if abs(tf - t_trip) < 1e-9:
+                ad.trip("test trip", tf)
+            if ad.running:
+                dets = S.perceived(scn, scn.batches[k], scn.capture_times[k], None) if len(scn.batches[k]) \
+                    else np.zeros((0, 2))
+                ad.step(dets, pose_at(tf), 0.5, tf)
+            rows += ad.pulses(pose_at, lane, datum)
+            seen.update({tid: (rec.x, rec.y) for tid, rec in ad.ctl.targets.items()})  # the map forgets behind
+        bank = ad.valves
+        on = [r for r in rows if r["commanded"]]
+        held = [r for r in rows if str(r["skip_reason"]).startswith("valves held: test hold")]
+        cancelled = [r for r in rows if str(r["skip_reason"]).startswith("cancelled by a trip")]
+        assert len(on) == len(bank.opened) > 10 and len(held) == len(bank.refused) >= 1 and len(cancelled) >= 1
+        assert len(rows) == len(on) + len(held) + len(cancelled)
+        r_fp = float(c.sim.platform.footprint) / 2
+        worst = 0.0
+        for r in on + held:
+            (tid,) = r["targets"]  # type: ignore[misc]
+            tx, ty = seen[f"t{tid}"]
+            d = math.hypot(tx - r["x_world_m"], ty - r["y_world_m"])  # type: ignore[operator]
+            assert d <= r_fp, (r, tx, ty)
+            worst = max(worst, d)
+        print(f"pulses: {len(on)} commanded, {len(held)} held, {len(cancelled)} cancelled; worst {worst * 1e3:.2f} mm")
+        assert [r["t_s"] for r in rows] == sorted(r["t_s"] for r in rows)  # type: ignore[type-var]
+        e, n, _ = datum.to_enu(np.array([r["lat_deg"] for r in rows]), np.array([r["lon_deg"] for r in rows]))
+        assert np.hypot(e - [r["x_world_m"] for r in rows], n - [r["y_world_m"] for r in rows]).max() < 1e-3
+    finally:
+        ad.shutdown()
