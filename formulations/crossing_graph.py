@@ -23,6 +23,7 @@ from bonnbot_opt import kinematics
 
 if TYPE_CHECKING:
     from bonnbot_opt.formulations.route_graph import RoutingGraph
+    from bonnbot_opt.model import Instance
 
 #: Margin (s) added to the all-pairs gap, so that a far pair is feasible by a clear margin, not by rounding.
 GAP_MARGIN_S = 1e-6
@@ -34,6 +35,24 @@ def level_preference(m: int) -> list[int]:
     out = [0]
     for k in range(1, m + 1):
         out += [-k, k]
+    return out
+
+
+def sure_pairs(dy: np.ndarray, dt: np.ndarray, instance: Instance) -> np.ndarray:
+    """Boolean: is every admissible level pair of a weed pair ``dy`` (m) apart laterally whose windows open ``dt``
+    (s) apart feasible, by the lateral rule ``dt - s >= 2·V/a + τ(|dy| + V·s + V²/a) + GAP_MARGIN_S``
+    (``V = pass_speed``)? Brake from the first window's end to rest (``|v0|/a``, ``v0²/(2a)`` on), move at rest,
+    wait, accelerate to the second crossing (``|v1|/a``, ``v1²/(2a)`` before its window's start): the rest-to-rest
+    move is at most ``|dy| + (|v0| + |v1|)·s/2 + (v0² + v1²)/(2a) <= |dy| + V·s + V²/a``, and ``τ`` is increasing;
+    admissibility keeps both braking ends inside the stroke (DESIGN §15's far-pair argument with the pair's own
+    ``|dy|`` for ``W``). A sufficient rule, so a sure pair's arcs equal the tested ones; ``False`` everywhere
+    without ``a_max``."""
+    a = instance.axis.a_max
+    if a is None:
+        return np.zeros(np.shape(dy), bool)
+    v, s = instance.pass_speed, instance.spray_time
+    need = 2 * v / a + np.asarray(kinematics.move_time(np.abs(dy) + v * s + v * v / a, instance.axis.v_max, a))
+    out: np.ndarray = dt - s >= need + GAP_MARGIN_S
     return out
 
 
@@ -86,16 +105,23 @@ class CrossingGraph:
         counts = k_idx - far
         heads = np.repeat(k_idx, counts)
         tails = np.repeat(far, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
-        # expand every near pair over the level pairs (lj, lk)
+        # expand every near pair over the level pairs (lj, lk); a pair the lateral rule calls sure needs no test
         lj, lk = np.divmod(np.arange(L * L), L)
+        sure = sure_pairs(graph.y[heads] - graph.y[tails], t0[heads] - t0[tails], inst)
         T = np.repeat(tails, L * L)
         K = np.repeat(heads, L * L)
         LJ = np.tile(lj, len(tails))
         LK = np.tile(lk, len(tails))
+        S = np.repeat(sure, L * L)
         keep = adm[T, LJ] & adm[K, LK]
-        T, K, LJ, LK = T[keep], K[keep], LJ[keep], LK[keep]
-        ok = kinematics.crossing_transfer_feasible(graph.y[T], speeds[LJ], graph.y[K], speeds[LK], t0[K] - t0[T],
-                                                   inst.axis, inst.spray_time) if T.size else np.zeros(0, bool)
+        T, K, LJ, LK, S = T[keep], K[keep], LJ[keep], LK[keep], S[keep]
+        test = ~S
+        ok = S.copy()
+        if test.any():
+            Tt, Kt = T[test], K[test]
+            ok[test] = kinematics.crossing_transfer_feasible(graph.y[Tt], speeds[LJ[test]], graph.y[Kt],
+                                                             speeds[LK[test]], t0[Kt] - t0[Tt], inst.axis,
+                                                             inst.spray_time)
         T, K, LJ, LK = T[ok], K[ok], LJ[ok], LK[ok]
         order = np.lexsort((LK, K))
         T, K, LJ, LK = T[order], K[order], LJ[order], LK[order]
@@ -180,16 +206,20 @@ class CrossingGraph:
         return out
 
     def step_masks(self, path: list[int]) -> list[list[list[bool]]]:
-        """``[p][lj][lk]``: is ``(path[p], lj) → (path[p+1], lk)`` feasible? (:meth:`pair_ok`, vectorised.)"""
+        """``[p][lj][lk]``: is ``(path[p], lj) → (path[p+1], lk)`` feasible? Read off the graph's arcs (the ones
+        :meth:`pair_ok` tests): a far pair at every admissible level pair, a near pair at its near arcs' levels."""
         if len(path) < 2:
             return []
-        g, inst, L = self.graph, self.graph.instance, self.n_levels
-        a = np.asarray(path[:-1], dtype=np.int64)[:, None, None]
-        b = np.asarray(path[1:], dtype=np.int64)[:, None, None]
-        lj = np.arange(L)[None, :, None]
-        lk = np.arange(L)[None, None, :]
-        ok = kinematics.crossing_transfer_feasible(g.y[a], self.speeds[lj], g.y[b], self.speeds[lk], g.t0[b] - g.t0[a],
-                                                   inst.axis, inst.spray_time)
-        ok = (ok | (a < self.far[b])) & self.admissible[a, lj] & self.admissible[b, lk]
-        out: list[list[list[bool]]] = ok.tolist()
-        return out
+        L = self.n_levels
+        a = np.asarray(path[:-1], dtype=np.int64)
+        b = np.asarray(path[1:], dtype=np.int64)
+        out = np.zeros((len(a), L, L), bool)
+        far = a < self.far[b]
+        out[far] = self.admissible[a[far]][:, :, None] & self.admissible[b[far]][:, None, :]
+        ptr, tail = self.near_ptr, self.near_tail
+        for p in np.flatnonzero(~far).tolist():
+            lo, hi = int(ptr[b[p]]), int(ptr[b[p] + 1])
+            sel = np.flatnonzero(tail[lo:hi] == a[p]) + lo
+            out[p, self.near_tail_level[sel], self.near_head_level[sel]] = True
+        masks: list[list[list[bool]]] = out.tolist()
+        return masks

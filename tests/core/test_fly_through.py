@@ -21,8 +21,11 @@ from hypothesis import strategies as st
 import bonnbot_opt
 from bonnbot_opt import kinematics
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.crossing_graph import sure_pairs
+from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.model import AxisLimits, Head, Instance, Plan, Weed, load_plan
 from bonnbot_opt.planning import verify as verify_mod
+from bonnbot_opt.planning.instances import random_instance
 from bonnbot_opt.planning.verify import verify
 from bonnbot_opt.testing import instances, same_objective
 
@@ -145,6 +148,52 @@ def test_far_pairs_are_feasible_at_every_level_pair() -> None:
                                        float(dt[i]))
         checked += 5000
     assert checked == 20_000
+
+
+def test_sure_pairs_are_feasible_at_every_level_pair() -> None:
+    """The lateral rule of the crossing graph (``sure_pairs``: a near pair is feasible at every admissible level
+    pair once its windows open ``2V/a + τ(|dy| + V·s + V²/a) + s`` apart, so it is not tested level by level):
+    20 000 random pairs at and just beyond the rule's threshold, in kinematics and in verify; and a graph built
+    with the rule has exactly the arcs of every near level pair tested."""
+    rng = np.random.default_rng(5)
+    checked = 0
+    for a_max, ps, s in ((4.0, 2.0, 0.05), (10.0, 1.0, 0.011), (50.0, 2.0, 0.0), (4.0, 0.5, 0.011)):
+        axis = AxisLimits(0.0, 2.0, 5.0 if ps < 2 else 2.0, a_max)
+        inst = Instance(0.5, axis, s, (Head(0, 1.0),), (), pass_speed=ps, pass_levels=2)
+        v = rng.choice(inst.crossing_speeds, (2, 5000))
+        room = np.abs(v) * s / 2 + v * v / (2 * a_max)
+        y = rng.uniform(room, 2.0 - room)
+        ends = rng.random((2, 5000)) < 0.3  # at the admissible extreme
+        y = np.where(ends, np.where(rng.random((2, 5000)) < 0.5, room, 2.0 - room), y)
+        dy = y[1] - y[0]
+        need = s + 2 * ps / a_max + kinematics.move_time(np.abs(dy) + ps * s + ps * ps / a_max, axis.v_max, a_max)
+        dt = need + 1.5e-6 + np.where(rng.random(5000) < 0.7, 0.0, rng.uniform(0, 0.1, 5000))
+        assert sure_pairs(dy, dt, inst).all()
+        ok = kinematics.crossing_transfer_feasible(y[0], v[0], y[1], v[1], dt, axis, s)
+        assert ok.all(), np.nonzero(~ok)[0][:5]
+        for i in range(0, 5000, 10):
+            assert verify_mod._next_ok(inst, float(y[0, i]), float(v[0, i]), float(y[1, i]), float(v[1, i]),
+                                       float(dt[i]))
+        checked += 5000
+    assert checked == 20_000
+    inst = random_instance(300, 4, 40.0, "kinematic", seed=7).with_pass_speed(1.0)
+    g = RoutingGraph.build(inst)
+    cg = g.crossing
+    assert cg is not None
+    k = np.arange(g.n)
+    cnt = k - cg.far
+    heads = np.repeat(k, cnt)
+    tails = np.repeat(cg.far, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+    assert 0.1 < sure_pairs(g.y[heads] - g.y[tails], g.t0[heads] - g.t0[tails], inst).mean() < 0.9
+    L = cg.n_levels
+    tested = {(j, lj, kk, lk) for j, kk in zip(tails.tolist(), heads.tolist(), strict=True)
+              for lj in range(L) for lk in range(L)
+              if cg.admissible[j, lj] and cg.admissible[kk, lk]
+              and kinematics.crossing_transfer_feasible(g.y[j], cg.speeds[lj], g.y[kk], cg.speeds[lk],
+                                                        g.t0[kk] - g.t0[j], inst.axis, inst.spray_time)}
+    built = set(zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
+                    cg.near_head_level.tolist(), strict=True))
+    assert built == tested
 
 
 def _reach_example(**kw: object) -> Instance:
