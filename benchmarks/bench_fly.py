@@ -12,6 +12,10 @@
   (``ssp``, the same weeds with ``pass_speed = 0``) in the same run: whole ``plan()`` times, the weeds each sprays,
   and the certified gap (``bound_count - count``, in % of the candidate weeds). Target (issue 22): under 2 s with a
   gap of at most 1 %. A second row per seed: the gap reached with ``time_limit_s = 2``.
+* ``online``: the simulator's per-frame joint plan time (p95 over the frames with a solve) on a 20 m × 3-row lane at
+  λ = 40 (kinematic, H = 4, 1 m/s, 2 levels, seed 31, not used for tuning) with ``lagrange``'s warm start from the
+  previous frame's routes, against the rest-to-rest run of the same lane in the same run (baseline) and, in
+  ``extra``, the cold ``lagrange`` per frame (today's default) with both losses. Target (issue 22): p95 < 20 ms.
 """
 
 from __future__ import annotations
@@ -126,6 +130,28 @@ def _lagrange(length_m: float, seeds: tuple[int, ...]) -> list[Row]:
     return rows
 
 
+def _online(length_m: float) -> list[Row]:
+    from bonnbot_opt.sim.fields import make_field
+    from bonnbot_opt.sim.metrics import run_metrics
+    from bonnbot_opt.sim.platform import load_config
+    from bonnbot_opt.sim.simulator import simulate
+
+    out = {}
+    for name, ps, warm in (("rest", 0.0, False), ("cold", 1.0, False), ("warm", 1.0, True)):
+        cfg = load_config(None, {"density": 40, "heads": 4, "field.length": length_m, "run.bound": False,
+                                 "model": "kinematic", "pass_speed": ps, "pass_levels": 2, "seed": 31})
+        fld = make_field(cfg.field, tuple(cfg.platform.stroke), 31)
+        out[name] = run_metrics(simulate(cfg, fld, warm_start=warm))
+    p95 = {k: m["plan_time_p95_s"] * 1e3 for k, m in out.items()}
+    loss = {k: m["loss_pct"] for k, m in out.items()}
+    return [Row(TOPIC, f"online per-frame plan p95, {length_m:g} m × 3 rows λ=40 H=4, 1 m/s, warm start", p95["warm"],
+                "ms", baseline=p95["rest"], baseline_name="rest-to-rest per frame", ratio=p95["rest"] / p95["warm"],
+                target="< 20 ms", ok=p95["warm"] < 20.0,
+                extra=f"cold lagrange per frame p95 {p95['cold']:.1f} ms; loss warm {loss['warm']:.1f} %, cold "
+                      f"{loss['cold']:.1f} %, rest-to-rest {loss['rest']:.1f} %; {out['warm']['plan_frames']} solves "
+                      "(shared machine)")]
+
+
 def run(quick: bool = False) -> list[Row]:
     return [_agreement(100 if quick else 1000), *_per_head(5.0 if quick else 20.0),
-            *_lagrange(5.0 if quick else 20.0, (11,) if quick else (11, 12, 13))]
+            *_lagrange(5.0 if quick else 20.0, (11,) if quick else (11, 12, 13)), *_online(5.0 if quick else 20.0)]

@@ -34,6 +34,13 @@ the envelope of ``dag-dp`` is not needed). All heads are swept at once, vectoris
    the weeds it sprays and those nobody sprays: the same sweep with the movement cost weighted by ``1/M``
    (``M = n·W² + 1`` m², more than any route's cost), far predecessors then priced one by one (``O(n²)``).
 
+**Warm start** (online planning; ``solver_options={"warm_start": warm_start_option(routes)}``, routes
+``{head id: weed ids in visiting order}``, e.g. the previous frame's uncommitted ones): the routes' crossable
+prefixes (weeds not in the instance dropped, a weed kept by its first head), then ``WARM_ROUNDS`` rounds of 3's
+exact lexicographic re-plan, each head over its own and the free weeds. No subgradient and no floor: a few
+longest paths instead of ~100, never fewer weeds than the start, ``bound_count`` the trivial one (the candidates),
+``stats["warm_count"]`` the start's count, ``floor_count`` ``None``. Not with ``max_iterations`` (one line).
+
 ``time_limit_s`` stops the subgradient loop (status ``time_limit``; the bound is the best found so far, the final
 re-plan of 3 still runs); ``solver_options={"max_iterations": N}`` caps it (default 60).
 ``status``: ``feasible`` (the cost is not certified); ``stats``: ``bound_count``, ``gap_count`` (bound - count),
@@ -44,8 +51,10 @@ re-plan of 3 still runs); ``solver_options={"max_iterations": N}`` caps it (defa
 from __future__ import annotations
 
 import bisect
+import json
 import math
 import time
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -78,6 +87,8 @@ THETA0 = 1.0
 #: Deflection: the step direction is the subgradient plus this times the previous direction (Camerini, Fratta and
 #: Maffioli's damping of the zig-zag; measured on a 20 m lane at λ = 40, 60 iterations: UB 707.7 against 712.3).
 DEFLECTION = 0.7
+#: Rounds of lexicographic re-plans (each head once per round) from a warm start (``solver_options["warm_start"]``).
+WARM_ROUNDS = 1
 
 
 class _Sweep:
@@ -254,7 +265,7 @@ class Lagrange:
                     "DAG, subgradient) with a proven count bound; primal by coordinate ascent from the "
                     "rest-to-rest optimum",
         limits=True,
-        options=("max_iterations",),
+        options=("max_iterations", "warm_start"),
         crossing=True,
     )
 
@@ -267,9 +278,91 @@ class Lagrange:
         if isinstance(max_it, bool) or not isinstance(max_it, int) or max_it < 0:
             raise InvalidInputError("solver_options.max_iterations", f"must be an integer >= 0, got {max_it!r}")
         h = graph.n_heads
+        if "warm_start" in options.solver_options:
+            if "max_iterations" in options.solver_options:
+                raise InvalidInputError("solver_options.warm_start", "takes no max_iterations (a warm start runs "
+                                        "the coordinate ascent only, no subgradient)")
+            return _solve_warm(graph, _warm_paths(graph, options.solver_options["warm_start"]))
         if graph.n == 0 or h == 0:
             return GraphSolution([[] for _ in range(h)], _stats(0, 0, 0, 0, 0, 0, {}), FEASIBLE)
         return _solve(graph, max_it, options)
+
+
+def warm_start_option(routes: Mapping[Any, Sequence[Any]]) -> str:
+    """``solver_options["warm_start"]`` of routes ``{head id: weed ids in visiting order}``: the JSON list
+    ``[[head id, [weed id, …]], …]`` (solver options are scalars; JSON keeps integer and string ids apart)."""
+    return json.dumps([[h, list(ws)] for h, ws in routes.items()])
+
+
+def _parse_warm(warm: object) -> dict[Any, list[Any]]:
+    """The routes of a ``warm_start`` string (:func:`warm_start_option`); anything else is one line."""
+    try:
+        if not isinstance(warm, str):
+            raise ValueError
+        data = json.loads(warm)
+        if not isinstance(data, list) or not all(isinstance(e, list) and len(e) == 2 and isinstance(e[1], list)
+                                                 for e in data):
+            raise ValueError
+        return {h: ws for h, ws in data}
+    except (ValueError, TypeError):
+        raise InvalidInputError("solver_options.warm_start", "must be routes [[head id, [weed id, ...]], ...] as "
+                                f"JSON (warm_start_option), got {warm!r}") from None
+
+
+def _warm_paths(graph: RoutingGraph, warm_option: object) -> list[list[int]]:
+    """The warm start (``{head id: weed ids in visiting order}``, :func:`warm_start_option`) as node paths of
+    ``graph``: the weeds not in the graph dropped, a weed in two routes kept by the first head, each route cut to its
+    longest prefix that is crossable (:meth:`CrossingGraph.route_levels`; a prefix of a crossable route is
+    crossable)."""
+    warm = _parse_warm(warm_option)
+    cg = graph.crossing
+    assert cg is not None
+    inst = graph.instance
+    node_of = {inst.weeds[w].id: k for k, w in enumerate(graph.weeds.tolist())}
+    taken: set[int] = set()
+    paths = []
+    for h, hi in enumerate(graph.heads.tolist()):
+        route = warm.get(inst.heads[hi].id, ())
+        path: list[int] = []
+        for w in route:
+            k = node_of.get(w)
+            if k is not None and k not in taken and (not path or k > path[-1]):
+                path.append(k)
+        lo, hi_n = 0, len(path)  # the longest crossable prefix, by bisection (the whole route: one test)
+        if cg.route_levels(h, path) is not None:
+            lo = hi_n
+        while lo < hi_n:
+            mid = (lo + hi_n + 1) // 2
+            if cg.route_levels(h, path[:mid]) is not None:
+                lo = mid
+            else:
+                hi_n = mid - 1
+        path = path[:lo]
+        taken.update(path)
+        paths.append(path)
+    return paths
+
+
+def _solve_warm(graph: RoutingGraph, warm: list[list[int]]) -> GraphSolution:
+    """Online planning from the previous frame's routes (module docstring, "Warm start"): ``WARM_ROUNDS`` rounds of
+    exact lexicographic re-plans, each head over its own and the free weeds; no subgradient, no floor."""
+    n = graph.n
+    if n == 0 or graph.n_heads == 0:
+        stats0 = _stats(0, 0, 0, -1, 0, 0, {})
+        stats0.update(warm_count=0, floor_count=None)
+        return GraphSolution([[] for _ in range(graph.n_heads)], stats0, FEASIBLE)
+    t = time.perf_counter()
+    sweep = _Sweep(graph)
+    build_s = time.perf_counter() - t
+    t = time.perf_counter()
+    start = sum(len(p) for p in warm)
+    best, evals = _ascent(graph, sweep, warm, None, WARM_ROUNDS, 1.0 / (n + 1), n * graph.instance.axis.width ** 2 + 1)
+    count = sum(len(p) for p in best)
+    if count < start:  # cannot happen (a head's count never drops); fail loud if it does
+        raise SolverError(f"lagrange: warm start sprays {start} weeds, the re-plan {count}")
+    stats = _stats(count, n, n, -1, 0, evals, {"polish_s": time.perf_counter() - t})
+    stats.update(warm_count=start, floor_count=None)
+    return GraphSolution(best, stats, FEASIBLE, {"build_s": build_s})
 
 
 def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolution:
@@ -289,29 +382,9 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolu
     def ascent(paths: list[list[int]], mu: np.ndarray | None, rounds: int = ASCENT_ROUNDS) -> list[list[int]]:
         """Block coordinate ascent (module docstring, 2; ``mu is None``: the exact lexicographic re-plan, 3)."""
         nonlocal evals
-        paths = [list(p) for p in paths]
-        owner = np.full(n, -1)
-        for i, p in enumerate(paths):
-            owner[p] = i
-        tie = np.ones(n) if mu is None else 1.0 + eps * np.clip(1.0 - mu, 0.0, 1.0)
-        weight = 1.0 / big_m if mu is None else 0.0
-        for _ in range(rounds):
-            gained = False
-            for i in range(h):
-                reward = np.where((owner < 0) | (owner == i), tie, _NEG)
-                _, (new,) = sweep.longest(reward[:, None], [i], weight)
-                evals += 1
-                old_v, new_v = graph.path_value(i, paths[i]), graph.path_value(i, new)
-                better = new_v[0] > old_v[0] or (new_v[0] == old_v[0] and (new_v[1] < old_v[1] if mu is None
-                                                                           else new != paths[i]))
-                if better:
-                    gained |= new_v[0] > old_v[0]
-                    owner[paths[i]] = -1
-                    owner[new] = i
-                    paths[i] = new
-            if not gained:
-                break
-        return paths
+        out, e = _ascent(graph, sweep, paths, mu, rounds, eps, big_m)
+        evals += e
+        return out
 
     t = time.perf_counter()
     mu = np.zeros(n)
@@ -367,6 +440,38 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolu
         raise SolverError(f"lagrange: count {count} above its own proven bound {bound}")
     stats = _stats(count, bound, n, floor_count, it, evals, times)
     return GraphSolution(best, stats, status, {"build_s": times["build_s"]})
+
+
+def _ascent(graph: RoutingGraph, sweep: _Sweep, paths: list[list[int]], mu: np.ndarray | None, rounds: int,
+            eps: float, big_m: float) -> tuple[list[list[int]], int]:
+    """Block coordinate ascent (module docstring, 2; ``mu is None``: the exact lexicographic re-plan, 3): ``rounds``
+    rounds at most, each head in turn re-planning over the weeds no other head takes; stops after a round without
+    a gain in count. Returns the routes and the number of longest-path evaluations."""
+    n, h = graph.n, graph.n_heads
+    evals = 0
+    paths = [list(p) for p in paths]
+    owner = np.full(n, -1)
+    for i, p in enumerate(paths):
+        owner[p] = i
+    tie = np.ones(n) if mu is None else 1.0 + eps * np.clip(1.0 - mu, 0.0, 1.0)
+    weight = 1.0 / big_m if mu is None else 0.0
+    for _ in range(rounds):
+        gained = False
+        for i in range(h):
+            reward = np.where((owner < 0) | (owner == i), tie, _NEG)
+            _, (new,) = sweep.longest(reward[:, None], [i], weight)
+            evals += 1
+            old_v, new_v = graph.path_value(i, paths[i]), graph.path_value(i, new)
+            better = new_v[0] > old_v[0] or (new_v[0] == old_v[0] and (new_v[1] < old_v[1] if mu is None
+                                                                       else new != paths[i]))
+            if better:
+                gained |= new_v[0] > old_v[0]
+                owner[paths[i]] = -1
+                owner[new] = i
+                paths[i] = new
+        if not gained:
+            break
+    return paths, evals
 
 
 def _first_keeps(relaxed: list[list[int]], n: int) -> list[list[int]]:

@@ -220,9 +220,12 @@ class Simulator:
     """
 
     def __init__(self, config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
-                 reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None
-                 ) -> None:
+                 reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None,
+                 warm_start: bool = False) -> None:
         config.validate()
+        #: fly-through, joint: plan each frame from the previous frame's routes (``lagrange``'s warm start, a few
+        #: exact per-head re-plans) instead of a cold ``lagrange`` solve (DESIGN §15)
+        self.warm_start = bool(warm_start)
         self.config = config
         p, cam = config.platform, config.camera
         self.assign = assignment.check_strategy(assign or config.run.assign)
@@ -493,7 +496,8 @@ class Simulator:
         if self.objective == "hits":
             p = core_plan(inst, assign="joint", objective="hits", solver_options=ONLINE_COVER_OPTIONS)
         elif self.pass_speed > 0:  # fly-through: the fast joint solver when registered, else heads in order
-            p = crossing_joint_plan(inst)
+            warm = {i: [s.targets[0] for s in r] for i, r in enumerate(self.routes)} if self.warm_start else None
+            p = crossing_joint_plan(inst, warm)
         else:
             p = core_plan(inst, assign="joint", solver=self._joint_solver)
         self.routes = self._routes_of(p)
@@ -545,7 +549,8 @@ def with_field_crops(inst: Instance, crops: np.ndarray, robot_x: float, exclusio
 
 
 def simulate(config: SimConfig, fld: Field | None = None, *, assign: str | None = None,
-             reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None
-             ) -> RunResult:
+             reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None,
+             warm_start: bool = False) -> RunResult:
     """Run one online simulation (see :class:`Simulator`); ``det`` replaces the detector stand-in's output."""
-    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans, det=det, objective=objective).run()
+    return Simulator(config, fld, assign=assign, reuse_plans=reuse_plans, det=det, objective=objective,
+                     warm_start=warm_start).run()

@@ -18,6 +18,7 @@ from bonnbot_opt.model import Instance
 from bonnbot_opt.planning.instances import random_instance
 from bonnbot_opt.planning.planner import CROSSING_FIELD_SCALE
 from bonnbot_opt.planning.verify import verify
+from bonnbot_opt.solvers.lagrange import warm_start_option
 from bonnbot_opt.testing import exact_optimum, instances
 
 
@@ -95,3 +96,53 @@ def test_a_time_limit_stops_the_subgradient_with_a_valid_plan() -> None:
     assert plan.status == "time_limit" and plan.stats["iterations"] == 0
     assert plan.stats["bound_count"] == plan.stats["candidates"]
     assert verify(inst, plan).ok and plan.sprayed >= plan.stats["floor_count"]
+
+
+# ---------------------------------------------------------------- warm start (online planning, issue 22 targets)
+def _warm(plan: bonnbot_opt.Plan) -> str:
+    return warm_start_option({r.head: [int(w) for w in r.weeds] for r in plan.routes})
+
+
+@settings(max_examples=150, deadline=None)
+@given(instances(max_weeds=7, max_heads=3, model="kinematic", pass_speed=st.sampled_from([0.5, 1.0, 2.0])),
+       st.randoms(use_true_random=False))
+def test_warm_start_verifies_and_never_sprays_fewer_than_its_start(inst: Instance, rnd: object) -> None:
+    """From any warm start (the cold plan's routes, shuffled between heads, reversed, with repeats): the plan verifies,
+    sprays no fewer than the crossable prefixes of the start and no more than the exact optimum."""
+    cold = bonnbot_opt.plan(inst, solver="lagrange")
+    routes = {r.head: [int(w) for w in r.weeds] for r in cold.routes}
+    ids = [h.id for h in inst.heads]
+    rnd.shuffle(ids)  # type: ignore[attr-defined]
+    scrambled = {h: routes[g] for h, g in zip(ids, routes, strict=True)}
+    for warm in (routes, scrambled, {h: ws[::-1] + ws for h, ws in routes.items()}):
+        plan = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": warm_start_option(warm)})
+        rep = verify(inst, plan)
+        assert rep.ok, rep.errors
+        assert plan.stats["warm_count"] <= plan.sprayed <= exact_optimum(inst)[0] <= plan.stats["bound_count"]
+    own = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": _warm(cold)})
+    assert own.stats["warm_count"] == cold.sprayed <= own.sprayed
+
+
+def test_warm_start_cuts_a_route_at_its_first_uncrossable_weed() -> None:
+    """A warm route whose head cannot make it past some weed keeps only its crossable prefix; a lane of a hundred
+    weeds started from one head's whole lane still gives a verified plan at least as good as that prefix."""
+    inst = random_instance(104, 4, 40.0, "kinematic", seed=3).with_pass_speed(1.0)
+    cold = bonnbot_opt.plan(inst, solver="lagrange")
+    first = [int(w) for w in cold.routes[0].weeds]
+    x = {w.id: w.x for w in inst.weeds}
+    every = first + [int(w.id) for w in sorted(inst.weeds, key=lambda w: w.x) if w.x > x[first[-1]]]
+    plan = bonnbot_opt.plan(inst, solver="lagrange",
+                            solver_options={"warm_start": warm_start_option({inst.heads[0].id: every})})
+    assert verify(inst, plan).ok
+    assert len(first) <= plan.stats["warm_count"] < len(every) and plan.sprayed >= plan.stats["warm_count"]
+    again = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": _warm(cold)})
+    assert verify(inst, again).ok and again.sprayed >= cold.sprayed
+
+
+@pytest.mark.parametrize("bad", ["0:1", 3, "[[0, 1]]", "{}"])
+def test_bad_warm_start_is_one_line(bad: object) -> None:
+    inst = random_instance(5, 2, 40.0, "kinematic", seed=4).with_pass_speed(1.0)
+    with pytest.raises(InvalidInputError, match=r"^solver_options.warm_start: "):
+        bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": bad})  # type: ignore[dict-item]
+    with pytest.raises(InvalidInputError, match=r"^solver_options.warm_start: takes no max_iterations"):
+        bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": "[]", "max_iterations": 3})

@@ -215,3 +215,31 @@ def test_simulate_cli_takes_pass_speed(capsys):
     assert main(["simulate", "--model", "kinematic", "--length", "2", "--pass-speed", "5", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "platform.pass_speed" in err[0]
+
+
+def test_online_warm_start_plans_from_the_previous_routes_and_verifies(monkeypatch):
+    """``warm_start=True``: after the first solve every frame's joint plan starts from the routes still planned (the
+    fast solver's warm start); the executed plan verifies against the whole lane and sprays within 10 % of the cold
+    online run (measured: issue 22's speed figures in docs/results.md)."""
+    import bonnbot_opt.sim.simulator as sim_mod
+
+    cfg = small_config(model="kinematic", heads=4, density=20.0, seed=4, pass_speed=1.0, assign="joint")
+    fld = field_of(cfg)
+    warms = []
+    orig = sim_mod.crossing_joint_plan
+
+    def spy(inst, warm=None):
+        warms.append(warm)
+        return orig(inst, warm)
+
+    monkeypatch.setattr(sim_mod, "crossing_joint_plan", spy)
+    r = simulate(cfg, fld, warm_start=True)
+    assert len(warms) > 3 and all(w is not None for w in warms)
+    assert sum(len(ws) for w in warms for ws in w.values()) > 0  # routes were carried over
+    inst, plan = executed_plan(r)
+    rep = bonnbot_opt.verify(inst, plan)
+    assert rep.ok, rep.errors[:3]
+    warms.clear()
+    cold = simulate(cfg, fld)
+    assert all(w is None for w in warms)
+    assert len(r.sprays) >= 0.9 * len(cold.sprays)
