@@ -40,7 +40,7 @@ import numpy as np
 from bonnbot_opt.control.axis_port import AxisPort
 from bonnbot_opt.control.commanded_motion import CommandedMotion
 from bonnbot_opt.control.config import ControllerConfig, CycleReport
-from bonnbot_opt.control.crossing import commit_count, rest_after
+from bonnbot_opt.control.crossing import commit_count, cycle_solver, rest_after
 from bonnbot_opt.control.head_state import Commitment, HeadState
 from bonnbot_opt.control.kinematic_axis import KinematicAxis  # re-exported: it used to live here
 from bonnbot_opt.control.pulse_guard import PulseGuard
@@ -113,6 +113,7 @@ class InterventionController:
         self.faults: list[tuple[float, str]] = []
         self.pose: tuple[float, float, float] | None = None
         self.last_plan: Any = None
+        self._ids: list[Any] = []  # the map ids of last_plan's weeds (its instance names them 0..n-1)
         self.last_report: CycleReport | None = None
         self.cycles = 0
         #: Counts the changes of the commanded motion (:meth:`commanded`); unchanged, so is the motion.
@@ -301,7 +302,7 @@ class InterventionController:
         if self.config.retime_margin_s > 0 or self.config.retime_late_s > 0:
             rep.retimed = self._retime(now, gamma)
         inst, ids = self._instance(now, gamma)
-        new = self._plan(inst, rep, t_clock, quick)
+        new = self._plan(inst, ids, rep, t_clock, quick)
         rep.elapsed_s = time.perf_counter() - t_clock
         rep.profile_s = rep.elapsed_s - rep.plan_s
         if rep.elapsed_s > self.config.deadline_s:
@@ -325,12 +326,12 @@ class InterventionController:
         rep.elapsed_s = time.perf_counter() - t_clock
         return rep
 
-    def _plan(self, inst: Instance, rep: CycleReport, t_clock: float, quick: bool) -> dict[int, AxisProfile]:
-        """Plan ``inst`` (assignment + routes) and give each head's route an axis profile within what is left of
-        the cycle's deadline (plan time; ``t_clock``: the cycle's start on ``time.perf_counter``)."""
+    def _plan(self, inst: Instance, ids: list[Any], rep: CycleReport, t_clock: float, quick: bool
+              ) -> dict[int, AxisProfile]:
+        """Plan ``inst`` (weeds ``ids``) and profile each route within the deadline (``t_clock``: the cycle's start)."""
         rep.candidates = len(inst.weeds)
-        try:
-            plan = plan_instance(inst, assign=self.config.assign, solver=self.config.solver)
+        try:  # joint with crossing: the fast solver from the last cycle's routes (crossing.cycle_solver)
+            plan = plan_instance(inst, self.config.assign, **cycle_solver(self.config, self.last_plan, self._ids, ids))
         except Exception as exc:  # keep what is committed; nothing new this cycle
             log.warning("planning failed, nothing new committed this cycle: %s", exc)
             plan = None
@@ -340,7 +341,7 @@ class InterventionController:
             return new
         defer = self.config.commit_horizon_s + self.config.quick_lead_s
         t_refine = time.perf_counter() + (0.0 if quick else self.config.refine_budget_s)  # far QPs until then
-        self.last_plan = plan
+        self.last_plan, self._ids = plan, ids
         rep.planned = plan.sprayed
         routes = {r.head: r for r in plan.routes if r.weeds}
         left_heads = sum(1 for h in self.heads if h.id in routes)
@@ -586,15 +587,5 @@ class InterventionController:
         return self.speed_estimate.estimate()
 
 
-__all__ = [
-    "AxisPort",
-    "ControllerConfig",
-    "ControllerFaultError",
-    "ControllerState",
-    "CycleReport",
-    "WeedSighting",
-    "InterventionController",
-    "KinematicAxis",
-    "TargetRecord",
-    "TargetStatus",
-]
+__all__ = ["AxisPort", "ControllerConfig", "ControllerFaultError", "ControllerState", "CycleReport", "WeedSighting",
+           "InterventionController", "KinematicAxis", "TargetRecord", "TargetStatus"]

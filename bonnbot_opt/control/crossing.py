@@ -16,8 +16,32 @@ A crossing's spray is never re-timed (its nozzle is over the weed at the window'
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.formulations.axis_profile import AxisProfile
+from bonnbot_opt.solvers.lagrange import warm_start_option
+
+#: The joint solver of a cycle with ``pass_speed > 0`` when none is configured: ``lagrange`` from the previous
+#: cycle's routes (its warm start: a few exact per-head re-plans, milliseconds; the MILP the planner would pick
+#: below 40 candidates takes seconds, DESIGN §15).
+CYCLE_CROSSING_SOLVER = "lagrange"
+
+
+def cycle_solver(config: Any, last_plan: Any, last_ids: Sequence[Any], ids: Sequence[Any]) -> dict[str, Any]:
+    """``solver`` and ``solver_options`` (keyword arguments of :func:`bonnbot_opt.plan`) for one cycle's plan under
+    ``config`` (a :class:`~bonnbot_opt.control.config.ControllerConfig`): its solver, or the planner's default,
+    except joint planning with ``pass_speed > 0`` and no solver configured: :data:`CYCLE_CROSSING_SOLVER`
+    warm-started from ``last_plan`` (the previous cycle's plan, its weeds named by their index into ``last_ids``,
+    map ids), translated to this cycle's names (indices into ``ids``); weeds no longer pending drop out."""
+    if config.solver is not None or config.assign != "joint" or config.pass_speed <= 0:
+        return {"solver": config.solver}
+    now = {tid: k for k, tid in enumerate(ids)}
+    routes: dict[Any, list[int]] = {}
+    for r in (last_plan.routes if last_plan is not None else ()):
+        routes[r.head] = [now[last_ids[int(w)]] for w in r.weeds if last_ids[int(w)] in now]
+    return {"solver": CYCLE_CROSSING_SOLVER, "solver_options": {"warm_start": warm_start_option(routes)}}
 
 
 def check_mode(pass_speed: float, axis_mode: str, retime_margin_s: float) -> None:
@@ -51,4 +75,4 @@ def rest_after(prof: AxisProfile, k: int) -> tuple[float | None, float | None]:
     return float(prof.t[-1]), float(prof.p[-1])
 
 
-__all__ = ["check_mode", "commit_count", "rest_after"]
+__all__ = ["CYCLE_CROSSING_SOLVER", "check_mode", "commit_count", "cycle_solver", "rest_after"]

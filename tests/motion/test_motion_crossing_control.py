@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bonnbot_opt.control.config import ControllerConfig
-from bonnbot_opt.control.crossing import commit_count, rest_after
+from bonnbot_opt.control.crossing import CYCLE_CROSSING_SOLVER, commit_count, cycle_solver, rest_after
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.formulations.profile_problem import ProfileProblem, Target
 from bonnbot_opt.model import AxisLimits
@@ -178,3 +178,29 @@ def test_a_re_send_waits_while_a_committed_crossing_is_due():
     assert h.follow_request(0.10, "csp") is not None  # not yet due
     h.sent_key = (0.25, 0.4)  # the stream under way ends soon: sent at once
     assert h.follow_request(0.19, "csp") is not None
+
+
+# --------------------------------------------------------------------------- joint planning with crossing (issue 22)
+def test_a_joint_crossing_cycle_plans_with_the_warm_started_fast_solver():
+    """No solver configured, joint, pass_speed > 0: ``lagrange`` from the last cycle's routes, translated from map
+    ids to this cycle's weed names (a weed no longer pending drops out); otherwise the configured solver as is."""
+    from bonnbot_opt.solvers.lagrange import _parse_warm
+
+    cfg = SimpleNamespace(solver=None, assign="joint", pass_speed=1.0)
+    last = SimpleNamespace(routes=[SimpleNamespace(head="a", weeds=(0, 2)), SimpleNamespace(head="b", weeds=(1,))])
+    kw = cycle_solver(cfg, last, ["w0", "w1", "w2"], ["w2", "w9", "w1"])  # w0 was committed since
+    assert kw["solver"] == CYCLE_CROSSING_SOLVER == "lagrange"
+    assert _parse_warm(kw["solver_options"]["warm_start"]) == {"a": [0], "b": [2]}
+    assert _parse_warm(cycle_solver(cfg, None, [], ["w1"])["solver_options"]["warm_start"]) == {}
+    for other in ({"solver": "milp-highs"}, {"assign": "static"}, {"pass_speed": 0.0}):
+        c = SimpleNamespace(**{**vars(cfg), **other})
+        assert cycle_solver(c, last, ["w0", "w1", "w2"], ["w2"]) == {"solver": c.solver}
+
+
+def test_joint_assignment_at_one_metre_per_second_hits_every_planned_weed():
+    """``--assign joint`` in csp mode at 1 m/s on kinematic axes (before: the MILP, every cycle overran, nothing
+    planned): the weeds are planned, every planned weed is hit at its planned crossing speed."""
+    res = run_field(length=3.0, density=10.0, seed=3, axis_mode="csp", pass_speed=1.0, assign="joint")
+    assert not res.faults and res.planned >= 15
+    assert res.planned_hit == res.planned, res.unhit_planned
+    assert res.extra["crossings"] >= 3 and res.extra["crossing_speed_err_max_mps"] <= 1e-6
