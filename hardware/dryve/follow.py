@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -28,6 +29,10 @@ if TYPE_CHECKING:
     from .axis import Axis
 
 log = logging.getLogger(__name__)
+
+#: The interpreter's switch interval (s) once a csp stream runs: a woken csp writer waits at most about this long
+#: for the interpreter (Python's default is 5 ms; the process-wide setting is lowered, never raised).
+CSP_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass
@@ -181,10 +186,14 @@ def run_pp(axis: Axis, handle: FollowHandle, segs: list[Segment]) -> None:
 
 
 def run_csp(axis: Axis, handle: FollowHandle, t: Any, p: Any, period_s: float) -> None:
-    """Cyclic synchronous position: 607Ah = p(t + period) every ``period_s`` (60C2h set to it), then wait for
-    target reached."""
+    """Cyclic synchronous position: 607Ah = p(t + period) every ``period_s`` (60C2h set to it; ``t`` the write's own
+    instant), then wait for target reached."""
     import numpy as np
 
+    if sys.getswitchinterval() > CSP_SWITCH_INTERVAL_S:
+        # a busy thread (the planner, the emulator) holds the interpreter for up to the switch interval (5 ms by
+        # default) before a woken writer runs: half a 10 ms period late is a 50 % speed error for that period
+        sys.setswitchinterval(CSP_SWITCH_INTERVAL_S)
     with axis._lock:
         sw = axis.statusword()
         axis._check_ready(sw)
@@ -197,8 +206,11 @@ def run_csp(axis: Axis, handle: FollowHandle, t: Any, p: Any, period_s: float) -
     while True:
         if not sleep_until(axis, handle.t0 + k * period_s, handle, check_every_s=1e9):
             return
-        target = float(np.interp(k * period_s + period_s, t, p))
         with axis._lock:
+            # the set-point for one period after the write's own instant, not the period's: a write woken late
+            # (a loaded machine, another thread holding the interpreter) keeps the drive on the profile instead of
+            # a period behind it (a late index-based target is a speed error of lateness/period; DESIGN §15)
+            target = float(np.interp(time.monotonic() - handle.t0 + period_s, t, p))
             axis.write(od.TARGET_POSITION, axis.units.to_units(target))
             if time.monotonic() - last_check > 0.05:
                 axis._check_ready(axis.statusword(), motion=False)

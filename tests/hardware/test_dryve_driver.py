@@ -202,6 +202,39 @@ def test_follow_cyclic_synchronous_tracks_samples(axis: Axis, emu: EmulatorThrea
     assert axis.position() == pytest.approx(0.3, abs=1e-5)
 
 
+def test_a_late_csp_write_sends_the_set_point_of_its_own_instant(axis: Axis, emu: EmulatorThread,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """A csp writer woken late (every third period 6 ms late here) sends p(its own instant + period), not the late
+    period's p((k + 1)·period): at 1 m/s the latter is 6 mm behind the profile, a 60 % speed error for the period
+    (DESIGN §15). A csp stream also lowers the interpreter's switch interval, so a busy thread lets the writer run."""
+    import sys
+
+    from bonnbot_opt.hardware.dryve import follow
+
+    wakes = [0]
+    real_sleep_until = follow.sleep_until
+
+    def late_sleep_until(ax: Axis, t_target: float, handle: object, check_every_s: float = 0.05) -> bool:
+        wakes[0] += 1
+        return real_sleep_until(ax, t_target + (0.006 if wakes[0] % 3 == 0 else 0.0), handle, check_every_s)
+
+    monkeypatch.setattr(follow, "sleep_until", late_sleep_until)
+    before = sys.getswitchinterval()
+    try:
+        axis.move_to(0.2, 5.0, 10.0)
+        ts = np.array([0.0, 0.05, 0.35, 0.4])
+        ps = np.array([0.2, 0.2, 0.5, 0.5])  # 1 m/s from 0.05 to 0.35 s
+        t0 = time.monotonic() + 0.05
+        handle = axis.follow(Profile(ts, ps), t0=t0, period_s=0.01)
+        assert sys.getswitchinterval() <= follow.CSP_SWITCH_INTERVAL_S
+    finally:
+        sys.setswitchinterval(before)
+    sent = np.array([(t - t0, p) for t, p in handle.commands if 0.06 <= t - t0 <= 0.33])
+    behind = np.interp(sent[:, 0] + 0.01, ts, ps) - sent[:, 1]  # m behind p(sent + period); the write's round trip
+    assert len(sent) >= 15
+    assert float(np.quantile(behind, 0.8)) < 3e-3, behind  # index-based: a third of the writes 6 mm behind
+
+
 def test_follow_csp_must_start_at_the_axis(axis: Axis) -> None:
     with pytest.raises(InvalidInputError, match="starts at"):
         axis.follow(Profile(np.array([0.0, 1.0]), np.array([0.5, 0.6])))
