@@ -163,12 +163,14 @@ class DriveWatchdog:
 
     # -- the monitor's callbacks (its thread, or inline) ---------------------------------------------
     def on_hold(self, reason: str) -> None:
-        if self.holding is None:
-            t = self.clock()
-            self.holds.append((t, reason))
-            log.warning("valves held: %s", reason)
+        # the valves first, then the record: a hold's time is when opens were already refused (logging under
+        # load takes milliseconds, and a scheduled open issued meanwhile would lie after the hold it slipped past)
+        first = self.holding is None
         self.holding = reason
         self.valves.inhibit(reason)
+        if first:
+            self.holds.append((self.clock(), reason))
+            log.warning("valves held: %s", reason)
 
     def on_clear(self) -> None:
         if self.holding is None:
@@ -186,8 +188,8 @@ class DriveWatchdog:
         the controller's next cycle books it (:meth:`book`)."""
         if not self._running() or self._pending is not None:
             return
-        t = self.clock()
         self.close_valves(reason)
+        t = self.clock()  # after the valves closed (on_hold's rule)
         with self._lock:
             if self._pending is not None:
                 return

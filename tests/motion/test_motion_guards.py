@@ -1,4 +1,5 @@
-"""The controller's two small judges on their own: the following-error rule and the speed from the poses."""
+"""The controller's small judges on their own: the following-error rule, the speed from the poses, and when the
+watchdog records a hold or a trip."""
 
 from __future__ import annotations
 
@@ -57,3 +58,40 @@ def test_a_disagreement_is_flagged_once_until_the_poses_agree_again():
     given = est.for_cycle(0.39, configured=0.5)  # a measured speed the poses agree with: nothing to say
     assert (given.source, given.speed, given.note) == ("given", 0.39, None)
     assert SpeedEstimate(0.5, 0.2).for_cycle(None, configured=0.5).source == "configured"
+
+
+class _RecordingValves:
+    """A valve bank stand-in that notes the clock when opens became refused."""
+
+    def __init__(self, clock) -> None:  # noqa: ANN001
+        self.clock, self.inhibited_at, self.permit = clock, None, None
+
+    def inhibit(self, reason: str) -> None:
+        if self.inhibited_at is None:
+            self.inhibited_at = self.clock()
+
+    def stop(self) -> None:
+        pass
+
+    def release(self) -> None:
+        self.inhibited_at = None
+
+
+@pytest.mark.parametrize("callback", ["on_hold", "on_trip"])
+def test_a_hold_or_trip_is_timed_after_the_valves_refuse_opens(callback: str) -> None:
+    """The campaign counts an open after a hold's (or trip's) recorded time as an opening after the valves closed:
+    so the time is taken once opens are refused, never before (a scheduled open issued between the two would
+    be charged as one; issue 23's campaign found one such)."""
+    import itertools
+
+    from bonnbot_opt.control.config import ControllerConfig
+    from bonnbot_opt.control.watchdog import DriveWatchdog
+
+    ticks = itertools.count()
+    clock = lambda: float(next(ticks))  # noqa: E731 - every reading a later instant
+    valves = _RecordingValves(clock)
+    wd = DriveWatchdog([], valves, [], ControllerConfig(), clock=clock, threaded=False,  # type: ignore[arg-type]
+                       running=lambda: True)
+    getattr(wd, callback)("axis 0: no answer")
+    t = wd.holds[-1][0] if callback == "on_hold" else wd.book("axis 0: no answer", clock())[0]
+    assert valves.inhibited_at is not None and t > valves.inhibited_at
