@@ -76,7 +76,8 @@ bench: $(STAMP)
 
 # make soak (DESIGN §17; not part of make test, ~35 min, real time: run it on a quiet machine): the fault campaign of
 # >= 200 random faults on 4 emulated axes against a clean run, 20 SIGKILLs of a controller with a valve open, and the
-# controller node behind the lossy link. Short versions of each run in make test.
+# controller node behind the lossy link, and the full chain behind it against a clean run (build/soak/lossy.json).
+# Short versions of each run in make test.
 SOAK_OUT ?= build/soak
 soak: $(STAMP)
 	mkdir -p $(SOAK_OUT)
@@ -86,6 +87,10 @@ soak: $(STAMP)
 		'planned', 'hit', 'lost_to_faults', 'cycles', 'overruns')}))"; test $$rc = 0
 	BONNBOT_SOAK_KILLS=20 $(PY) -m pytest -q -p no:cacheprovider tests/hardware/test_valve_watchdog.py -k sigkill_of
 	$(PY) -m pytest -q -p no:cacheprovider tests/ros/test_lossy_link.py tests/ros/test_ros_controller.py -k lossy
+	$(VENV)/bin/bonnbot-opt ros bringup --player --config examples/ros/lossy.toml --compare-clean \
+		--lossy loss=0.1,dup=0.05,reorder=0.05,delay=0-0.2,seed=23 --report $(SOAK_OUT)/lossy.json > /dev/null \
+		2> $(SOAK_OUT)/lossy.log; rc=$$?; $(PY) -c "import json; d=json.load(open('$(SOAK_OUT)/lossy.json')); \
+		print('lossy:', json.dumps({k: d[k] for k in ('hits_lossy_vs_clean', 'checks', 'controller_inputs')}))"; test $$rc = 0
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -69,6 +69,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="record the run (inputs and the nodes' outputs) as a rosbag2 folder with MCAP storage")
     p.add_argument("--replay", default=None, metavar="BAG",
                    help="play a bag recorded with --record into the nodes (its field and config) instead of a new run")
+    p.add_argument("--lossy", default=None, metavar="loss=P,dup=P,reorder=P,delay=LO-HI[,seed=N]",
+                   help="a lossy network on the nodes' inputs and the controller's pose (relayed to lossy/TOPIC; "
+                        "DESIGN §17.3); the report adds the links' counters and checks")
     p.set_defaults(func=_play)
     b = rs.add_parser("bringup", help="start the localization and controller nodes (and the player) together",
                       description="Starts the localization and controller nodes as child processes with the same "
@@ -89,6 +92,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="also start the as-applied writer (ros as-applied --output FILE): every valve pulse the "
                         "controller commanded or skipped, .geojson or .parquet; started before the controller, "
                         "stopped after it")
+    b.add_argument("--lossy", default=None, metavar="loss=P,dup=P,reorder=P,delay=LO-HI[,seed=N]",
+                   help="with --player: its --lossy, the controller's pose remapped to the relay")
+    b.add_argument("--compare-clean", action="store_true",
+                   help="with --lossy: first the same run without it (fresh nodes); the report gives both hits")
     b.add_argument("--grace", type=float, default=15.0, metavar="S",
                    help="how long each node may take to stop before it is killed (s, default 15)")
     b.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
@@ -258,15 +265,21 @@ def _play(args: argparse.Namespace) -> int:
         base = ncfg.load("player", args.config)
         if args.set:
             base = ncfg.with_overrides("player", base, args.set)
+    lossy = None
+    if args.lossy is not None:
+        from bonnbot_opt.ros.lossy_link import parse_spec
+
+        lossy = parse_spec(args.lossy)
     _require_ros()
     from bonnbot_opt.ros import player
 
     return player.main(base, args.ros_args, report=args.report, compare=args.compare, record=args.record,
-                       replay=replay)
+                       replay=replay, lossy=lossy)
 
 
 def _bringup(args: argparse.Namespace) -> int:
     import logging
+    import subprocess
     from pathlib import Path
 
     from bonnbot_opt.ros import bringup
@@ -287,6 +300,14 @@ def _bringup(args: argparse.Namespace) -> int:
             raise InvalidInputError("--params", f"no such file: {p}")
     if args.report is not None and not args.player:
         raise InvalidInputError("--report", "needs --player")
+    if args.lossy is not None:
+        from bonnbot_opt.ros.lossy_link import parse_spec
+
+        parse_spec(args.lossy)
+        if not args.player:
+            raise InvalidInputError("--lossy", "needs --player (the player runs the lossy links)")
+    if args.compare_clean and args.lossy is None:
+        raise InvalidInputError("--compare-clean", "needs --lossy")
     if not (args.grace > 0):
         raise InvalidInputError("--grace", f"must be > 0 s, got {args.grace}")
     _require_ros()
@@ -300,6 +321,27 @@ def _bringup(args: argparse.Namespace) -> int:
     if args.report is not None:
         extra["player"] += ["--report", args.report]
     logging.getLogger(bringup.__name__).setLevel(logging.INFO)
+    ros_args = list(args.ros_args or [])
+    if args.lossy is not None:
+        from bonnbot_opt.ros import lossy_link
+
+        topic = ncfg.load("controller", args.config).frames.spray_topic
+        rc, rep = lossy_link.run_bringup(
+            lambda lossy, report: bringup.Bringup(
+                nodes=nodes, config=args.config, params=list(args.params), extra={**extra, "player": [
+                    *lossy, "--report", report]}, ros_args=ros_args + lossy_link.relay_remap(topic) * bool(lossy),
+                grace_s=float(args.grace), stdout=subprocess.DEVNULL),
+            args.lossy, args.compare_clean)
+        if rep is not None:
+            import json
+
+            from bonnbot_opt.io import write_text_atomic
+
+            text = json.dumps(rep, indent=2, allow_nan=False)
+            print(text, flush=True)
+            if args.report is not None:
+                write_text_atomic(args.report, text + "\n")
+        return rc
     b = bringup.Bringup(nodes=nodes, config=args.config, params=list(args.params), extra=extra,
-                        ros_args=list(args.ros_args or []), grace_s=float(args.grace))
+                        ros_args=ros_args, grace_s=float(args.grace))
     return bringup.run(b)

@@ -57,6 +57,7 @@ class Bringup:
     ros_args: Sequence[str] = ()
     grace_s: float = 15.0
     env: Mapping[str, str] | None = None
+    stdout: int | None = None  # the children's stdout (``subprocess.DEVNULL``: their reports go to files)
     children: list[Child] = field(default_factory=list)
 
     def argv(self, name: str) -> list[str]:
@@ -76,7 +77,7 @@ class Bringup:
             if name in self.nodes:
                 child = Child(name, self.argv(name))
                 child.proc = subprocess.Popen(child.argv, stdin=subprocess.DEVNULL, start_new_session=True,
-                                              env=None if self.env is None else dict(self.env))
+                                              stdout=self.stdout, env=None if self.env is None else dict(self.env))
                 self.children.append(child)
                 log.info("bringup: started %s (pid %d)", name, child.proc.pid)
 

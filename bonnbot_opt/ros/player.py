@@ -35,6 +35,15 @@ configuration and clock origin; ``--replay BAG`` rebuilds the same field from th
 bag's input messages (``weeds``, ``wheel/odometry``, ``gnss/*``, ``sim/ground_truth``) at their recorded times,
 stamps moved to this run's clock, into whatever nodes run now, and scores their sprays the same way.
 
+A lossy network (``--lossy loss=0.1,dup=0.05,reorder=0.05,delay=0-0.2,seed=1``, DESIGN §17.3): every input
+above that a node subscribes (``weeds``, ``wheel/odometry``, ``gnss/fix``, ``gnss/heading``; not the images) and the
+controller's pose, which the player relays from ``frames.spray``'s pose topic to ``lossy/`` + that topic (start the
+controller with ``-r controller:odometry/filtered:=lossy/odometry/filtered``; ``ros bringup --lossy`` does), go
+through a :class:`~bonnbot_opt.ros.lossy_link.LossyLink` each. The report adds ``lossy`` (per topic ``sent``,
+``dropped``, ``duplicated``, ``reordered``, ``delayed``), ``controller_inputs`` (the controller's counts of poses
+taken, dropped out of order or repeated, stale on arrival) and ``checks``
+(:func:`~bonnbot_opt.ros.lossy_link.pose_checks`: the valve log against the relayed pose stamps).
+
 It waits (``player.wait_s``) until something subscribes to ``weeds`` (and to ``wheel/odometry`` unless
 ``player.wait_localization`` is false), then drives ``player.lead_in_s`` towards the lane before the first weed
 is seen, so that the EKF has started and the measured speed settled.
@@ -64,10 +73,15 @@ from bonnbot_opt.ros import messages as M
 from bonnbot_opt.ros import node_config as ncfg
 from bonnbot_opt.ros import scenario as S
 from bonnbot_opt.ros.geometry import wrap
+from bonnbot_opt.ros.lossy_link import RELAY_PREFIX, LinkRates, LossyLink, pose_checks
 
 log = logging.getLogger(__name__)
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: How long the end of a lossy run waits for the links to empty and the controller's diagnostics to follow (s).
+LOSSY_DRAIN_S = 3.0
+#: The controller's input counters a lossy run reports (its ``planner`` diagnostics).
+CONTROLLER_INPUTS = ("odometry", "odometry_out_of_order", "odometry_duplicate", "stale_on_arrival", "weeds_msgs")
 #: Camera frames rendered before the run starts (60 s at 15 Hz, 150 MB of grey + depth at 320 × 180); the rest
 #: are rendered in the play loop's idle time, a frame ahead of need.
 PRERENDER_FRAMES = 900
@@ -79,7 +93,7 @@ class PlayerNode(Node):
     """See the module docstring."""
 
     def __init__(self, base: ncfg.NodeConfig, name: str = "player", *, record: str | None = None,
-                 replay: Any = None) -> None:
+                 replay: Any = None, lossy: tuple[LinkRates, int] | None = None) -> None:
         super().__init__(name)
         self.cfg = _node.declare_config(self, "player", base)
         c = self.cfg
@@ -144,6 +158,21 @@ class PlayerNode(Node):
             self._replay_pubs[self.resolve_topic_name(self.vo.image_topic)] = (self.pub_image, Image)
             if self.pub_depth is not None:
                 self._replay_pubs[self.resolve_topic_name(self.vo.depth_topic)] = (self.pub_depth, Image)
+        #: per topic its lossy link and publisher (``--lossy``); the delivered poses ``(sent at, stamp)`` (clock s)
+        self.links: dict[str, tuple[LossyLink, Any]] = {}
+        self.lossy = lossy
+        self.delivered_poses: list[tuple[float, float]] = []
+        self.opens: list[float] = []
+        self._diag_at = -math.inf
+        self.relaying = False
+        if lossy is not None:
+            rates, seed = lossy
+            self.relay_topic = RELAY_PREFIX + c.frames.spray_topic
+            pubs = [("weeds", self.pub_weeds), ("wheel/odometry", self.pub_odom), ("gnss/fix", self.pub_fix),
+                    ("gnss/heading", self.pub_heading),
+                    (self.relay_topic, self.create_publisher(Odometry, self.relay_topic, QOS))]
+            self.links = {t: (LossyLink(rates, seed * 101 + k), pub) for k, (t, pub) in enumerate(pubs)}
+            self.create_subscription(Odometry, c.frames.spray_topic, self._relay_pose, QOS)
         self.recorder = None
         if record is not None:
             from bonnbot_opt.ros.recording import BagRecorder
@@ -190,9 +219,17 @@ class PlayerNode(Node):
     def _on_diag(self, msg: M.DiagnosticArray) -> None:
         for st in msg.status:
             self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+            if st.name == "bonnbot_controller: planner":
+                self._diag_at = _node.now_s(self)
+
+    def _relay_pose(self, msg: Odometry) -> None:
+        if self.relaying:
+            self._send(self.relay_topic, msg)
 
     def _on_valves(self, msg: JointTrajectory) -> None:
         stamp, _names, t, P, _, _ = M.trajectory_arrays(msg)
+        if len(t) and self.links and bool((P > 0.5).any()):
+            self.opens.append(stamp)
         if len(t):
             self.valves.add(stamp, t, P)
             self.counts["valves"] += 1
@@ -202,9 +239,12 @@ class PlayerNode(Node):
         """Wait until the controller (and the localisation) subscribed; False after ``player.wait_s``."""
         need_loc = self.settings.wait_localization
 
+        relay = self.links[self.relay_topic][1] if self.links else None
+
         def ready() -> bool:
             return self.pub_weeds.get_subscription_count() > 0 and (
-                not need_loc or self.pub_odom.get_subscription_count() > 0)
+                not need_loc or self.pub_odom.get_subscription_count() > 0) and (
+                relay is None or relay.get_subscription_count() > 0)
 
         return _node.wait_for(ready, self, float(self.settings.wait_s))
 
@@ -228,10 +268,12 @@ class PlayerNode(Node):
         ev.sort()
         self._events = ev
         self._next = 0
+        self.relaying = bool(self.links)
         self.pub_field.publish(self._field_markers())
 
     def step(self) -> bool:
         """Publish every message that is due; False once the run is over."""
+        self.flush()
         now = self._sim_t(_node.now_s(self))
         ev = self._events
         while self._next < len(ev) and ev[self._next][0] <= now:
@@ -243,9 +285,42 @@ class PlayerNode(Node):
         return now <= self.scn.t_end
 
     def time_to_next(self) -> float:
+        link_due = min((link.next_due() for link, _ in self.links.values()), default=math.inf) - _node.now_s(self)
         if self._next >= len(self._events):
-            return 0.01
-        return max(0.0, self._events[self._next][0] - self._sim_t(_node.now_s(self)))
+            return max(0.0, min(0.01, link_due))
+        return max(0.0, min(self._events[self._next][0] - self._sim_t(_node.now_s(self)), link_due))
+
+    def _send(self, topic: str, msg: Any) -> None:
+        """Publish ``msg`` on ``topic``, through its lossy link if it has one."""
+        link, pub = self.links[topic]
+        stamp = getattr(msg, "header", None)
+        link.offer(msg, _node.now_s(self), key=M.stamp_s(stamp.stamp) if stamp is not None else None)
+
+    def flush(self) -> None:
+        """Publish what the lossy links deliver by now."""
+        if not self.links:
+            return
+        now = _node.now_s(self)
+        for topic, (link, pub) in self.links.items():
+            for msg in link.due(now):
+                pub.publish(msg)
+                if topic == self.relay_topic:
+                    self.delivered_poses.append((now, M.stamp_s(msg.header.stamp)))
+
+    def draining(self, since: float) -> bool:
+        """After the run (``since``: its end, clock s): whether a lossy link still holds messages or the
+        controller's diagnostics have not followed the last delivered pose yet (at most :data:`LOSSY_DRAIN_S`)."""
+        if not self.links or _node.now_s(self) - since > LOSSY_DRAIN_S:
+            return False
+        self.relaying = False
+        last = self.delivered_poses[-1][0] if self.delivered_poses else -math.inf
+        return any(math.isfinite(link.next_due()) for link, _ in self.links.values()) or self._diag_at <= last + 0.05
+
+    def _out(self, topic: str, pub: Any, msg: Any) -> None:
+        if self.links:
+            self._send(topic, msg)
+        else:
+            pub.publish(msg)
 
     def _publish(self, kind: int, k: int, t: float) -> None:
         scn = self.scn
@@ -265,8 +340,8 @@ class PlayerNode(Node):
             dt = 1.0 / float(self.settings.odometry_rate)
             v = float(o.ds[k]) / dt if k > 0 else 0.0
             w = float(o.dtheta[k]) / dt if k > 0 else 0.0
-            self.pub_odom.publish(M.odometry_msg(stamp, self.frames.odom, self.frames.base,
-                                                 (float(o.x[k]), float(o.y[k]), float(o.yaw[k])), v, w))
+            self._out("wheel/odometry", self.pub_odom, M.odometry_msg(
+                stamp, self.frames.odom, self.frames.base, (float(o.x[k]), float(o.y[k]), float(o.yaw[k])), v, w))
             tp = scn.truth_pose(t)[0]
             self.pub_truth.publish(M.odometry_msg(stamp, self.frames.world, self.frames.base,
                                                   (float(tp[0]), float(tp[1]), float(tp[2])), 0.0, 0.0))
@@ -279,14 +354,12 @@ class PlayerNode(Node):
             ex = float(g.x[k]) + math.cos(yaw_true) * ax - math.sin(yaw_true) * ay
             ny = float(g.y[k]) + math.sin(yaw_true) * ax + math.cos(yaw_true) * ay
             lat, lon, alt = self.ltp.to_geodetic(ex, ny, 0.0)
-            self.pub_fix.publish(M.navsatfix_msg(stamp, "gnss", float(lat), float(lon), float(alt), sa))
+            self._out("gnss/fix", self.pub_fix, M.navsatfix_msg(stamp, "gnss", float(lat), float(lon), float(alt), sa))
             if math.isfinite(float(g.heading[k])):
                 sig = math.radians(float(self.cfg.gnss_model.sigma_heading_deg))
                 hd = wrap(float(g.heading[k]) + float(self.cfg.gnss.heading_offset))
-                if self.heading_float:
-                    self.pub_heading.publish(Float64(data=hd))
-                else:
-                    self.pub_heading.publish(M.imu_heading_msg(stamp, "gnss", hd, sig))
+                self._out("gnss/heading", self.pub_heading,
+                          Float64(data=hd) if self.heading_float else M.imu_heading_msg(stamp, "gnss", hd, sig))
         else:
             weeds = scn.batches[k]
             tc = scn.capture_times[k]
@@ -296,7 +369,7 @@ class PlayerNode(Node):
                 if est is None:
                     self.counts["projected_with_truth"] += len(weeds)
             xy = S.perceived(scn, weeds, tc, est)
-            self.pub_weeds.publish(M.pose_array(xy, self.spray_frame, stamp))
+            self._out("weeds", self.pub_weeds, M.pose_array(xy, self.spray_frame, stamp))
             self.counts["weeds_msgs"] += 1
             self.counts["weeds"] += len(weeds)
 
@@ -380,6 +453,10 @@ class PlayerNode(Node):
                 det = S.localized_detections(scn, self.spray_t, self.spray_pose)
                 m = run_metrics(simulate(scn.sim, scn.field, det=det))  # type: ignore[arg-type]
                 rep["simulator_localized"] = {k: m[k] for k in keys}
+        planner = self.diag.get("bonnbot_controller: planner", {})
+        rep["planned"] = sum(int(planner.get(f"targets_{k}", 0)) for k in ("committed", "sprayed", "refused"))
+        if self.lossy is not None:
+            self._lossy_report(rep, planner)
         if self.replay is not None:
             rep["replayed_messages"] = len(self._replayed)
         if self.recorder is not None:
@@ -388,18 +465,36 @@ class PlayerNode(Node):
         return rep
 
 
+    def _lossy_report(self, rep: dict[str, Any], planner: dict[str, str]) -> None:
+        assert self.lossy is not None
+        rates, seed = self.lossy
+        rep["lossy"] = {"rates": {"loss": rates.loss, "dup": rates.duplicate, "reorder": rates.reorder,
+                                  "delay_s": list(rates.delay_s)}, "seed": seed, "relay_topic": self.relay_topic,
+                        "links": {t: dict(link.counts) for t, (link, _) in self.links.items()}}
+        ci = {k: int(planner.get(k, 0)) for k in CONTROLLER_INPUTS}
+        rep["controller_inputs"] = ci
+        timeout = float(self.diag.get("bonnbot_controller: safety", {}).get("odometry_timeout_s", "nan"))
+        rep["checks"] = pose_checks(self.opens, self.delivered_poses, timeout,
+                                    ci["odometry_out_of_order"] + ci["odometry_duplicate"],
+                                    sum(ci[k] for k in CONTROLLER_INPUTS[:4]))
+        rep["checks"]["ok"] = all(v["ok"] for v in rep["checks"].values())
+
+
 def main(base: ncfg.NodeConfig, ros_args: list[str] | None, *, report: str | None = None,
-         compare: bool = False, record: str | None = None, replay: Any = None) -> int:
+         compare: bool = False, record: str | None = None, replay: Any = None,
+         lossy: tuple[LinkRates, int] | None = None) -> int:
     """Play the run, print the report (the ``bonnbot-opt ros play-sim`` command). Exit 1 when no controller
-    subscribed within ``player.wait_s``."""
+    subscribed within ``player.wait_s``; with ``lossy``, exit 3 when a check of the report failed."""
     import rclpy
 
-    node = _node.build_node(ros_args, lambda: PlayerNode(base, record=record, replay=replay))
+    node = _node.build_node(ros_args, lambda: PlayerNode(base, record=record, replay=replay, lossy=lossy))
     rc = 0
     try:
         node.render_ahead(PRERENDER_FRAMES)  # while the other nodes start
         if not node.wait_for_peers():
-            node.get_logger().error("no subscriber to weeds (and wheel/odometry) within "
+            relay = (f" (and {node.relay_topic}: start the controller with -r controller:"
+                     f"{node.frames.spray_topic}:={node.relay_topic})") if node.links else ""
+            node.get_logger().error(f"no subscriber to weeds (and wheel/odometry){relay} within "
                                     f"{node.settings.wait_s:g} s: start the controller and localization nodes")
             rc = 1
         else:
@@ -410,9 +505,10 @@ def main(base: ncfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
                 if node.time_to_next() > 0.03:
                     node.render_ahead(1)
                 rclpy.spin_once(node, timeout_sec=min(node.time_to_next(), 0.01))
-            t_drain = time.monotonic() + 0.3
-            while time.monotonic() < t_drain:
-                rclpy.spin_once(node, timeout_sec=0.02)
+            t_drain, t_end = time.monotonic() + 0.3, _node.now_s(node)
+            while time.monotonic() < t_drain or node.draining(t_end):
+                node.flush()
+                rclpy.spin_once(node, timeout_sec=0.01)
             rep = node.finish(compare)
             text = json.dumps(rep, indent=2, allow_nan=False, default=float)
             print(text, flush=True)
@@ -420,6 +516,9 @@ def main(base: ncfg.NodeConfig, ros_args: list[str] | None, *, report: str | Non
                 from bonnbot_opt.io import write_text_atomic
 
                 write_text_atomic(report, text + "\n")
+            if lossy is not None and not rep["checks"]["ok"]:
+                node.get_logger().error(f"lossy run: a check failed: {json.dumps(rep['checks'])}")
+                rc = 3
     except KeyboardInterrupt:
         rc = 130
     finally:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.ros.lossy_link import LinkRates, LossyLink
+from bonnbot_opt.ros.lossy_link import LinkRates, LossyLink, parse_spec, pose_checks, with_clean
 
 
 def _run(seed: int, n: int = 20_000, rates: LinkRates | None = None) -> tuple[LossyLink, list[int]]:
@@ -48,3 +48,46 @@ def test_delays_stay_in_their_range_for_in_order_messages():
 def test_bad_rates_are_refused_in_one_line(kwargs, field):
     with pytest.raises(InvalidInputError, match=f"^{field}: "):
         LinkRates(**kwargs)
+
+
+def test_counts_sum_the_fates():
+    link, got = _run(3, 5_000)
+    c = link.counts
+    fates = [f for _, _, f in link.log]
+    assert c["sent"] == 5_000 and c["dropped"] == fates.count("lost")
+    assert c["duplicated"] == fates.count("duplicated") and c["reordered"] == fates.count("reordered")
+    assert c["delivered"] == len(got) and 0 < c["delayed"] <= len(got)
+
+
+def test_the_spec_reads_every_field_and_names_a_bad_one():
+    rates, seed = parse_spec("loss=0.1,dup=0.05,reorder=0.02,delay=0-0.2,seed=7")
+    assert rates == LinkRates(0.1, 0.05, 0.02, (0.0, 0.2)) and seed == 7
+    assert parse_spec("delay=0.05")[0].delay_s == (0.05, 0.05) and parse_spec("loss=0")[1] == 0
+    for text, field in (("dup=2", "--lossy dup"), ("delay=0.3-0.1", "--lossy delay"), ("loss=x", "--lossy loss"),
+                        ("jitter=1", "--lossy"), ("loss", "--lossy")):
+        with pytest.raises(InvalidInputError) as exc:
+            parse_spec(text)
+        assert exc.value.field == field, (text, str(exc.value))
+
+
+def test_pose_checks_catch_a_stale_opening_and_an_out_of_order_pose_taken():
+    delivered = [(0.10, 0.05), (0.12, 0.10), (0.20, 0.08), (0.30, 0.25)]  # the third is older than the second
+    ok = pose_checks([0.15, 0.35], delivered, 0.2, dropped_by_controller=1, received_by_controller=4)
+    assert ok["fresh_pose_at_every_opening"]["ok"] and ok["out_of_order_dropped"]["ok"], ok
+    assert ok["out_of_order_dropped"]["delivered_not_newer"] == 1
+    taken = pose_checks([0.15], delivered, 0.2, dropped_by_controller=0, received_by_controller=4)
+    assert not taken["out_of_order_dropped"]["ok"]  # the controller took the older pose
+    missed = pose_checks([0.15], delivered, 0.2, dropped_by_controller=0, received_by_controller=3)
+    assert missed["out_of_order_dropped"]["ok"]  # one never reached it: either way
+    stale = pose_checks([0.15, 0.60], delivered, 0.2, dropped_by_controller=1, received_by_controller=4)
+    assert not stale["fresh_pose_at_every_opening"]["ok"] and stale["fresh_pose_at_every_opening"]["late"] == 1
+    before = pose_checks([0.05], delivered, 0.2, dropped_by_controller=1, received_by_controller=4)
+    assert not before["fresh_pose_at_every_opening"]["ok"]  # an opening before any pose
+    assert not pose_checks([], delivered, 0.2, 1, 4)["fresh_pose_at_every_opening"]["ok"]  # nothing sprayed
+    assert not pose_checks([0.15], delivered, float("nan"), 1, 4)["out_of_order_dropped"]["ok"]  # no timeout known
+
+
+def test_with_clean_puts_both_hits_side_by_side():
+    rep = with_clean({"hit": 40, "weeds": 80, "checks": {"ok": True}}, {"hit": 50, "weeds": 80, "sprays": 90})
+    assert rep["hits_lossy_vs_clean"] == {"lossy": 40, "clean": 50, "difference": -10}
+    assert rep["clean"]["sprays"] == 90 and rep["checks"] == {"ok": True}

@@ -168,6 +168,8 @@ def cases() -> list[dict[str, Any]]:
     case("gen-instance --speed subnormal", "--speed", "gen-instance", "--speed", "1e-320", "-o", "{out}")
     case("gen-instance --pass-levels 0", "--pass-levels", "gen-instance", "--pass-speed", "1", "--pass-levels", "0",
          "-o", "{out}")
+    case("ros play-sim --lossy dup=2", "--lossy dup", "ros", "play-sim", "--lossy", "loss=0.1,dup=2")
+    case("ros bringup --lossy jitter", "--lossy", "ros", "bringup", "--player", "--lossy", "jitter=0.1")
     return c
 
 
