@@ -191,7 +191,7 @@ def pose_checks(opens: list[float], delivered: list[tuple[float, float]], timeou
 
 def with_clean(lossy: dict[str, Any], clean: dict[str, Any]) -> dict[str, Any]:
     """The lossy run's report with the clean run's figures beside it (``clean``, ``hits_lossy_vs_clean``)."""
-    keys = ("weeds", "hit", "loss_pct", "sprays", "planned", "crop_hits")
+    keys = ("weeds", "hit", "loss_pct", "sprays", "planned", "crop_hits", "spray_error", "localization_rmse_m")
     out = dict(lossy)
     out["clean"] = {k: clean.get(k) for k in keys} | {"controller": run_health(clean)}
     out["controller"] = run_health(lossy)
