@@ -308,6 +308,9 @@ def _bringup(args: argparse.Namespace) -> int:
             raise InvalidInputError("--lossy", "needs --player (the player runs the lossy links)")
     if args.compare_clean and args.lossy is None:
         raise InvalidInputError("--compare-clean", "needs --lossy")
+    if args.compare_clean and args.as_applied is not None:
+        raise InvalidInputError("--compare-clean", "plays the field twice: --as-applied would keep only the second "
+                                                   "run's pulses; record one run at a time")
     if not (args.grace > 0):
         raise InvalidInputError("--grace", f"must be > 0 s, got {args.grace}")
     _require_ros()

@@ -170,6 +170,8 @@ def cases() -> list[dict[str, Any]]:
          "-o", "{out}")
     case("ros play-sim --lossy dup=2", "--lossy dup", "ros", "play-sim", "--lossy", "loss=0.1,dup=2")
     case("ros bringup --lossy jitter", "--lossy", "ros", "bringup", "--player", "--lossy", "jitter=0.1")
+    case("ros bringup --compare-clean --as-applied", "--compare-clean", "ros", "bringup", "--player", "--lossy",
+         "loss=0.1", "--compare-clean", "--as-applied", "{out}.geojson")
     return c
 
 
