@@ -245,6 +245,29 @@ def crossing_reach(instance: Instance) -> np.ndarray:
     return ok
 
 
+def crossing_admissible(instance: Instance, y: ArrayLike, v: ArrayLike) -> np.ndarray:
+    """Elementwise :func:`crossing_reach` for points ``y`` (m) crossed at their own velocities ``v`` (m/s): the point
+    lies in the stroke, ``|v| <= v_max``, and window and braking distance fit the stroke on both sides (DESIGN §15)."""
+    y, v = np.broadcast_arrays(np.asarray(y, float), np.abs(np.asarray(v, float)))
+    a, ax = instance.axis.a_max, instance.axis
+    reach = v * instance.spray_time / 2 + (0.0 if a is None else v * v / (2 * a))
+    ok: np.ndarray = ((y - reach >= ax.stroke_lo) & (y + reach <= ax.stroke_hi) & (v <= ax.v_max)
+                      & (y >= ax.stroke_lo) & (y <= ax.stroke_hi))
+    return ok
+
+
+def fixed_speed_start(instance: Instance, speeds: ArrayLike) -> np.ndarray:
+    """Boolean (H, n): head ``i`` can cross weed ``j`` as its first target at the weed's own velocity ``speeds[j]``
+    (m/s; cover-aware fly-through, DESIGN §13/§15: a candidate spray point carries its level), admissible ones only."""
+    v = np.asarray(speeds, dtype=float)
+    t = instance.passing_times()
+    ok = crossing_start_feasible(instance.head_y[:, None], instance.weed_y[None, :], v[None, :],
+                                 t - instance.head_t_free[:, None], instance.axis, instance.spray_time,
+                                 instance.head_v[:, None])
+    out: np.ndarray = ok & crossing_admissible(instance, instance.weed_y, v)[None, :]
+    return out
+
+
 def crossing_transfer_feasible(y0: ArrayLike, v0: ArrayLike, y1: ArrayLike, v1: ArrayLike, dt: ArrayLike,
                                axis: AxisLimits, spray_time: float) -> np.ndarray:
     """Can a head cross a point at ``y0`` (m) at velocity ``v0`` (m/s), then one at ``y1`` at ``v1`` whose window opens

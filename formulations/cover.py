@@ -66,22 +66,44 @@ def covered_by(points: np.ndarray, weed_xy: np.ndarray, radius: float) -> list[n
     return out
 
 
+def covered_moving(points: np.ndarray, speeds: np.ndarray | None, weed_xy: np.ndarray, radius: float,
+                   spray_time: float) -> list[np.ndarray]:
+    """:func:`covered_by` for nozzles crossing ``points`` laterally at ``speeds`` (m/s, one per point; ``None``: all at
+    rest): the weeds within ``radius`` of both window ends ``p ∓ (0, v·s/2)`` — of the whole swept segment, since
+    the distance to a segment's points is convex (DESIGN §13/§15)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if speeds is None or not np.any(speeds):
+        return covered_by(points, weed_xy, radius)
+    half = np.column_stack((np.zeros(len(points)), np.asarray(speeds, dtype=float) * spray_time / 2))
+    lo = covered_by(points - half, weed_xy, radius)
+    hi = covered_by(points + half, weed_xy, radius)
+    return [np.intersect1d(a, b) for a, b in zip(lo, hi, strict=True)]
+
+
 def candidate_points(instance: Instance, weeds: Sequence[int] | np.ndarray | None = None, *,
-                     in_stroke: bool = True) -> np.ndarray:
+                     in_stroke: bool = True, speed: float = 0.0) -> np.ndarray:
     """The candidate spray points (m, shape (m, 2)) of ``weeds`` (instance indices, default all): every weed
     first, then each close pair's points at distance ``r`` from both; inside the stroke, duplicates merged.
 
     With crops (DESIGN §16) the crop-safe offset points follow (:func:`~bonnbot_opt.formulations.crop_safety.
     offset_points`) and every candidate not ``CLEAR_TOL_M / 2`` beyond ``footprint/2 + crop_clearance`` of every crop is
-    dropped. ``in_stroke=False`` keeps the candidates outside the stroke."""
+    dropped. ``in_stroke=False`` keeps the candidates outside the stroke.
+
+    ``speed`` (m/s, cover-aware fly-through, DESIGN §13): the candidates of a crossing at that lateral velocity. A
+    crossing from ``c`` covers ``w`` iff ``c ∈ D(w − δ, r) ∩ D(w + δ, r)``, ``δ = (0, v·s/2)``: the pair points (and
+    the crop offset points) are then those of the circles about the *shifted centres* ``w ± δ`` (which includes each
+    weed's own lens corners ``w ± (sqrt(r² − δ²), 0)``); the weeds themselves (the lenses' centres) still come
+    first. ``speed = 0`` is the rest-to-rest set, computed by the same code."""
     r = footprint_radius(instance)
     idx = np.arange(len(instance.weeds)) if weeds is None else np.asarray(weeds, dtype=np.int64)
     xy = np.column_stack((instance.weed_x[idx], instance.weed_y[idx])) if idx.size else np.zeros((0, 2))
     pts = [xy]
-    if len(xy) >= 2:
-        pairs = cKDTree(xy).query_pairs(2 * r + COVER_TOL_M, output_type="ndarray")
+    half = abs(speed) * instance.spray_time / 2
+    centres = xy if half == 0 else np.concatenate((xy - [0.0, half], xy + [0.0, half]))
+    if len(centres) >= 2:
+        pairs = cKDTree(centres).query_pairs(2 * r + COVER_TOL_M, output_type="ndarray")
         if len(pairs):
-            a, b = xy[pairs[:, 0]], xy[pairs[:, 1]]
+            a, b = centres[pairs[:, 0]], centres[pairs[:, 1]]
             d = b - a
             dist = np.hypot(d[:, 0], d[:, 1])
             ok = dist > 0  # coincident weeds: the weed itself is the candidate
@@ -93,13 +115,28 @@ def candidate_points(instance: Instance, weeds: Sequence[int] | np.ndarray | Non
     allp = np.concatenate(pts) if pts else np.zeros((0, 2))
     lo, hi = instance.axis.stroke_lo, instance.axis.stroke_hi
     if instance.crops:  # crop keep-out (DESIGN §16): offset points, then only allowed points
-        allp = np.concatenate((allp, offset_points(instance, idx)))
+        allp = np.concatenate((allp, offset_points(instance, idx, None if half == 0 else centres)))
         allp = allp[crop_safe(allp, instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)]
     if in_stroke:
         allp = allp[(allp[:, 1] >= lo) & (allp[:, 1] <= hi)]
     # merge coincident points, keeping the first (weeds come first)
     _, first = np.unique(np.round(allp, 12), axis=0, return_index=True)
     return allp[np.sort(first)]
+
+
+def candidate_states(instance: Instance, weeds: Sequence[int] | np.ndarray | None = None, *,
+                     in_stroke: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """The level-expanded candidates (cover-aware fly-through, DESIGN §13): ``(points, speeds)``, the
+    :func:`candidate_points` of every crossing speed of the instance in ascending order of speed, each point with its
+    speed (m/s). ``speeds`` is ``None`` when ``pass_speed = 0`` (the rest-to-rest set, unchanged)."""
+    if instance.pass_speed == 0:
+        return candidate_points(instance, weeds, in_stroke=in_stroke), None
+    pts, spd = [], []
+    for v in instance.crossing_speeds.tolist():
+        p = candidate_points(instance, weeds, in_stroke=in_stroke, speed=v)
+        pts.append(p)
+        spd.append(np.full(len(p), v))
+    return np.concatenate(pts), np.concatenate(spd)
 
 
 def safely_hittable(instance: Instance) -> np.ndarray:
@@ -123,6 +160,10 @@ class CoverProblem:
     every route solver's rules apply unchanged); node ``k`` is point ``points[graph.weeds[k]]``.
     ``covers[k]``: instance weed indices hit by node ``k``; ``cover_matrix``: the same as a sparse 0/1 matrix
     (nodes × instance weeds).
+
+    ``speeds`` (m/s per point, ``pass_speed > 0``; DESIGN §13/§15): the point is a *state* ``(point, level)``,
+    crossed at that velocity; its covers are the lens covers (:func:`covered_moving`) and the graph is the fixed-speed
+    DAG (``RoutingGraph.node_speed``). A point may appear at several levels, as separate nodes. ``None``: at rest.
     """
 
     instance: Instance
@@ -131,6 +172,7 @@ class CoverProblem:
     graph: RoutingGraph
     covers: list[np.ndarray]
     cover_matrix: sp.csr_matrix
+    speeds: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -141,27 +183,48 @@ class CoverProblem:
         xy: np.ndarray = self.points[self.graph.weeds]
         return xy
 
+    def node_speed(self) -> np.ndarray | None:
+        """The crossing velocity (m/s) of every node, ``None`` at rest (``pass_speed = 0``)."""
+        return None if self.speeds is None else self.speeds[self.graph.weeds]
+
     @classmethod
-    def build(cls, instance: Instance, heads: Sequence[int] | None = None, points: np.ndarray | None = None
-              ) -> CoverProblem:
-        """The problem over ``points`` (default :func:`candidate_points` of every weed) for ``heads``
-        (instance indices, default all). Points no head can reach (or outside the stroke), near a crop or whose disc
-        touches a no-spray zone (DESIGN §16) are left out."""
+    def build(cls, instance: Instance, heads: Sequence[int] | None = None, points: np.ndarray | None = None,
+              speeds: np.ndarray | None = None) -> CoverProblem:
+        """The problem over ``points`` (default :func:`candidate_states` of every weed) for ``heads``
+        (instance indices, default all). Points no head can reach (or outside the stroke, or, crossed at their
+        ``speeds``, not admissible), near a crop or whose disc touches a no-spray zone (DESIGN §16) are left out.
+        ``speeds``: with given ``points`` and ``pass_speed > 0``, each point's crossing velocity (m/s; required)."""
         r = footprint_radius(instance)
-        pts = candidate_points(instance) if points is None else np.asarray(points, dtype=float).reshape(-1, 2)
+        if points is None:
+            pts, spd = candidate_states(instance)
+        else:
+            pts = np.asarray(points, dtype=float).reshape(-1, 2)
+            spd = None if speeds is None else np.asarray(speeds, dtype=float).reshape(-1)
+            if (spd is None) != (instance.pass_speed == 0) or (spd is not None and len(spd) != len(pts)):
+                raise ValueError("CoverProblem.build: given points need one speed each exactly when pass_speed > 0")
+        keep = np.ones(len(pts), dtype=bool)
         if instance.crops and points is not None:  # given points too: never a spray point near a crop (DESIGN §16)
-            pts = pts[crop_safe(pts, instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)]
+            keep &= crop_safe(pts, instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)
         if instance.has_zones:  # no spray disc touches a no-spray zone or leaves the field (DESIGN §16)
-            pts = pts[zone_clear(pts, instance)]
-        cand = Instance(instance.robot_speed, instance.axis, instance.spray_time, instance.heads,
-                        tuple(Weed(k, float(x), float(y)) for k, (x, y) in enumerate(pts.tolist())))
-        graph = RoutingGraph.build(cand, heads=heads)
+            keep &= zone_clear(pts, instance)
+        if not keep.all():
+            pts = pts[keep]
+            spd = None if spd is None else spd[keep]
+        ws = tuple(Weed(k, float(x), float(y)) for k, (x, y) in enumerate(pts.tolist()))
+        if spd is None:
+            cand = Instance(instance.robot_speed, instance.axis, instance.spray_time, instance.heads, ws)
+            graph = RoutingGraph.build(cand, heads=heads)
+        else:  # fly-through (DESIGN §13/§15): each point a state crossed at its own level
+            cand = Instance(instance.robot_speed, instance.axis, instance.spray_time, instance.heads, ws,
+                            pass_speed=instance.pass_speed, pass_levels=instance.pass_levels)
+            graph = RoutingGraph.build(cand, heads=heads, node_speed=spd)
         weed_xy = np.column_stack((instance.weed_x, instance.weed_y)) if instance.weeds else np.zeros((0, 2))
-        covers = covered_by(pts[graph.weeds], weed_xy, r)
+        covers = covered_moving(pts[graph.weeds], None if spd is None else spd[graph.weeds], weed_xy, r,
+                                instance.spray_time)
         rows = np.repeat(np.arange(graph.n), [len(c) for c in covers])
         cols = np.concatenate(covers) if covers else np.zeros(0, dtype=np.int64)
         mat = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(graph.n, len(instance.weeds)))
-        return cls(instance, r, pts, graph, covers, mat)
+        return cls(instance, r, pts, graph, covers, mat, spd)
 
     def value(self, paths: Sequence[Sequence[int]]) -> tuple[int, int, float]:
         """``(hits, sprays, cost)`` of node paths per head (head order of the graph)."""

@@ -76,17 +76,22 @@ def circle_intersections(a: np.ndarray, ra: np.ndarray | float, b: np.ndarray, r
     return np.concatenate((base + h[:, None] * perp, base[two] - h[two, None] * perp[two]))
 
 
-def offset_points(instance: Instance, weeds: np.ndarray | None = None) -> np.ndarray:
+def offset_points(instance: Instance, weeds: np.ndarray | None = None, centres: np.ndarray | None = None
+                  ) -> np.ndarray:
     """The crop-safe offset candidates of ``weeds`` (instance indices, default all; m, shape (m, 2)), not yet
     tested for safety or the stroke: every point where a weed's disc ``∂D(w, r)`` meets an exclusion circle
     ``∂D(c, R + CLEAR_TOL_M)``, and every point where two exclusion circles meet within ``r`` of one of the weeds.
-    Empty without crops or without a footprint (then the weed itself is the only spray point)."""
+    Empty without crops or without a footprint (then the weed itself is the only spray point).
+
+    ``centres`` ((k, 2), m; cover-aware fly-through, DESIGN §13): the disc centres to use in place of the weeds (a
+    crossing at ``v`` covers ``w`` from the lens ``D(w − δ, r) ∩ D(w + δ, r)``, ``δ = (0, v·s/2)``)."""
     if not instance.crops or instance.footprint is None or not instance.weeds:
         return np.zeros((0, 2))
     r = instance.footprint / 2
     big = instance.crop_exclusion + CLEAR_TOL_M
     idx = np.arange(len(instance.weeds)) if weeds is None else np.asarray(weeds, dtype=np.int64)
-    wxy = np.column_stack((instance.weed_x[idx], instance.weed_y[idx])).reshape(-1, 2)
+    wxy = (np.column_stack((instance.weed_x[idx], instance.weed_y[idx])).reshape(-1, 2) if centres is None
+           else np.asarray(centres, dtype=float).reshape(-1, 2))
     cxy = np.unique(instance.crop_xy, axis=0)  # two crops at one spot: one circle
     if not len(wxy):
         return np.zeros((0, 2))

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonnbot_opt import kinematics
-from bonnbot_opt.formulations.crossing_graph import CrossingGraph
+from bonnbot_opt.formulations.crossing_graph import GAP_MARGIN_S, CrossingGraph
 from bonnbot_opt.model import Instance
 
 
@@ -40,6 +40,12 @@ class RoutingGraph:
     ``crossing`` (fly-through, DESIGN §15): the level-expanded states and arcs when the instance has
     ``pass_speed > 0`` (then ``start_ok`` says "at some level", and the rest-to-rest arrays are the level-0 part),
     ``None`` otherwise. A solver that cannot plan crossing speeds refuses a graph that has one.
+
+    ``node_speed`` (m/s per node, cover-aware fly-through, DESIGN §13/§15): each node is crossed at its own fixed
+    velocity (a candidate spray point carries its level), so the graph stays a plain DAG of nodes: ``start_ok`` is the
+    first crossing at that velocity, :meth:`pair_ok` the exact-duration transfer between the two nodes' states and
+    ``gap`` the crossing gap (every pair of admissible crossings that far apart is feasible); ``crossing`` is ``None``.
+    ``None`` (the default): every node is a weed crossed at any level of the instance, or stopped at.
     """
 
     instance: Instance
@@ -54,6 +60,7 @@ class RoutingGraph:
     far: np.ndarray
     gap: float
     crossing: CrossingGraph | None = None
+    node_speed: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -67,14 +74,18 @@ class RoutingGraph:
     @classmethod
     def build(
         cls, instance: Instance, heads: Sequence[int] | None = None, weeds: Sequence[int] | np.ndarray | None = None,
-        *, feasible: np.ndarray | None = None,
+        *, feasible: np.ndarray | None = None, node_speed: np.ndarray | None = None,
     ) -> RoutingGraph:
         """The DAG of ``weeds`` (instance indices; default all) for ``heads`` (default all).
 
         Weeds that none of ``heads`` can reach are left out (they could never be sprayed). ``feasible``: the
         instance's :func:`~bonnbot_opt.kinematics.start_feasibility` (H, n), when the caller has it already.
+        ``node_speed``: one fixed crossing velocity (m/s) per instance weed (see the class docstring).
         """
-        if feasible is None:
+        if node_speed is not None:
+            node_speed = np.asarray(node_speed, dtype=float)
+            feasible = kinematics.fixed_speed_start(instance, node_speed)
+        elif feasible is None:
             feasible = kinematics.start_feasibility(instance)
         head_idx = np.arange(len(instance.heads)) if heads is None else np.asarray(heads, dtype=int)
         cand = np.arange(len(instance.weeds)) if weeds is None else np.asarray(weeds, dtype=int)
@@ -88,6 +99,8 @@ class RoutingGraph:
         t0 = x / instance.robot_speed
         head_y = instance.head_y[head_idx]
         gap = kinematics.all_pairs_gap(instance.axis, instance.spray_time)
+        if node_speed is not None:  # far pairs of admissible crossings (DESIGN §15), by a clear margin
+            gap = kinematics.crossing_gap(instance) + GAP_MARGIN_S
         # far[k] = number of nodes j with t0[k] - t0[j] >= gap (a prefix, since t0 is sorted)
         far = np.searchsorted(t0, t0 - gap, side="right")
         # guard the boundary against rounding in t0 - gap: every j < far[k] must satisfy the test exactly
@@ -109,14 +122,19 @@ class RoutingGraph:
             start_cost=(y[None, :] - head_y[:, None]) ** 2,
             far=far.astype(np.int64),
             gap=gap,
+            node_speed=None if node_speed is None else node_speed[cand],
         )
-        if instance.pass_speed > 0:  # fly-through (DESIGN §15)
+        if instance.pass_speed > 0 and node_speed is None:  # fly-through (DESIGN §15)
             object.__setattr__(graph, "crossing", CrossingGraph.build(graph))
         return graph
 
     def pair_ok(self, j: np.ndarray | int, k: np.ndarray | int) -> np.ndarray:
         """Is the arc node ``j`` → node ``k`` feasible (``j`` sprayed, then ``k``)? Requires ``j < k``."""
         inst = self.instance
+        if self.node_speed is not None:  # each node at its own velocity: the exact-duration transfer (DESIGN §15)
+            v = self.node_speed
+            return kinematics.crossing_transfer_feasible(self.y[j], v[j], self.y[k], v[k], self.t0[k] - self.t0[j],
+                                                         inst.axis, inst.spray_time)
         return kinematics.pair_feasible(self.y[k] - self.y[j], self.t0[k] - self.t0[j], inst.axis, inst.spray_time)
 
     def arcs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,7 +166,12 @@ class RoutingGraph:
         inst = self.instance
         dy = self.y[None, :] - self.y[:, None]
         dt = self.t0[None, :] - self.t0[:, None]
-        feas = kinematics.pair_feasible(dy, dt, inst.axis, inst.spray_time)
+        if self.node_speed is not None:
+            v = self.node_speed
+            feas = kinematics.crossing_transfer_feasible(self.y[:, None], v[:, None], self.y[None, :], v[None, :], dt,
+                                                         inst.axis, inst.spray_time)
+        else:
+            feas = kinematics.pair_feasible(dy, dt, inst.axis, inst.spray_time)
         np.fill_diagonal(feas, False)
         return feas, dy * dy
 

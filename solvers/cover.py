@@ -19,6 +19,13 @@
   time-ordered chain of nodes with capacity H instead of ``O(n²)`` explicit arcs: every feasible route is still
   representable, so each flow is exact for its weighted problem; far moves are free in the flow, so the third
   criterion (``Σ Δy²``) is only approximated.
+
+Fly-through (``pass_speed > 0``, DESIGN §13/§15): all three work on the level-expanded candidates unchanged. Each
+node is a state ``(point, level)`` crossed at its own fixed velocity, so the route graph is still a DAG of nodes
+(arcs: exact-duration transfers, far pairs past the crossing gap), the MILP's routing is still a unit-capacity flow and
+a weed is counted once by ``u_j`` (MILP) or the hit set (DP), whichever head and level hit it. No one-level-per-point
+row is needed: unlike a ``targets`` weed, a point sprayed at two levels is two sprays that the objective already
+prices, and is never optimal (same hits from one of them, one spray fewer).
 """
 
 from __future__ import annotations
@@ -31,9 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from bonnbot_opt import kinematics
 from bonnbot_opt.errors import InvalidInputError, SolverError
-from bonnbot_opt.formulations.cover import CoverMILP, CoverProblem, covered_by
+from bonnbot_opt.formulations.cover import CoverMILP, CoverProblem, covered_moving
 from bonnbot_opt.formulations.milp import StandardFormMILP
 from bonnbot_opt.solvers.base import SolverInfo, register
 
@@ -147,6 +153,8 @@ def hits_bound(problem: CoverProblem, max_vars: int = LP_BOUND_MAX_VARS) -> tupl
     hittable = len({int(j) for c in problem.covers for j in c.tolist()})
     if problem.n == 0 or hittable == 0:
         return hittable, "hittable"
+    if int(problem.graph.far.sum()) > max_vars:  # the far arcs alone (one variable each) exceed it: not built
+        return hittable, "hittable"
     milp = CoverMILP.build(problem)
     if milp.n_vars > max_vars:
         return hittable, "hittable"
@@ -216,8 +224,8 @@ def weighted_flow(problem: CoverProblem, nodes: np.ndarray, weight: np.ndarray) 
     tails = np.repeat(np.arange(p), counts)
     heads = tails + 1 + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
     inst = g.instance
-    ok = kinematics.pair_feasible(y[heads] - y[tails], t0[heads] - t0[tails], inst.axis, inst.spray_time) \
-        if tails.size else np.zeros(0, bool)
+    # the graph's own arc test: rest-to-rest, or the exact-duration transfer between fixed-speed states (DESIGN §15)
+    ok = g.pair_ok(nodes[tails], nodes[heads]) if tails.size else np.zeros(0, bool)
     tails, heads = tails[ok], heads[ok]
     source, sink = 0, 1
     head_node = 2 + np.arange(h)
@@ -322,7 +330,7 @@ def global_groups(problem: CoverProblem, weeds: set[int]) -> list[tuple[int, lis
     grouping); groups whose point no head can reach are dropped. Returns ``(node, group)`` pairs."""
     inst = problem.instance
     wxy = np.column_stack((inst.weed_x, inst.weed_y))
-    all_covers = covered_by(problem.points, wxy, problem.radius)
+    all_covers = covered_moving(problem.points, problem.speeds, wxy, problem.radius, inst.spray_time)
     node_of = {int(pt): k for k, pt in enumerate(problem.graph.weeds.tolist())}
     return [(node_of[pt], grp) for pt, grp in greedy_groups(all_covers, weeds) if pt in node_of]
 
@@ -407,13 +415,15 @@ class _CoverSolver:
 
 register(_CoverSolver(SolverInfo(  # type: ignore[arg-type]  # the registry's Solver protocol is the route solvers'
     "cover-milp", True, True, True, None, "MILP (branch and bound), three phases",
-    "coverage MILP: spray-point selection + network-flow routing + coverage rows, HiGHS via scipy", objective="hits"),
+    "coverage MILP: spray-point selection + network-flow routing + coverage rows, HiGHS via scipy", objective="hits",
+    crossing=True),
     solve_cover_milp))
 register(_CoverSolver(SolverInfo(  # type: ignore[arg-type]  # the registry's Solver protocol is the route solvers'
     "cover-dp", True, True, True, 10, "O(H·m²·2ⁿ + H·4ⁿ) for m candidate points, n hittable weeds",
-    "exact DP per head over (last spray point, weeds hit), then a subset-union over heads", objective="hits"),
+    "exact DP per head over (last spray point, weeds hit), then a subset-union over heads", objective="hits",
+    crossing=True),
     solve_cover_dp))
 register(_CoverSolver(SolverInfo(  # type: ignore[arg-type]  # the registry's Solver protocol is the route solvers'
     "cover-lanes", False, True, True, None, "a few min-cost flows on O(m·w) arcs",
     "greedy disc cover + weighted min-cost flow, improved by regrouping unhit weeds (≥ its first round)",
-    objective="hits", options=("bound",)), solve_cover_lanes))
+    objective="hits", options=("bound",), crossing=True), solve_cover_lanes))

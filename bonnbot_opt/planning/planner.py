@@ -35,7 +35,7 @@ from bonnbot_opt.errors import InvalidInputError, SolverError, SolverLimitError
 from bonnbot_opt.formulations import crop_safety, zones
 from bonnbot_opt.formulations.cover import (
     CoverProblem,
-    candidate_points,
+    candidate_states,
     covered_by,
     footprint_radius,
     safely_hittable,
@@ -308,8 +308,10 @@ def _plan_outside_zones(instance: Instance, mask: np.ndarray, assign: str, solve
     meta: dict[str, Any] = {"assign": p.assign, "solver": p.solver, "stats": p.stats, "status": p.status,
                             "build_s": p.build_s, "solve_s": p.solve_s, "unreachable": unreachable}
     if p.objective_name == "hits":
+        sp_speeds = ({heads[r.head]: [s.speed or 0.0 for s in r.sprays] for r in p.routes} if instance.pass_speed > 0
+                     else None)
         full = build_spray_plan(instance, {heads[r.head]: [(s.x, s.y) for s in r.sprays] for r in p.routes},
-                                solve_time_s=time.perf_counter() - t0, **meta)
+                                solve_time_s=time.perf_counter() - t0, speeds=sp_speeds, **meta)
     else:
         speeds = {heads[r.head]: list(r.speeds) for r in p.routes} if instance.pass_speed > 0 else None
         full = build_plan(instance, {heads[r.head]: [index[w] for w in r.weeds] for r in p.routes},
@@ -347,18 +349,22 @@ def _plan_hits(instance: Instance, assign: str, solver: str, options: dict[str, 
     t0 = time.perf_counter()
     reach = kinematics.start_feasibility(instance).any(axis=0)
     sprays: dict[int, list[tuple[float, float]]] = {}
+    speeds: dict[int, list[float]] = {}  # fly-through (DESIGN §13/§15): each spray's crossing velocity
     stats: dict[str, object] = {}
     build_s = solve_s = 0.0
     problems: list[tuple[int | None, CoverProblem]] = []
     if assign == "joint":
         problems.append((None, CoverProblem.build(instance)))
     else:
-        pts = candidate_points(instance)
+        pts, spd = candidate_states(instance)
         cand = Instance(instance.robot_speed, instance.axis, instance.spray_time, instance.heads,
-                        tuple(Weed(k, float(x), float(y)) for k, (x, y) in enumerate(pts.tolist())))
-        ok = kinematics.start_feasibility(cand).any(axis=0)
+                        tuple(Weed(k, float(x), float(y)) for k, (x, y) in enumerate(pts.tolist())),
+                        pass_speed=instance.pass_speed, pass_levels=instance.pass_levels)
+        ok = (kinematics.start_feasibility(cand) if spd is None else kinematics.fixed_speed_start(cand, spd)).any(
+            axis=0)
         for i, group in enumerate(assignment.divide(cand, assign, np.nonzero(ok)[0])):
-            problems.append((i, CoverProblem.build(instance, heads=[i], points=pts[group])))
+            problems.append((i, CoverProblem.build(instance, heads=[i], points=pts[group],
+                                                   speeds=None if spd is None else spd[group])))
     build_s = time.perf_counter() - t0
     candidates = 0
     for _, problem in problems:
@@ -367,9 +373,12 @@ def _plan_hits(instance: Instance, assign: str, solver: str, options: dict[str, 
         sol = s.solve(problem, options)  # type: ignore[arg-type]
         solve_s += time.perf_counter() - ts
         xy = problem.node_xy()
+        nv = problem.node_speed()
         candidates += problem.n
         for h, path in enumerate(sol.paths):
             sprays[int(problem.graph.heads[h])] = [(float(x), float(y)) for x, y in xy[path].tolist()]
+            if nv is not None:
+                speeds[int(problem.graph.heads[h])] = [float(v) for v in nv[path].tolist()]
         if assign == "joint":
             stats.update(sol.stats)
     stats["candidates"] = candidates
@@ -380,7 +389,8 @@ def _plan_hits(instance: Instance, assign: str, solver: str, options: dict[str, 
     # a solver that is not exact gives a feasible plan, not an optimal one (its bound, if any, is in stats)
     p = build_spray_plan(instance, sprays, assign=assign, solver=solver, solve_time_s=elapsed,
                          unreachable=np.nonzero(~reach)[0].tolist(), stats=stats, build_s=build_s,
-                         solve_s=solve_s, status=OPTIMAL if s.info.exact else FEASIBLE)
+                         solve_s=solve_s, status=OPTIMAL if s.info.exact else FEASIBLE,
+                         speeds=speeds if instance.pass_speed > 0 else None)
     return dataclasses.replace(p, unsafe=unsafe) if unsafe else p
 
 
@@ -429,15 +439,22 @@ def build_spray_plan(
     build_s: float = 0.0,
     solve_s: float = 0.0,
     status: str = OPTIMAL,
+    speeds: dict[int, list[float]] | None = None,
 ) -> Plan:
     """A ``hits`` :class:`Plan` from spray points ``(x, y)`` (m, time order) per head index.
 
     ``status``: ``optimal`` from an exact cover solver (they raise :class:`SolverError` on anything else),
-    ``feasible`` from ``cover-lanes``."""
+    ``feasible`` from ``cover-lanes``. ``speeds`` (fly-through, DESIGN §13/§15): each spray's crossing velocity (m/s)
+    per head index (a head missing from it stops at each point); the sprays then carry ``speed`` and cover what stays
+    within the footprint's radius through the window. ``None``: a rest-to-rest plan."""
     routes = []
     hit: set[object] = set()
     for i, head in enumerate(instance.heads):
-        sp = _spray_list(instance, i, sprays.get(i, []))
+        pts = sprays.get(i, [])
+        vs = None if speeds is None else [float(v) for v in speeds.get(i, [0.0] * len(pts))]
+        if vs is not None and len(vs) != len(pts):
+            raise ValueError(f"build_spray_plan: head {head.id!r} has {len(pts)} sprays and {len(vs)} speeds")
+        sp = _spray_list(instance, i, pts, vs)
         for s in sp:
             hit.update(s.covers)
         cost, travel = kinematics.route_cost(head.y, [s.y for s in sp])

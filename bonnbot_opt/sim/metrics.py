@@ -173,6 +173,7 @@ def offline_bound(config: SimConfig, fld: Field, objective: str | None = None) -
         p = core_plan(inst, assign="joint", objective="hits")
         pts = [(sp.x - gap, sp.y) for r in p.routes for sp in r.sprays]
         centres = np.array(pts, dtype=float).reshape(-1, 2)
+        speeds = np.array([sp.speed or 0.0 for r in p.routes for sp in r.sprays], dtype=float)  # fly-through
         planned = p.hits if p.hits is not None else p.sprayed
     else:
         if inst.pass_speed > 0:  # fly-through: the fast joint solver, else heads in order (a reference, not a bound)
@@ -186,10 +187,8 @@ def offline_bound(config: SimConfig, fld: Field, objective: str | None = None) -
         centres = det_xy[np.asarray(ids, dtype=np.int64)] if ids else np.zeros((0, 2))
         planned = p.sprayed
     solve = time.perf_counter() - t0
-    if objective == "hits":
-        wh, ch = hits(fld, centres, float(config.platform.footprint) / 2)
-    else:
-        wh, ch = hits(fld, centres, float(config.platform.footprint) / 2, speeds, inst.spray_time)
+    wh, ch = hits(fld, centres, float(config.platform.footprint) / 2, speeds if inst.pass_speed > 0 else None,
+                  inst.spray_time)
     n = fld.n_weeds
     return Bound(p, n, _pct(n - int(wh.sum()), n), _pct(n - planned, n), np.array([r.travel for r in p.routes]),
                  int(ch.sum()), solve)
@@ -205,13 +204,17 @@ def executed_plan(result: RunResult) -> tuple[Instance, Plan]:
     if result.objective == "hits":
         gap = float(result.config.camera.gap)
         pts: dict[int, list[tuple[float, float]]] = {i: [] for i in range(result.n_heads)}
+        sv: dict[int, list[float]] = {i: [] for i in range(result.n_heads)}
         when = np.lexsort((result.sprays[:, 0], result.sprays[:, 2])) if len(result.sprays) else np.zeros(0, int)
         assert result.spray_xy is not None
+        hv = result.spray_speeds if result.spray_speeds is not None else np.zeros(len(result.sprays))
         for k in when.tolist():
             x, y = result.spray_xy[k]
             pts[int(result.sprays[k, 0])].append((float(x) + gap, float(y)))
+            sv[int(result.sprays[k, 0])].append(float(hv[k]))
         return inst, _with_unsafe(inst, build_spray_plan(inst, pts, assign=result.assign, solver="online",
-                                                         unreachable=None))
+                                                         unreachable=None,
+                                                         speeds=sv if inst.pass_speed > 0 else None))
     paths: dict[int, list[int]] = {i: [] for i in range(result.n_heads)}
     speeds: dict[int, list[float]] = {i: [] for i in range(result.n_heads)}
     order: Any = np.lexsort((result.sprays[:, 1], result.sprays[:, 2])) if len(result.sprays) else []

@@ -243,9 +243,6 @@ class SimConfig:
         self.camera.validate()
         self.field.validate()
         self.run.validate()
-        if self.platform.pass_speed > 0 and self.run.objective == "hits":  # DESIGN §15: the cover solvers refuse it
-            raise InvalidInputError("platform.pass_speed", "objective hits plans spray points at rest only; "
-                                    "use objective targets or pass_speed = 0")
         self._check_size()
         return self
 

@@ -55,7 +55,9 @@ With ``run.objective = "hits"`` (DESIGN "Cover-aware planning") the planner step
 coverage solver ``cover-lanes`` (the instance carries the platform's ``footprint``): a route is a list of stops,
 each a point and the targets within ``footprint/2`` of it. Committing a stop commits every pending target it
 covers; the valve step sprays at the stop's point (moved by the source's aim correction of its first target).
-For the dividing strategies each head plans spray points over its own share of the weeds. Targets are dropped
+For the dividing strategies each head plans spray points over its own share of the weeds. With ``pass_speed > 0``
+each stop also carries its crossing velocity (DESIGN §13/§15) and is committed and sprayed like a ``targets`` crossing
+(its covers: the targets within the radius of both window ends). Targets are dropped
 once every head has passed them by more than the footprint's radius (a weed outside the stroke can still be hit
 from inside it). The reuse argument above assumes an exact solver; with the heuristic ``cover-lanes`` keeping the
 previous plan is a choice, not a theorem.
@@ -256,9 +258,6 @@ class Simulator:
         self.tfree_c = np.zeros(self.n_heads)
         self.v_c = np.zeros(self.n_heads)  # the committed velocity at tfree_c (fly-through: a crossing's end state)
         self.pass_speed, self.pass_levels = float(p.pass_speed), int(p.pass_levels)
-        if self.pass_speed > 0 and self.objective == "hits":
-            raise InvalidInputError("platform.pass_speed", "objective hits plans spray points at rest only; "
-                                    "use objective targets or pass_speed = 0")
         self.queue: list[deque[tuple[float, Stop]]] = [deque() for _ in range(self.n_heads)]
         self.moves: list[CommittedMove] = []
         self.sprays: list[tuple[int, int, float]] = []
@@ -466,8 +465,8 @@ class Simulator:
     def _routes_of(self, p: Any) -> list[list[Stop]]:
         """A core plan's routes as stops (lane frame)."""
         if self.objective == "hits":
-            return [[Stop(sp.x + self.robot_x, sp.y, tuple(int(w) for w in sp.covers)) for sp in r.sprays]
-                    for r in p.routes]
+            return [[Stop(sp.x + self.robot_x, sp.y, tuple(int(w) for w in sp.covers), sp.speed or 0.0)
+                     for sp in r.sprays] for r in p.routes]
         if self.pass_speed > 0:
             return [[dataclasses.replace(self.target_stop(int(j)), speed=r.speed_of(k)) for k, j in enumerate(r.weeds)]
                     for r in p.routes]

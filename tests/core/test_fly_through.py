@@ -363,10 +363,10 @@ def test_rest_to_rest_solvers_refuse_crossing_speeds(solver: str) -> None:
         bonnbot_opt.plan(_reach_example(pass_speed=1.0), solver=solver)
 
 
-def test_hits_and_canonical_refuse_crossing_speeds() -> None:
+def test_canonical_refuses_crossing_speeds_and_hits_plans_them() -> None:
     inst = _reach_example(pass_speed=1.0, footprint=0.05)
-    with pytest.raises(InvalidInputError, match=r"^solver: cover-lanes plans rest-to-rest routes only"):
-        bonnbot_opt.plan(inst, objective="hits")
+    p = bonnbot_opt.plan(inst, objective="hits")  # issue 22 item 7: cover-aware fly-through (tests/core/test_cover_fly)
+    assert bonnbot_opt.verify(inst, p).ok and all(s.speed is not None for r in p.routes for s in r.sprays)
     with pytest.raises(InvalidInputError, match=r"^canonical: "):
         bonnbot_opt.plan(inst, canonical=True)
 

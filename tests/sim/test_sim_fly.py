@@ -193,8 +193,7 @@ def test_sequential_plan_is_feasible_and_never_below_rest_to_rest_per_head():
 
 @pytest.mark.parametrize("over,match", [
     ({"pass_speed": -1.0}, "platform.pass_speed"), ({"pass_levels": 0}, "platform.pass_levels"),
-    ({"pass_speed": 5.0, "model": "kinematic"}, "platform.pass_speed: pass_speed·spray_time/2 must be < footprint/2"),
-    ({"pass_speed": 1.0, "objective": "hits"}, "platform.pass_speed: objective hits")])
+    ({"pass_speed": 5.0, "model": "kinematic"}, "platform.pass_speed: pass_speed·spray_time/2 must be < footprint/2")])
 def test_bad_fly_settings_are_refused_in_one_line(over, match):
     with pytest.raises(InvalidInputError, match=match) as e:
         small_config(**over)
