@@ -83,6 +83,10 @@ def test_lens_corners_and_a_weed_only_a_crossing_cannot_cover():
     assert max(len(k) for k in covered_moving(at_rest, None, xy, R, spray)) == 2
     moving = candidate_points(inst, speed=2.0)
     assert max(len(k) for k in covered_moving(moving, np.full(len(moving), 2.0), xy, R, spray)) == 1
+    # within r of the point, not of both window ends: the disc would hit it, the crossing does not
+    near = np.array([[0.5, 0.6 + R - 0.005]])
+    assert covered_moving(np.array([[0.5, 0.6]]), None, near, R, spray)[0].tolist() == [0]
+    assert covered_moving(np.array([[0.5, 0.6]]), np.array([2.0]), near, R, spray)[0].tolist() == []
 
 
 @st.composite
