@@ -198,13 +198,16 @@ def greedy_groups(covers: Sequence[np.ndarray], weeds: set[int], nodes: Sequence
     return out
 
 
-def weighted_flow(problem: CoverProblem, nodes: np.ndarray, weight: np.ndarray) -> list[list[int]]:
+def weighted_flow(problem: CoverProblem, nodes: np.ndarray, weight: np.ndarray,
+                  heads: Sequence[int] | None = None) -> list[list[int]]:
     """Routes over ``nodes`` (sorted node indices) maximising ``(Σ weight, -sprays)`` lexicographically, then a
-    quantised ``Σ Δy²`` in which far moves are free (see the module docstring). ``weight``: positive integers."""
+    quantised ``Σ Δy²`` in which far moves are free (see the module docstring). ``weight``: positive integers.
+    ``heads``: the graph's head indices to route (default all), one path each in that order."""
     from ortools.graph.python import min_cost_flow
 
     g = problem.graph
-    h = g.n_heads
+    hidx = np.arange(g.n_heads) if heads is None else np.asarray(heads, dtype=np.int64)
+    h = len(hidx)
     p = len(nodes)
     if p == 0:
         return [[] for _ in range(h)]
@@ -246,13 +249,13 @@ def weighted_flow(problem: CoverProblem, nodes: np.ndarray, weight: np.ndarray) 
     def quant(c: np.ndarray) -> np.ndarray:
         return np.rint(np.asarray(c, dtype=np.float64) / width2 * quantum).astype(np.int64)
 
-    sh, sn = np.nonzero(g.start_ok[:, nodes])
+    sh, sn = np.nonzero(g.start_ok[hidx][:, nodes])
     has_far = q < p
     far_from = np.nonzero(has_far)[0]
     blocks = [
         (np.full(h, source), head_node, np.zeros(h, np.int64), 1),
         (head_node, np.full(h, sink), np.zeros(h, np.int64), 1),
-        (head_node[sh], in_node[sn], quant(g.start_cost[sh, nodes[sn]]), 1),
+        (head_node[sh], in_node[sn], quant(g.start_cost[hidx[sh], nodes[sn]]), 1),
         (in_node, out_node, -(weight.astype(np.int64) * scale - spray_pen), 1),
         (out_node[tails], in_node[heads], quant((y[heads] - y[tails]) ** 2), 1),
         (out_node, np.full(p, sink), np.zeros(p, np.int64), 1),
@@ -310,36 +313,49 @@ def weighted_flow(problem: CoverProblem, nodes: np.ndarray, weight: np.ndarray) 
     return paths
 
 
-def singleton_groups(problem: CoverProblem, weeds: set[int]) -> list[tuple[int, list[int]]]:
+def singleton_groups(problem: CoverProblem, weeds: set[int], allowed: np.ndarray | None = None
+                     ) -> list[tuple[int, list[int]]]:
     """Each weed of ``weeds`` alone, with the reachable point nearest to it that hits it (its own position
-    when that is a candidate)."""
+    when that is a candidate); ``allowed``: a boolean mask of the nodes it may pick (default all)."""
     cm = problem.cover_matrix.tocsc()
     xy = problem.node_xy()
     inst = problem.instance
     out = []
     for j in sorted(weeds):
         ks = cm.indices[cm.indptr[j]:cm.indptr[j + 1]]
+        if allowed is not None:
+            ks = ks[allowed[ks]]
         if ks.size:
             d = (xy[ks, 0] - inst.weed_x[j]) ** 2 + (xy[ks, 1] - inst.weed_y[j]) ** 2
             out.append((int(ks[np.argmin(d)]), [j]))
     return out
 
 
-def global_groups(problem: CoverProblem, weeds: set[int]) -> list[tuple[int, list[int]]]:
+def global_groups(problem: CoverProblem, weeds: set[int], stops_only: bool = False) -> list[tuple[int, list[int]]]:
     """The greedy disc cover over *every* candidate point of the problem, reachable or not (the baseline's
-    grouping); groups whose point no head can reach are dropped. Returns ``(node, group)`` pairs."""
+    grouping); groups whose point no head can reach are dropped. Returns ``(node, group)`` pairs. ``stops_only``
+    (fly-through): the points crossed at speed 0 only."""
     inst = problem.instance
     wxy = np.column_stack((inst.weed_x, inst.weed_y))
     all_covers = covered_moving(problem.points, problem.speeds, wxy, problem.radius, inst.spray_time)
     node_of = {int(pt): k for k, pt in enumerate(problem.graph.weeds.tolist())}
-    return [(node_of[pt], grp) for pt, grp in greedy_groups(all_covers, weeds) if pt in node_of]
+    pts = None if not stops_only or problem.speeds is None else np.nonzero(problem.speeds == 0)[0].tolist()
+    return [(node_of[pt], grp) for pt, grp in greedy_groups(all_covers, weeds, pts) if pt in node_of]
+
+
+def _stop_nodes(problem: CoverProblem) -> np.ndarray | None:
+    """Boolean mask of the nodes crossed at speed 0 (fly-through), ``None`` at rest (every node is a stop)."""
+    nv = problem.node_speed()
+    return None if nv is None else np.asarray(nv == 0)
 
 
 def _regroup(problem: CoverProblem, paths: list[list[int]], grouping: str, hittable: set[int]
              ) -> tuple[list[list[int]], bool]:
     """One round: keep what ``paths`` hit assigned to the points hitting it, group the rest (``global``,
-    ``greedy`` or ``single``), solve the weighted flow. Returns the new paths and whether any weed was left."""
+    ``greedy`` or ``single``), solve the weighted flow. Returns the new paths and whether any weed was left.
+    With crossing speeds the new groups go to stops (speed-0 nodes) only; :func:`_level_round` adds the speeds."""
     covers = problem.covers
+    stops = _stop_nodes(problem)
     assigned: dict[int, list[int]] = {}
     hit: set[int] = set()
     for path in paths:
@@ -350,16 +366,71 @@ def _regroup(problem: CoverProblem, paths: list[list[int]], grouping: str, hitta
                 assigned[k] = grp
     left = hittable - hit
     if grouping == "global":
-        groups = global_groups(problem, left)
+        groups = global_groups(problem, left, stops_only=stops is not None)
     elif grouping == "greedy":
-        groups = greedy_groups(covers, left)
+        groups = greedy_groups(covers, left, None if stops is None else np.nonzero(stops)[0].tolist())
     else:
-        groups = singleton_groups(problem, left)
+        groups = singleton_groups(problem, left, stops)
     for k, grp in groups:
         assigned.setdefault(k, []).extend(grp)
     nodes = np.array(sorted(assigned), dtype=np.int64)
     weight = np.array([len(assigned[k]) for k in nodes.tolist()], dtype=np.int64)
     return weighted_flow(problem, nodes, weight), bool(groups)
+
+
+def _pruned(problem: CoverProblem, paths: list[list[int]]) -> list[list[int]]:
+    """``paths`` less every spray that hits no weed the sprays before it (heads in order) did not: same hits, fewer
+    sprays, still feasible (the motion through a dropped crossing is itself a transfer of the exact duration)."""
+    hit: set[int] = set()
+    out = []
+    for path in paths:
+        keep = []
+        for k in path:
+            new = set(problem.covers[k].tolist()) - hit
+            if new:
+                hit |= new
+                keep.append(k)
+        out.append(keep)
+    return out
+
+
+def _level_round(problem: CoverProblem, paths: list[list[int]], hittable: set[int]) -> list[list[int]]:
+    """Fly-through: keep the groups of ``paths`` (and every weed left, alone), offer each group's point at every
+    crossing speed it has a candidate at (weight: the group's weeds that level still covers) and route the heads one
+    after the other, each by the weighted flow over the groups the heads before it left (so no group is counted
+    twice; a joint flow would take one group at two levels by two heads), then prune sprays that hit nothing new."""
+    covers = problem.covers
+    assigned: dict[int, list[int]] = {}
+    hit: set[int] = set()
+    for path in paths:
+        for k in path:
+            grp = [j for j in covers[k].tolist() if j not in hit]
+            hit.update(grp)
+            if grp:
+                assigned[k] = grp
+    for k, grp in singleton_groups(problem, hittable - hit, _stop_nodes(problem)):
+        assigned.setdefault(k, []).extend(grp)
+    xy = np.round(problem.node_xy(), 12)
+    at: dict[tuple[float, float], list[int]] = {}
+    for k, (x, y) in enumerate(xy.tolist()):
+        at.setdefault((x, y), []).append(k)
+    weight: dict[int, int] = {}
+    group_of: dict[int, int] = {}
+    for k, grp in assigned.items():
+        g = set(grp)
+        for alt in at[(float(xy[k, 0]), float(xy[k, 1]))]:
+            w = len(g.intersection(covers[alt].tolist()))
+            if w and w > weight.get(alt, 0):
+                weight[alt], group_of[alt] = w, k
+    out: list[list[int]] = []
+    taken: set[int] = set()
+    for hh in range(problem.graph.n_heads):
+        nodes = np.array(sorted(a for a in weight if group_of[a] not in taken), dtype=np.int64)
+        path = weighted_flow(problem, nodes, np.array([weight[k] for k in nodes.tolist()], dtype=np.int64),
+                             heads=[hh])[0]
+        taken.update(group_of[k] for k in path)
+        out.append(path)
+    return _pruned(problem, out)
 
 
 def solve_cover_lanes(problem: CoverProblem, max_rounds: int = 4, bound: str = "auto") -> CoverSolution:
@@ -390,6 +461,15 @@ def solve_cover_lanes(problem: CoverProblem, max_rounds: int = 4, bound: str = "
             stale += 1
         if not any_left:
             break
+    if problem.speeds is not None:  # fly-through: the stops' plan above, then speeds where they pay (accepted only
+        for _ in range(max_rounds):  # when better, so never worse than the stops' plan)
+            new = _level_round(problem, paths, hittable)
+            rounds += 1
+            k = key(new)
+            history.append(k[0])
+            if k <= cur:
+                break
+            paths, cur = new, k
     limit = {"auto": LP_BOUND_MAX_VARS, "lp": 2**62, "hittable": -1}[bound]
     best, how = hits_bound(problem, limit)
     hits = cur[0]

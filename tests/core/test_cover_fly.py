@@ -282,3 +282,22 @@ def test_cover_solvers_declare_crossing(solver: str) -> None:
     from bonnbot_opt.solvers.base import get_solver
 
     assert get_solver(solver).info.crossing
+
+
+def test_cover_lanes_at_speed_never_below_its_stops_and_gains_on_dense_lanes() -> None:
+    """cover-lanes with crossing speeds: its stops' plan is the rest-to-rest one and a level round is kept only when
+    better, so it never hits fewer (at equal hits, sprays no more); on the dense row and λ = 40 lanes it hits more."""
+    from bonnbot_opt.planning.instances import random_instance
+
+    axis, spray = axis_for("kinematic")
+    row = Instance(0.5, axis, spray, (Head(0, 0.6, 0.0, 0.0),), _dense_row(), FOOTPRINT, pass_speed=2.0,
+                   pass_levels=2)
+    assert _checked(row, "cover-lanes").hits > bonnbot_opt.plan(row.with_pass_speed(0.0), objective="hits").hits
+    gained = 0
+    for seed in range(3):
+        inst = random_instance(60, 4, 40.0, "kinematic", seed).with_footprint(0.05)
+        rest = bonnbot_opt.plan(inst, objective="hits")
+        fly = _checked(inst.with_pass_speed(1.0, 2), "cover-lanes")
+        assert (fly.hits, -fly.sprayed) >= (rest.hits, -rest.sprayed), seed
+        gained += fly.hits > rest.hits
+    assert gained
