@@ -21,7 +21,9 @@ reporting loss and sprays per weed hit for each; ``figure.png``/``table.png`` dr
 largest H of the run when 4 is not in it) with heads crossing weeds at up to 0.5, 1 and 2 m/s (``pass_speeds``; the
 levels ``pass_speed/pass_step`` apart, 0.25 m/s by default) against rest to rest, each with its offline plan (the
 bound at 0 m/s; with crossing ``lagrange``'s, a reference, with its proven count bound): ``figure_fly.csv`` (one
-row per run), ``figure_fly_summary.csv`` and ``figure_fly.png``. ``--quick`` runs 1 m/s only.
+row per run), ``figure_fly_summary.csv`` and ``figure_fly.png``; under ``hits`` the same axis (cover-aware
+fly-through, issue 22 item 7; the offline plan is ``cover-lanes``', a reference) in ``figure_fly_hits*``. ``--quick``
+runs 1 m/s only.
 
 Options: ``--quick`` (shorter lanes, fewer cells, one seed), ``--seed`` (first seed), ``--config`` (platform
 TOML; the experiment's own grid values win), ``--set`` with the experiment keys ``seeds`` (number of seeds,
@@ -188,19 +190,20 @@ def figure(options: ExperimentOptions) -> ExperimentResult:
                         tasks.append({"objective": objective, "model": model, "density": lam, "heads": h,
                                       "seed": seed, "strategies": STRATEGIES, "config": cfg.to_dict(),
                                       "_cost": lam * h ** 0.5 * (3 if objective == "hits" else 1)})
-    pass_speeds = exp.get("pass_speeds", (1.0,) if options.quick else PASS_SPEEDS) if "targets" in objectives else ()
+    pass_speeds = exp.get("pass_speeds", (1.0,) if options.quick else PASS_SPEEDS)
     step = float(exp.get("pass_step", PASS_STEP))
     h_fly = 4 if 4 in heads else max(heads)
-    for ps in pass_speeds:  # the fly-through axis: joint only, kinematic, targets (DESIGN §15)
-        for lam in densities:
-            for seed in seeds:
-                cfg = base.replace(platform={"model": "kinematic", "heads": h_fly, "pass_speed": ps,
-                                             "pass_levels": max(1, round(ps / step))},
-                                   field={"kind": "uniform", "density": lam, "length": length},
-                                   run={"seed": seed, "objective": "targets"})
-                tasks.append({"objective": "targets", "model": "kinematic", "density": lam, "heads": h_fly,
-                              "seed": seed, "strategies": ("joint",), "config": cfg.to_dict(), "pass_speed": ps,
-                              "_cost": lam * h_fly ** 0.5 * (2 + ps / step)})
+    for objective in objectives:  # the fly-through axis: joint only, kinematic, each objective (DESIGN §13/§15)
+        for ps in pass_speeds:
+            for lam in densities:
+                for seed in seeds:
+                    cfg = base.replace(platform={"model": "kinematic", "heads": h_fly, "pass_speed": ps,
+                                                 "pass_levels": max(1, round(ps / step))},
+                                       field={"kind": "uniform", "density": lam, "length": length},
+                                       run={"seed": seed, "objective": objective})
+                    tasks.append({"objective": objective, "model": "kinematic", "density": lam, "heads": h_fly,
+                                  "seed": seed, "strategies": ("joint",), "config": cfg.to_dict(), "pass_speed": ps,
+                                  "_cost": lam * h_fly ** 0.5 * (2 + ps / step) * (3 if objective == "hits" else 1)})
     rows = _run_cells(tasks, exp.get("workers"), options.progress, "figure")
     fly_rows = [r for r in rows if r.get("pass_speed")]
     rows = [r for r in rows if not r.get("pass_speed")]
@@ -231,10 +234,14 @@ def figure(options: ExperimentOptions) -> ExperimentResult:
                     table.append(r)
     checks = _figure_checks([s for s in summary if s["objective"] == objectives[0]], heads, densities)
     fly: dict[str, Any] = {}
-    if pass_speeds:
-        base_rows = [r for r in rows if (r["objective"], r["model"], r["heads"]) == ("targets", "kinematic", h_fly)
-                     and r["assign"] in ("joint", "bound")]
-        runs = [{**r, "pass_speed": float(r.get("pass_speed") or 0.0)} for r in base_rows + fly_rows]
+    for objective in objectives if pass_speeds else ():
+        # files: figure_fly*.{csv,png} under targets, figure_fly_hits*.{csv,png} under hits (the offline plan there is
+        # cover-lanes', a reference at every pass speed)
+        tag = "" if objective == "targets" else f"_{objective}"
+        base_rows = [r for r in rows if (r["objective"], r["model"], r["heads"]) == (objective, "kinematic", h_fly)
+                     and r["assign"] in ("joint", offline(objective))]
+        runs = [{**r, "pass_speed": float(r.get("pass_speed") or 0.0)}
+                for r in base_rows + [r for r in fly_rows if r["objective"] == objective]]
         fly_summary = _fly_summary(runs)
         fly_record = record | {"pass_speeds": [0.0, *pass_speeds], "pass_step_mps": step, "fly_heads": h_fly}
         per_run = [{**{k: r.get(k) for k in ("pass_speed", "density", "heads", "seed", "assign", "weeds", "loss_pct",
@@ -243,15 +250,16 @@ def figure(options: ExperimentOptions) -> ExperimentResult:
                     "offline_loss_pct": r.get("bound_loss_pct", r.get("reference_loss_pct"))}
                    for r in runs if r["assign"] == "joint"]
         per_run.sort(key=lambda r: (r["pass_speed"], r["density"], r["seed"]))
-        files.append(_write_csv(out / "figure_fly.csv", per_run, record=fly_record))
-        files.append(_write_csv(out / "figure_fly_summary.csv", fly_summary, record=fly_record))
+        files.append(_write_csv(out / f"figure_fly{tag}.csv", per_run, record=fly_record | {"objective": objective}))
+        files.append(_write_csv(out / f"figure_fly{tag}_summary.csv", fly_summary,
+                                record=fly_record | {"objective": objective}))
         from bonnbot_opt.sim.plots import plot_fly
 
-        files.append(plot_fly(fly_summary, out / "figure_fly.png", fly_record))
-        fly = {f"{s['pass_speed']:g} m/s, λ={s['density']:g}": {"loss_pct": round(s["loss_pct"], 2),
-                                                               f"{s['offline']}_loss_pct": round(s["offline_loss_pct"],
-                                                                                                 2)}
-               for s in fly_summary}
+        files.append(plot_fly(fly_summary, out / f"figure_fly{tag}.png", fly_record | {"objective": objective},
+                              None if objective == "targets" else "offline plan (cover-lanes, a reference)"))
+        fly |= {f"{objective + ' ' if tag else ''}{s['pass_speed']:g} m/s, λ={s['density']:g}": {
+            "loss_pct": round(s["loss_pct"], 2), f"{s['offline']}_loss_pct": round(s["offline_loss_pct"], 2)}
+            for s in fly_summary}
     return ExperimentResult("figure", table, files, {"seeds": seeds, "length_m": length,
                                                       "runs": len(rows) + len(fly_rows),
                                                       "objectives": list(objectives), "checks": checks,

@@ -172,7 +172,7 @@ PASS_COLOURS = ("#000000", "#E69F00", "#56B4E9", "#009E73", "#CC79A7", "#D55E00"
 
 
 def plot_fly(summary: Sequence[Mapping[str, Any]], path: str | Path,
-             provenance: Mapping[str, Any] | None = None) -> Path:
+             provenance: Mapping[str, Any] | None = None, offline_label: str | None = None) -> Path:
     """Loss (%) of the joint online runs against density, one line per pass speed (``pass_speed`` m/s; 0: rest to
     rest; the mean over seeds) with the range over the seeds as a band, and the offline plan of the same pass speed
     dashed (the bound at 0 m/s, a reference with crossing; DESIGN §15) and the proven lower bound on the target loss
@@ -195,7 +195,8 @@ def plot_fly(summary: Sequence[Mapping[str, Any]], path: str | Path,
         lbs = [r.get("target_loss_bound_pct") for r in rows]
         if all(v not in (None, "") for v in lbs):
             ax.plot(xs, [float(v) for v in lbs], ls=":", lw=1.2, color=colour)  # type: ignore[arg-type]
-    ax.plot([], [], ls="--", color="0.4", label="offline plan (the bound at 0 m/s; else lagrange's, a reference)")
+    ax.plot([], [], ls="--", color="0.4",
+            label=offline_label or "offline plan (the bound at 0 m/s; else lagrange's, a reference)")
     ax.plot([], [], ls=":", color="0.4", label="proven lower bound on the target loss")
     ax.set_xscale("log")
     dens = sorted({float(r["density"]) for r in summary})

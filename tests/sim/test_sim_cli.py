@@ -85,6 +85,10 @@ def test_quick_experiments_write_csv_png_and_print_a_table(tmp_path, capsys, nam
         assert {float(r["density"]) for r in fly} == {3.0, 40.0} and (tmp_path / "figure_fly.png").exists()
         with (tmp_path / "figure_fly.csv").open() as fh:
             assert len(list(csv.DictReader(fh))) == 4  # one per run: 2 pass speeds × 2 densities × 1 seed
+        with (tmp_path / "figure_fly_hits_summary.csv").open() as fh:  # the same axis under hits (issue 22 item 7)
+            fly_hits = list(csv.DictReader(fh))
+        assert {(float(r["pass_speed"]), r["offline"]) for r in fly_hits} == {(0.0, "reference"), (1.0, "reference")}
+        assert (tmp_path / "figure_fly_hits.png").exists()
     else:  # the note says what the χ² test showed on these lanes (issue 26: it claimed non-uniform stand-ins)
         note = next(ln for ln in text.splitlines() if ln.startswith("note: "))
         for r in rows:
