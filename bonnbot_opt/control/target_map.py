@@ -180,9 +180,12 @@ class TargetMap:
         return int(math.floor(rec.x / self._cell)), int(math.floor(rec.y / self._cell))
 
     def _unindex(self, rec: TargetRecord) -> None:
-        cell = self._index.get(self._key(rec))
+        key = self._key(rec)
+        cell = self._index.get(key)
         if cell is not None and rec.id in cell:
             cell.remove(rec.id)
+            if not cell:  # an empty cell goes too: on a long lane the cells behind would grow with its length
+                del self._index[key]
 
 
 __all__ = ["WeedSighting", "TargetMap", "TargetRecord", "TargetStatus", "as_sighting"]
