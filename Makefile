@@ -74,11 +74,13 @@ typecheck: $(TEST_VENV)
 bench: $(STAMP)
 	$(PY) -m benchmarks
 
-# make soak (DESIGN §17; not part of make test, ~35 min, real time: run it on a quiet machine): the fault campaign of
-# >= 200 random faults on 4 emulated axes against a clean run, 20 SIGKILLs of a controller with a valve open, and the
-# controller node behind the lossy link, and the full chain behind it against a clean run (build/soak/lossy.json).
-# Short versions of each run in make test.
+# make soak (DESIGN §17; not part of make test, ~65 min, real time: run it on a quiet machine): the fault campaign of
+# >= 200 random faults on 4 emulated axes against a clean run, 20 SIGKILLs of a controller with a valve open, the
+# controller node behind the lossy link, and the full chain behind it against a clean run (build/soak/lossy.json),
+# then the 30-minute soak at λ = 20 (SOAK_MINUTES; per-minute table printed, build/soak/soak.json). Short versions
+# of each run in make test.
 SOAK_OUT ?= build/soak
+SOAK_MINUTES ?= 30
 soak: $(STAMP)
 	mkdir -p $(SOAK_OUT)
 	$(VENV)/bin/bonnbot-opt run --emulate --chaos 23 --duration 900 --format json > $(SOAK_OUT)/campaign.json \
@@ -91,6 +93,9 @@ soak: $(STAMP)
 		--lossy loss=0.1,dup=0.05,reorder=0.05,delay=0-0.2,seed=23 --report $(SOAK_OUT)/lossy.json > /dev/null \
 		2> $(SOAK_OUT)/lossy.log; rc=$$?; $(PY) -c "import json; d=json.load(open('$(SOAK_OUT)/lossy.json')); \
 		print('lossy:', json.dumps({k: d[k] for k in ('hits_lossy_vs_clean', 'checks', 'controller_inputs')}))"; test $$rc = 0
+	$(VENV)/bin/bonnbot-opt run --emulate --soak $(SOAK_MINUTES) --format json > $(SOAK_OUT)/soak.json \
+		2> $(SOAK_OUT)/soak.log; rc=$$?; $(PY) -c "import json,sys; from bonnbot_opt.sim.soak import soak_table; \
+		sys.stdout.write(soak_table(json.load(open('$(SOAK_OUT)/soak.json'))))"; test $$rc = 0
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

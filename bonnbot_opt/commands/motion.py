@@ -9,6 +9,9 @@
 * ``bonnbot-opt run --emulate --chaos SEED --duration S``: a fault campaign (random faults of every kind, one at a
   time, each cleared and reset) and a clean run of the same field; exit 1 unless every fault was caught within one
   cycle, no valve opened from a fault until the run recovered, and every reset recovered (DESIGN §17).
+* ``bonnbot-opt run --emulate --soak MINUTES``: a long run at λ = 20 (``--density``) that scores its hits as it goes
+  and forgets (:mod:`bonnbot_opt.sim.soak`): per minute cycle p95/max, rss, fds, threads; exit 1 unless issue 23's
+  targets hold (DESIGN §17.4).
 
 :func:`bonnbot_opt.sim.field_run.run_field` is the loop itself (also used by the tests and the benchmarks).
 """
@@ -66,7 +69,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     r.add_argument("--length", type=float, default=None, help="field length (m, default 3; or give --duration)")
     r.add_argument("--duration", type=float, default=None, metavar="S",
                    help="run this long (s): sets the field length for --speed (instead of --length)")
-    r.add_argument("--density", type=float, default=10.0, help="weeds per m² (default 10)")
+    r.add_argument("--density", type=float, default=None, help="weeds per m² (default 10; 20 with --soak)")
     r.add_argument("--heads", type=int, default=4, help="heads / axes (default 4)")
     r.add_argument("--speed", type=float, default=0.5, help="robot speed (m/s, default 0.5)")
     r.add_argument("--seed", type=int, default=0)
@@ -90,6 +93,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                         "(1.5-3 s clean between them), each cleared and reset; then a clean run of the same field "
                         "for the hit rate between faults")
     r.add_argument("--no-clean-run", action="store_true", help="with --chaos: skip the clean run")
+    r.add_argument("--soak", type=float, default=None, metavar="MINUTES",
+                   help="a long run (default λ = 20 weeds/m²) on a lane made as it drives, hits scored and forgotten "
+                        "as the robot passes; a row per minute (cycle p95/max, overruns, rss, fds, threads, planned, "
+                        "hit) and a verdict: rss growth after minute 1 < 5 MB, no fd or thread growth, p95 of the "
+                        "last minute within 20 %% of the first's (exit 1 otherwise); a trip is reset at once and "
+                        "counted")
     r.add_argument("--sample-every", type=float, default=None, metavar="S",
                    help="sample the process's rss, open fds and threads every S s (default 5 with --chaos or "
                         "--duration)")
@@ -176,6 +185,10 @@ def _run(args: argparse.Namespace) -> int:
     from bonnbot_opt.validation import number
 
     number(args.period, "--period", lo=1e-3, hi=1.0, unit="s")  # a control cycle between 1 ms and 1 s
+    if args.soak is not None:
+        return _soak(args)
+    if args.density is None:
+        args.density = 10.0
     from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.sim.fault_campaign import campaign_length_m
 
@@ -319,3 +332,47 @@ def _campaign(args: argparse.Namespace) -> int:
             print(f"  {r['injection']}: {r['action'] or 'NOT CAUGHT'} after {lat_ms} ms, openings "
                   f"{r['opens_after_fault']}, recovered after {r['recovered_after_s']}")
     return 0 if res.ok else 1
+
+
+def _soak(args: argparse.Namespace) -> int:
+    """``run --soak MINUTES``: the streaming run, a row per minute, the verdict (DESIGN §17.4)."""
+    from bonnbot_opt.errors import InvalidInputError
+    from bonnbot_opt.sim.soak import run_soak, soak_table
+    from bonnbot_opt.validation import number
+
+    given = [f for f, v in (("--chaos", args.chaos is not None), ("--inject", bool(args.inject)),
+                            ("--length", args.length is not None), ("--duration", args.duration is not None),
+                            ("--as-applied", args.as_applied is not None), ("--pass-speed", bool(args.pass_speed)),
+                            ("--no-clean-run", args.no_clean_run), ("--sample-every", args.sample_every is not None))
+             if v]
+    if given:
+        raise InvalidInputError(given[0], "not with --soak (a soak is one clean run of --soak minutes)")
+    number(args.soak, "--soak", lo=0.05, hi=24 * 60.0, unit="min")
+    number(args.speed, "--speed", unit="m/s")
+    density = 20.0 if args.density is None else number(args.density, "--density", lo=0, strict=True, hi=1000.0,
+                                                       unit="1/m²")
+    from tqdm import tqdm
+
+    total = round(60.0 * args.soak, 1)
+    bar = tqdm(total=total, desc="run --soak", unit="s", file=sys.stderr, leave=False,
+               bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
+
+    def on_cycle(t: float) -> None:
+        if t - bar.n >= 1.0 or t >= total:
+            bar.update(max(0.0, min(t, total) - bar.n))
+
+    try:
+        res = run_soak(duration_s=60.0 * args.soak, emulate=args.emulate, density=density, heads=args.heads,
+                       speed=args.speed, seed=args.seed, period_s=args.period, profile_method=args.method,
+                       axis_mode=args.mode, footprint=args.footprint, on_cycle=on_cycle,
+                       on_row=lambda row: bar.write(f"minute {row['minute']}: p95 {row['cycle_p95_ms']} ms, rss "
+                                                    f"{row['rss_mib']} MiB, fds {row['fds']}, threads "
+                                                    f"{row['threads']}", file=sys.stderr))
+    finally:
+        bar.close()
+    out = res.to_dict()
+    if args.format == "json":
+        print(dump_json(out), end="")
+    else:
+        sys.stdout.write(soak_table(out))
+    return 0 if out["verdict"]["ok"] is not False else 1  # trips (reset at once) are counted, not judged

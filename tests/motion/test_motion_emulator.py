@@ -231,6 +231,24 @@ def test_a_fault_campaign_on_the_emulator_catches_every_fault_and_every_reset_re
     assert res.run.resources and res.run.resources[-1]["threads"] > 1
 
 
+def test_a_soak_on_the_emulator_keeps_its_buffers_fds_and_threads_bounded():
+    """``run --emulate --soak``'s loop, 30 s in rows of 10 s at λ = 20: the drives' traces stay within their bound,
+    the lane and the controller's map hold only the window around the robot, and the process's open files and
+    threads do not grow from the first row to the last (the 30-minute soak with its rss and p95 targets is
+    ``make soak``)."""
+    from bonnbot_opt.sim import soak
+
+    res = soak.run_soak(duration_s=30.0, emulate=True, row_s=10.0)
+    assert len(res.rows) == 3, res.rows
+    first, last = res.rows[0], res.rows[-1]
+    assert last["fds"] <= first["fds"] and last["threads"] <= first["threads"], res.rows
+    for r in res.rows:
+        b = r["buffers"]
+        assert b["trace_samples"] <= soak.TRACE_KEEP and b["lane_weeds"] < 600 and b["targets"] < 200, res.rows
+        assert b["valve_events"] < 100 and b["logs"] <= 5 * soak.LOG_KEEP, res.rows
+    assert res.weeds > 150 and res.hit > 0.4 * res.weeds, (res.weeds, res.hit)
+
+
 def test_fly_through_on_emulated_drives_in_csp_mode_at_one_metre_per_second():
     """Issue 22 item 6: on an emulated dryve D1 drive streaming the crossing profile (csp) at up to 1 m/s, every
     planned weed is hit and the crossing speed measured from the drive's position trace is the plan's: within
