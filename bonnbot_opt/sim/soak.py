@@ -352,7 +352,7 @@ def run_soak(*, duration_s: float, emulate: bool = False, density: float = 20.0,
                 state["trimmed"] += _trim(ctl, valves, LOG_KEEP)
             b = buffers(ctl, valves, trace_len())
             state["buf"] = {k: max(v, state["buf"].get(k, 0)) for k, v in b.items()}
-        if t_rel >= state["next_row"]:
+        if t_rel >= state["next_row"] - period_s:  # (the run's last cycle may fall just short of its end)
             state["next_row"] += row_s
             _, rss, fds, threads = sampler.sample()
             cyc = np.asarray(state["cyc"])
