@@ -11,7 +11,7 @@
   cycle, no valve opened from a fault until the run recovered, and every reset recovered (DESIGN §17).
 * ``bonnbot-opt run --emulate --soak MINUTES``: a long run at λ = 20 (``--density``) that scores its hits as it goes
   and forgets (:mod:`bonnbot_opt.sim.soak`): per minute cycle p95/max, rss, fds, threads; exit 1 unless issue 23's
-  targets hold (DESIGN §17.4).
+  targets hold (DESIGN §17, "Long runs").
 
 :func:`bonnbot_opt.sim.field_run.run_field` is the loop itself (also used by the tests and the benchmarks).
 """
@@ -335,7 +335,7 @@ def _campaign(args: argparse.Namespace) -> int:
 
 
 def _soak(args: argparse.Namespace) -> int:
-    """``run --soak MINUTES``: the streaming run, a row per minute, the verdict (DESIGN §17.4)."""
+    """``run --soak MINUTES``: the streaming run, a row per minute, the verdict (DESIGN §17, "Long runs")."""
     from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.sim.soak import run_soak, soak_table
     from bonnbot_opt.validation import number

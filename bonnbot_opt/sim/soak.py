@@ -1,7 +1,7 @@
 """A long run that forgets: the controller over a lane generated as it drives, hits scored as the robot passes.
 
 :func:`run_soak` is :func:`bonnbot_opt.sim.field_run.run_field`'s loop for runs of any length (``bonnbot-opt run
---soak MINUTES``, DESIGN §17.4): memory must not grow with the length, so
+--soak MINUTES``, DESIGN §17, "Long runs"): memory must not grow with the length, so
 
 * the lane is generated lazily in segments of :data:`SEGMENT_M` m (each its own seed; weed ids run on);
 * a weed is *settled* once the last head is past it and every spray interval that could reach it was scored

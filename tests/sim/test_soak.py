@@ -1,6 +1,6 @@
-"""The soak's streaming run (``run --soak``, DESIGN §17.4): on the simulated clock its buffers stay bounded as the run
-lengthens, while the same run without forgetting (the leak) grows with it; the hits it scores as it goes are the hits
-``run_field`` scores at the end; the verdict judges the rows. (The emulated soak is in
+"""The soak's streaming run (``run --soak``, DESIGN §17, "Long runs"): on the simulated clock its buffers stay bounded
+as the run lengthens, while the same run without forgetting (the leak) grows with it; the hits it scores as it goes
+are the hits ``run_field`` scores at the end; the verdict judges the rows. (The emulated soak is in
 tests/motion/test_motion_emulator.py; the 30-minute one is ``make soak``.)"""
 
 from __future__ import annotations
