@@ -11,8 +11,8 @@
   (:data:`TRACE_KEEP` samples, ~8 s at the emulator's 1 ms tick while moving), the controller forgets done targets
   ``FORGET_BEHIND_M`` behind the last head and its logs (holds, resumes, notes, trips, refused opens) keep the newest
   :data:`LOG_KEEP` (their totals are counted);
-* a trip (on this shared machine: a starved drive poll) is reset at once, as an operator would, and counted
-  (``trips``; the fault campaign's ``reset_trips``), so that one starved moment does not end a 30-minute run.
+* a trip (on this shared machine: a starved drive poll) is reset at once on either clock, as an operator would, and
+  counted (``trips``; the fault campaign's ``reset_trips``), so that one starved moment does not end a 30-minute run.
 
 ``forget=False`` keeps everything, as ``run_field`` does (the leak the tests inject to show the bounds matter).
 Every ``row_s`` (a minute for the soak) a row: cycles, cycle p95 and max, overruns, the process's rss, open file
@@ -329,12 +329,11 @@ def run_soak(*, duration_s: float, emulate: bool = False, density: float = 20.0,
                 state["tripped"] = True
                 state["trips"] += 1
                 state["row_trips"] += 1
-            if emulate:  # (a reset waits for the drives on the wall clock: not on the simulated one)
-                try:
-                    ctl.reset()
-                    state["tripped"] = False
-                except ControllerFaultError:
-                    pass
+            try:  # (on both clocks: a simulated run left tripped would score nothing for the rest of the run)
+                ctl.reset()
+                state["tripped"] = False
+            except ControllerFaultError:
+                pass
         state["cyc"].append(rep.elapsed_s * 1e3)
         state["over"] += int(rep.overrun)
         state["cycles"] += 1

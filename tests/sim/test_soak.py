@@ -128,3 +128,28 @@ def test_run_soak_prints_rows_and_a_verdict_and_refuses_what_cannot_work(capsys)
                 ["--soak", "1", "--density", "-1"], ["--soak", "1", "--inject", "fault@1"]):
         assert main(["run", *bad]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_a_trip_on_the_simulated_clock_is_reset_and_the_run_goes_on_spraying(monkeypatch):
+    """A drive fault 10 s into a simulated soak: counted once, reset at once (an operator), and the rows after it
+    still plan and hit weeds (a run left tripped would settle every later weed as missed)."""
+    from bonnbot_opt.control import kinematic_axis
+
+    made: list = []
+    real_init = kinematic_axis.KinematicAxis.__init__
+
+    def init(self, *a, **kw):  # noqa: ANN001, ANN002, ANN003
+        real_init(self, *a, **kw)
+        made.append(self)
+
+    monkeypatch.setattr(kinematic_axis.KinematicAxis, "__init__", init)
+    fired = []
+
+    def on_cycle(t: float) -> None:
+        if t >= 10.0 and not fired:
+            fired.append(t)
+            made[0].inject("fault")
+
+    res = run_soak(duration_s=24.0, row_s=8.0, density=20.0, profile_method="analytic", on_cycle=on_cycle)
+    assert fired and res.trips == 1, res.faults
+    assert res.rows[-1]["planned"] > 0 and res.rows[-1]["hit"] > 0, res.rows
