@@ -9,8 +9,19 @@ multipliers ``μ_k >= 0`` leaves one longest-path problem per head::
 
 and for *every* ``μ >= 0`` ``UB(μ)`` is at least the most weeds any plan sprays: a plan's routes are routes of the
 relaxed problem, worth ``Σ_k μ_k + Σ_{k sprayed} (1 - μ_k) = count + Σ_{k not sprayed} μ_k >= count``. So
-``floor(min UB)`` is a proven bound on the count (``stats["bound_count"]``). The best ``μ`` gives the LP bound of the
-level-expanded model (each head's route polytope is integral); it is sought by subgradient steps
+``floor(min UB)`` over the points evaluated is a proven bound on the count (``stats["bound_count"]``), whichever
+method chose the points. The best ``μ`` gives the LP bound of the level-expanded model (each head's route polytope
+is integral).
+
+**The dual** (``solver_options={"dual": …}``). ``"bundle"`` (default, ``BUNDLE_ITERATIONS = 40``): a proximal bundle
+method. Each evaluation at ``μ_j`` is a cut ``UB(μ) >= c_j + g_j·μ`` (``c_j`` the relaxed routes' weed count,
+``g_j = 1 - x_j``, ``x_jk`` the heads visiting ``k``: the routes stay routes for every ``μ``); the next point is
+``argmin over μ >= 0 of max_j (c_j + g_j·μ) + ‖μ - μ̂‖²/(2t)`` over the newest ``BUNDLE_CUTS`` cuts, solved through its
+dual over the simplex of cut weights by accelerated projected gradient (``BUNDLE_MASTER_ITERS`` steps; ~6 ms at
+1 040 weeds); the centre ``μ̂`` moves when ``UB`` falls by ``BUNDLE_SERIOUS`` of the decrease the cuts predicted
+(``t`` doubled when it fell by half of it), else ``t`` shrinks by ``BUNDLE_DOWN`` down to ``BUNDLE_T_FLOOR`` of its
+start, ``BUNDLE_T0`` times Polyak's step ``(UB - LB)/‖g‖²``. The master need not be exact: the bound is read off
+the evaluations only. ``"subgradient"`` (the earlier method, ``MAX_ITERATIONS = 60``): steps
 ``μ ← max(0, μ - θ·(UB - LB)/‖d‖²·d)`` along ``d = g + 0.7·d_prev``, ``g_k = 1 - (heads visiting k)`` (Polyak's
 step on a deflected subgradient, ``θ`` halved when ``UB`` stalls). Only the count is certified: the movement cost
 of the plan is a good one, not a proven least.
@@ -41,11 +52,13 @@ exact lexicographic re-plan, each head over its own and the free weeds. No subgr
 longest paths instead of ~100, never fewer weeds than the start, ``bound_count`` the trivial one (the candidates),
 ``stats["warm_count"]`` the start's count, ``floor_count`` ``None``. Not with ``max_iterations`` (one line).
 
-``time_limit_s`` stops the subgradient loop (status ``time_limit``; the bound is the best found so far, the final
-re-plan of 3 still runs); ``solver_options={"max_iterations": N}`` caps it (default 60).
+``time_limit_s`` stops the dual loop (status ``time_limit``; the bound is the best found so far, the final
+re-plan of 3 still runs); ``solver_options={"max_iterations": N}`` caps it (default 40 bundle, 60 subgradient).
 ``status``: ``feasible`` (the cost is not certified); ``stats``: ``bound_count``, ``gap_count`` (bound - count),
 ``gap_pct`` (in % of the ``candidates``, the reachable weeds), ``count_proven`` (``gap_count == 0``),
 ``floor_count`` (the rest-to-rest optimum), ``iterations``, ``dp_evaluations``, ``lagrange_s``/``floor_s``/``polish_s``.
+
+Size: one solver — the relaxation's sweep, its two dual methods and the primal repair share the sweep's arrays.
 """
 
 from __future__ import annotations
@@ -72,8 +85,11 @@ from bonnbot_opt.solvers.base import (
 )
 
 _NEG = -math.inf
-#: Most subgradient iterations (``solver_options["max_iterations"]`` changes it).
+#: Most dual iterations of the subgradient method (``solver_options["max_iterations"]`` changes it) ...
 MAX_ITERATIONS = 60
+#: ... and of the proximal bundle method, the default (20 m lanes at λ = 40, seeds 12–14, not tuned on: bounds
+#: 709 / 709 / 690 in 40 iterations against the subgradient's 711 / 710 / 692 in 60; docs/results.md).
+BUNDLE_ITERATIONS = 40
 #: Iterations without a better ``UB`` after which ``θ`` is halved.
 STALL = 6
 #: The relaxed routes are repaired into a plan every this many iterations (and at the last).
@@ -89,6 +105,22 @@ THETA0 = 1.0
 DEFLECTION = 0.7
 #: Rounds of lexicographic re-plans (each head once per round) from a warm start (``solver_options["warm_start"]``).
 WARM_ROUNDS = 1
+#: The dual methods (``solver_options["dual"]``), the default first.
+DUALS = ("bundle", "subgradient")
+#: Proximal bundle: the prox weight ``t`` starts at this times Polyak's step ``(UB - LB)/‖g‖²`` (measured on a 5 m
+#: lane at λ = 40, seed 11, 60 evaluations: UB 177.1 with 4, 177.5 with 2, 179.2 with 0.5).
+BUNDLE_T0 = 4.0
+#: ``t`` is multiplied by this after a serious step that achieved at least half the predicted decrease ...
+BUNDLE_UP = 2.0
+#: ... and by this after a null step, down to ``BUNDLE_T_FLOOR`` times its start (tuned on seed 11, 20 m lane, 60
+#: evaluations: UB 701.4 with 0.9 and 0.5, 704.5 with 0.8 and no floor, 714.0 with 0.6; the subgradient 707.1).
+BUNDLE_DOWN = 0.9
+BUNDLE_T_FLOOR = 0.5
+#: A serious step (the centre moves) needs this share of the decrease the model predicted.
+BUNDLE_SERIOUS = 0.1
+#: Cuts kept (the newest); accelerated projected-gradient iterations per master solve.
+BUNDLE_CUTS = 20
+BUNDLE_MASTER_ITERS = 100
 
 
 class _Sweep:
@@ -265,7 +297,7 @@ class Lagrange:
                     "DAG, subgradient) with a proven count bound; primal by coordinate ascent from the "
                     "rest-to-rest optimum",
         limits=True,
-        options=("max_iterations", "warm_start"),
+        options=("max_iterations", "warm_start", "dual"),
         crossing=True,
     )
 
@@ -274,7 +306,11 @@ class Lagrange:
             from bonnbot_opt.solvers.ssp import solve_ssp
 
             return solve_ssp(graph)  # rest-to-rest: the exact field-scale solver answers
-        max_it = options.solver_options.get("max_iterations", MAX_ITERATIONS)
+        dual = options.solver_options.get("dual", DUALS[0])
+        if dual not in DUALS:
+            raise InvalidInputError("solver_options.dual", f"must be one of {', '.join(DUALS)}, got {dual!r}")
+        max_it = options.solver_options.get("max_iterations", BUNDLE_ITERATIONS if dual == "bundle"
+                                            else MAX_ITERATIONS)
         if isinstance(max_it, bool) or not isinstance(max_it, int) or max_it < 0:
             raise InvalidInputError("solver_options.max_iterations", f"must be an integer >= 0, got {max_it!r}")
         h = graph.n_heads
@@ -282,10 +318,13 @@ class Lagrange:
             if "max_iterations" in options.solver_options:
                 raise InvalidInputError("solver_options.warm_start", "takes no max_iterations (a warm start runs "
                                         "the coordinate ascent only, no subgradient)")
+            if "dual" in options.solver_options:
+                raise InvalidInputError("solver_options.warm_start", "takes no dual (a warm start runs the "
+                                        "coordinate ascent only, no dual method)")
             return _solve_warm(graph, _warm_paths(graph, options.solver_options["warm_start"]))
         if graph.n == 0 or h == 0:
             return GraphSolution([[] for _ in range(h)], _stats(0, 0, 0, 0, 0, 0, {}), FEASIBLE)
-        return _solve(graph, max_it, options)
+        return _solve(graph, max_it, options, dual)
 
 
 def warm_start_option(routes: Mapping[Any, Sequence[Any]]) -> str:
@@ -365,7 +404,7 @@ def _solve_warm(graph: RoutingGraph, warm: list[list[int]]) -> GraphSolution:
     return GraphSolution(best, stats, FEASIBLE, {"build_s": build_s})
 
 
-def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolution:
+def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions, dual: str = DUALS[0]) -> GraphSolution:
     n, h = graph.n, graph.n_heads
     times: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -395,6 +434,7 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolu
     status = FEASIBLE
     heads = list(range(h))
     direction = np.zeros(n)
+    bundle = _Bundle() if dual == "bundle" else None
     while it < max_it:
         if options.deadline is not None and time.perf_counter() >= options.deadline:
             status = TIME_LIMIT
@@ -405,7 +445,7 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolu
         ub = float(mu.sum() + values.sum())
         if ub < ub_best - 1e-9:
             ub_best, stall = ub, 0
-        else:
+        elif bundle is None:
             stall += 1
             if stall >= STALL:
                 theta, stall = theta / 2, 0
@@ -425,6 +465,9 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolu
             if n > lb:
                 best, lb = [list(p) for p in relaxed], n
             break
+        if bundle is not None:
+            mu = bundle.step(mu, ub, visits, lb)
+            continue
         direction = g + DEFLECTION * direction
         norm = float(direction @ direction)
         mu = np.maximum(0.0, mu - theta * max(ub - lb, 1e-3) / norm * direction)
@@ -440,6 +483,82 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions) -> GraphSolu
         raise SolverError(f"lagrange: count {count} above its own proven bound {bound}")
     stats = _stats(count, bound, n, floor_count, it, evals, times)
     return GraphSolution(best, stats, status, {"build_s": times["build_s"]})
+
+
+class _Bundle:
+    """Proximal bundle method for ``min UB(μ)``, ``μ >= 0`` (module docstring, "The dual"). Each evaluation at ``μ_j``
+    (relaxed routes visiting weed ``k`` ``x_jk`` times) gives the cut ``UB(μ) >= c_j + g_j·μ`` with
+    ``c_j = Σ_k x_jk`` and ``g_j = 1 - x_j`` (the routes stay routes for every ``μ``); the next point minimises the
+    cuts' maximum plus ``‖μ - μ̂‖²/(2t)`` over ``μ >= 0`` (:func:`_prox_master`). The centre ``μ̂`` moves only when
+    ``UB`` falls by ``BUNDLE_SERIOUS`` of the predicted decrease. The master is solved approximately; the bound does
+    not depend on it (it is ``min UB`` over the points evaluated)."""
+
+    def __init__(self) -> None:
+        self.c: list[float] = []
+        self.g: list[np.ndarray] = []
+        self.alpha = np.zeros(0)
+        self.center = np.zeros(0)
+        self.ub_center = math.inf
+        self.t = self.t0 = 0.0
+        self.predicted = 0.0
+
+    def step(self, mu: np.ndarray, ub: float, visits: np.ndarray, lb: float) -> np.ndarray:
+        """Record the evaluation ``UB(mu) = ub`` with its routes' ``visits``; return the next point to evaluate."""
+        g = 1.0 - visits
+        if not self.g:
+            self.center, self.ub_center = mu, ub
+            self.t = self.t0 = BUNDLE_T0 * max(ub - lb, 1e-3) / float(g @ g)
+        elif self.ub_center - ub >= BUNDLE_SERIOUS * self.predicted:
+            if self.ub_center - ub >= 0.5 * self.predicted:
+                self.t *= BUNDLE_UP
+            self.center, self.ub_center = mu, ub
+        else:
+            self.t = max(self.t * BUNDLE_DOWN, BUNDLE_T_FLOOR * self.t0)
+        if len(self.c) >= BUNDLE_CUTS:  # the cuts folded into their aggregate, a valid cut (a convex combination)
+            a = self.alpha
+            self.c = [float(a @ np.asarray(self.c))] + self.c[len(self.c) - BUNDLE_CUTS + 2:]
+            self.g = [a @ np.asarray(self.g)] + self.g[len(self.g) - BUNDLE_CUTS + 2:]
+            self.alpha = np.zeros(len(self.c))
+            self.alpha[0] = 1.0  # the aggregate alone gives the last master's point
+        self.c.append(float(visits.sum()))
+        self.g.append(g)
+        self.alpha = np.append(self.alpha, 0.0)
+        if self.alpha.sum() <= 0:
+            self.alpha[-1] = 1.0
+        nxt, model, self.alpha = _prox_master(np.asarray(self.c), np.asarray(self.g), self.center, self.t,
+                                              self.alpha / self.alpha.sum())
+        self.predicted = self.ub_center - model
+        return nxt
+
+
+def _prox_master(c: np.ndarray, g: np.ndarray, center: np.ndarray, t: float, alpha: np.ndarray,
+                 iters: int = BUNDLE_MASTER_ITERS) -> tuple[np.ndarray, float, np.ndarray]:
+    """``argmin over μ >= 0 of max_j (c_j + g_j·μ) + ‖μ - center‖²/(2t)``, approximately, through its dual: the
+    concave ``φ(α) = Σ α_j c_j + min over μ >= 0 of ((Gᵀα)·μ + ‖μ - center‖²/(2t))``, maximised over the simplex
+    by accelerated projected gradient from ``alpha`` (its minimiser ``μ(α) = max(0, center - t·Gᵀα)``, its
+    gradient ``c + G·μ(α)``, Lipschitz ``t·λ_max(G Gᵀ)``). Returns ``μ(α)``, the cuts' maximum there (the model
+    value) and ``α``."""
+    lip = t * float(np.linalg.eigvalsh(g @ g.T)[-1]) + 1e-12
+    a = y = alpha
+    tk = 1.0
+    for _ in range(iters):
+        grad = c + g @ np.maximum(0.0, center - t * (g.T @ y))
+        z = _project_simplex(y + grad / lip)
+        tn = (1.0 + math.sqrt(1.0 + 4.0 * tk * tk)) / 2.0
+        y = z + (tk - 1.0) / tn * (z - a)
+        a, tk = z, tn
+    mu = np.maximum(0.0, center - t * (g.T @ a))
+    return mu, float(np.max(c + g @ mu)), a
+
+
+def _project_simplex(v: np.ndarray) -> np.ndarray:
+    """The Euclidean projection of ``v`` onto ``{α >= 0, Σ α = 1}`` (sort and threshold)."""
+    u = np.sort(v)[::-1]
+    css = np.cumsum(u) - 1.0
+    ind = np.arange(1, len(v) + 1)
+    r = int(np.flatnonzero(u - css / ind > 0)[-1])
+    out: np.ndarray = np.maximum(v - css[r] / (r + 1), 0.0)
+    return out
 
 
 def _ascent(graph: RoutingGraph, sweep: _Sweep, paths: list[list[int]], mu: np.ndarray | None, rounds: int,

@@ -8,17 +8,19 @@ valid), with an honest status and gap; on a lane of a hundred weeds the same hol
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bonnbot_opt
 from bonnbot_opt.errors import InvalidInputError
+from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.model import Instance
 from bonnbot_opt.planning.instances import random_instance
 from bonnbot_opt.planning.planner import CROSSING_FIELD_SCALE
 from bonnbot_opt.planning.verify import verify
-from bonnbot_opt.solvers.lagrange import warm_start_option
+from bonnbot_opt.solvers.lagrange import _Bundle, _project_simplex, _prox_master, _Sweep, warm_start_option
 from bonnbot_opt.testing import exact_optimum, instances
 
 
@@ -96,6 +98,100 @@ def test_a_time_limit_stops_the_subgradient_with_a_valid_plan() -> None:
     assert plan.status == "time_limit" and plan.stats["iterations"] == 0
     assert plan.stats["bound_count"] == plan.stats["candidates"]
     assert verify(inst, plan).ok and plan.sprayed >= plan.stats["floor_count"]
+
+
+# ---------------------------------------------------------------- the dual methods (issue 22 item 4 target)
+@settings(max_examples=100, deadline=None)
+@given(instances(max_weeds=7, max_heads=3, model="kinematic", pass_speed=st.sampled_from([0.5, 1.0, 2.0])))
+def test_the_subgradient_dual_bound_is_valid_too(inst: Instance) -> None:
+    """The earlier dual (``dual="subgradient"``, kept selectable): rest-to-rest <= count <= optimum <= bound."""
+    plan = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"dual": "subgradient"})
+    _check(inst, plan)
+    rest = exact_optimum(inst.with_pass_speed(0.0))[0]
+    assert rest <= plan.sprayed <= exact_optimum(inst)[0] <= plan.stats["bound_count"]
+
+
+def test_the_bundle_reaches_the_lp_bound_on_a_5_m_lane() -> None:
+    """260 weeds (λ = 40, H = 4, 1 m/s, seed 11): the LP relaxation of the level-expanded MILP is 176.0 (HiGHS,
+    docs/results.md), so no bound of this relaxation is below 176; the bundle method reaches it within its 40
+    iterations, the subgradient does not in 60 (177). Both plans verify."""
+    inst = random_instance(260, 4, 40.0, "kinematic", seed=11).with_pass_speed(1.0)
+    new = bonnbot_opt.plan(inst, solver="lagrange")
+    old = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"dual": "subgradient"})
+    _check(inst, new)
+    _check(inst, old)
+    assert new.stats["iterations"] <= 40 < old.stats["iterations"]
+    assert new.stats["bound_count"] == 176 < old.stats["bound_count"]
+
+
+def test_every_cut_the_bundle_keeps_is_below_the_dual_function() -> None:
+    """The bundle's cuts (each evaluation's and the aggregates that replace old ones after ``BUNDLE_CUTS``) are
+    lower bounds of ``UB(μ)``: checked at every point the method evaluates and at random ``μ >= 0``."""
+    inst = random_instance(104, 4, 40.0, "kinematic", seed=3).with_pass_speed(1.0)
+    graph = RoutingGraph.build(inst)
+    sweep = _Sweep(graph)
+    n, h = graph.n, graph.n_heads
+
+    def ub(mu: np.ndarray) -> float:
+        values, _ = sweep.longest(np.repeat((1.0 - mu)[:, None], h, axis=1), list(range(h)))
+        return float(mu.sum() + values.sum())
+
+    rng = np.random.default_rng(5)
+    bundle, mu, seen = _Bundle(), np.zeros(n), []
+    for _ in range(30):
+        values, routes = sweep.longest(np.repeat((1.0 - mu)[:, None], h, axis=1), list(range(h)))
+        visits = np.zeros(n)
+        for p in routes:
+            visits[p] += 1
+        seen.append(mu)
+        mu = bundle.step(mu, float(mu.sum() + values.sum()), visits, 60.0)
+    assert len(bundle.c) <= 20
+    for m in seen + [mu] + [rng.uniform(0.0, 1.0, n) * rng.uniform(0.0, 1.0) for _ in range(10)]:
+        assert max(c + g @ m for c, g in zip(bundle.c, bundle.g, strict=True)) <= ub(m) + 1e-9
+
+
+def test_the_prox_master_minimises_the_cut_model_plus_the_prox_term() -> None:
+    """Random cuts in two dimensions: the master's point is in ``μ >= 0`` and its objective
+    ``max_j (c_j + g_j·μ) + ‖μ - centre‖²/(2t)`` is the least on a 0.01 grid of [0, 2]² (up to the grid's
+    resolution); the returned weights lie on the simplex and the model value is the cuts' maximum there."""
+    rng = np.random.default_rng(7)
+    axis = np.linspace(0.0, 2.0, 201)
+    grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+    for _ in range(30):
+        k = int(rng.integers(1, 6))
+        c, g = rng.uniform(0.0, 3.0, k), rng.uniform(-1.0, 1.0, (k, 2))
+        centre, t = rng.uniform(0.0, 1.0, 2), float(rng.uniform(0.5, 2.0))
+        mu, model, a = _prox_master(c, g, centre, t, np.full(k, 1.0 / k), iters=3000)
+
+        def f(m: np.ndarray, c: np.ndarray = c, g: np.ndarray = g, centre: np.ndarray = centre,
+              t: float = t) -> np.ndarray:
+            out: np.ndarray = (c + m @ g.T).max(axis=-1) + ((m - centre) ** 2).sum(axis=-1) / (2 * t)
+            return out
+
+        assert (mu >= 0).all() and (a >= 0).all() and a.sum() == pytest.approx(1.0)
+        assert model == pytest.approx(float((c + g @ mu).max()))
+        assert float(f(mu)) <= float(f(grid).min()) + 1e-6
+        assert float(f(mu)) >= float(f(grid).min()) - 0.05
+
+
+def test_the_simplex_projection_is_the_nearest_point() -> None:
+    """``_project_simplex(v)`` is on the simplex and satisfies the projection's optimality condition
+    ``(v - p)·(q - p) <= 0`` for points ``q`` of the simplex (its vertices suffice)."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        v = rng.normal(0.0, 2.0, int(rng.integers(1, 8)))
+        p = _project_simplex(v)
+        assert (p >= 0).all() and p.sum() == pytest.approx(1.0)
+        assert ((v - p) @ (np.eye(len(v)) - p).T <= 1e-9).all()
+
+
+@pytest.mark.parametrize("bad", ["volume", 1, ""])
+def test_bad_dual_is_one_line(bad: object) -> None:
+    inst = random_instance(5, 2, 40.0, "kinematic", seed=4).with_pass_speed(1.0)
+    with pytest.raises(InvalidInputError, match=r"^solver_options.dual: must be one of bundle, subgradient"):
+        bonnbot_opt.plan(inst, solver="lagrange", solver_options={"dual": bad})  # type: ignore[dict-item]
+    with pytest.raises(InvalidInputError, match=r"^solver_options.warm_start: takes no dual"):
+        bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": "[]", "dual": "bundle"})
 
 
 # ---------------------------------------------------------------- warm start (online planning, issue 22 targets)
