@@ -8,14 +8,13 @@
   head 0 of 4), rest-to-rest against ``pass_speed = 1 m/s`` with ``m = 2`` (ratio = how many times slower), and the
   weeds each sprays.
 * ``lagrange``: the joint fly-through plan of a 20 m lane at λ = 40 (kinematic, H = 4, 1 m/s, 2 levels, ≈ 1 040
-  weeds; seed 11 is the one the solver was tuned on, 12 and 13 are not) against the rest-to-rest joint optimum
-  (``ssp``, the same weeds with ``pass_speed = 0``) in the same run: whole ``plan()`` times, the weeds each sprays,
-  and the certified gap (``bound_count - count``, in % of the candidate weeds). Target (issue 22): under 2 s with a
-  gap of at most 1 %. A second row per seed: the gap reached with ``time_limit_s = 2``.
-* ``online``: the simulator's per-frame joint plan time (p95 over the frames with a solve) on a 20 m × 3-row lane at
-  λ = 40 (kinematic, H = 4, 1 m/s, 2 levels, seed 31, not used for tuning) with ``lagrange``'s warm start from the
-  previous frame's routes, against the rest-to-rest run of the same lane in the same run (baseline) and, in
-  ``extra``, the cold ``lagrange`` per frame (today's default) with both losses. Target (issue 22): p95 < 20 ms.
+  weeds; seeds 12–14, not tuned on — 11 was) against the rest-to-rest joint optimum (``ssp``, the same weeds with
+  ``pass_speed = 0``) in the same run: whole ``plan()`` times, the weeds each sprays, and the certified gap
+  (``bound_count - count``, in % of the candidate weeds), of the default dual (bundle) and, in ``extra``, of the
+  earlier one (``dual="subgradient"``) in the same run. Target (issue 22): under 2 s with a gap of at most 1 %. A
+  second row per seed: the gap reached with ``time_limit_s = 2``. These rows alone:
+  ``python -c "from benchmarks.bench_fly import _lagrange; from benchmarks.__main__ import _print_row as p;
+  [p(r) for r in _lagrange(20.0, (12, 13, 14))]"``.
 """
 
 from __future__ import annotations
@@ -108,15 +107,20 @@ def _lagrange(length_m: float, seeds: tuple[int, ...]) -> list[Row]:
         t_rest = time.perf_counter() - t0
         fly = inst.with_pass_speed(1.0)
         t0 = time.perf_counter()
+        old = bonnbot_opt.plan(fly, solver="lagrange", solver_options={"dual": "subgradient"})
+        t_old = time.perf_counter() - t0
+        t0 = time.perf_counter()
         p = bonnbot_opt.plan(fly, solver="lagrange")
         t_fly = time.perf_counter() - t0
-        st = p.stats
-        ok = bonnbot_opt.verify(fly, p).ok
+        st, so = p.stats, old.stats
+        ok = bonnbot_opt.verify(fly, p).ok and bonnbot_opt.verify(fly, old).ok
         rows.append(Row(TOPIC, f"lagrange joint, {length_m:g} m lane λ=40 ({n} weeds, H=4), 1 m/s, seed {seed}",
                         t_fly, "s", baseline=t_rest, baseline_name="ssp rest-to-rest", ratio=t_rest / t_fly,
                         target="< 2 s, gap <= 1 %", ok=ok and t_fly < 2.0 and st["gap_pct"] <= 1.0,
-                        extra=f"sprayed {p.sprayed} (rest-to-rest {rest.sprayed}), bound {st['bound_count']}, "
-                              f"gap {st['gap_count']} = {st['gap_pct']:.2f} %, {st['iterations']} iterations, "
+                        extra=f"bundle: sprayed {p.sprayed} (rest-to-rest {rest.sprayed}), bound {st['bound_count']}, "
+                              f"gap {st['gap_count']} = {st['gap_pct']:.2f} %, {st['iterations']} iterations; "
+                              f"subgradient (old) {t_old:.2f} s: sprayed {old.sprayed}, bound {so['bound_count']}, "
+                              f"gap {so['gap_pct']:.2f} %, {so['iterations']} iterations; "
                               f"verify {'ok' if ok else 'FAILED'} (shared machine)"))
         t0 = time.perf_counter()
         q = bonnbot_opt.plan(fly, solver="lagrange", time_limit_s=2.0)  # the issue's budget: what gap fits in it
@@ -154,4 +158,4 @@ def _online(length_m: float) -> list[Row]:
 
 def run(quick: bool = False) -> list[Row]:
     return [_agreement(100 if quick else 1000), *_per_head(5.0 if quick else 20.0),
-            *_lagrange(5.0 if quick else 20.0, (11,) if quick else (11, 12, 13)), *_online(5.0 if quick else 20.0)]
+            *_lagrange(5.0 if quick else 20.0, (11,) if quick else (12, 13, 14)), *_online(5.0 if quick else 20.0)]

@@ -16,8 +16,9 @@ is integral).
 **The dual** (``solver_options={"dual": …}``). ``"bundle"`` (default, ``BUNDLE_ITERATIONS = 40``): a proximal bundle
 method. Each evaluation at ``μ_j`` is a cut ``UB(μ) >= c_j + g_j·μ`` (``c_j`` the relaxed routes' weed count,
 ``g_j = 1 - x_j``, ``x_jk`` the heads visiting ``k``: the routes stay routes for every ``μ``); the next point is
-``argmin over μ >= 0 of max_j (c_j + g_j·μ) + ‖μ - μ̂‖²/(2t)`` over the newest ``BUNDLE_CUTS`` cuts, solved through its
-dual over the simplex of cut weights by accelerated projected gradient (``BUNDLE_MASTER_ITERS`` steps; ~6 ms at
+``argmin over μ >= 0 of max_j (c_j + g_j·μ) + ‖μ - μ̂‖²/(2t)`` over ``BUNDLE_CUTS`` cuts (the newest; older ones
+folded into their aggregate ``Σ α_j·cut_j`` with the master's weights, itself a valid cut), solved through its
+dual over the simplex of cut weights by accelerated projected gradient (``BUNDLE_MASTER_ITERS`` steps; ~4 ms at
 1 040 weeds); the centre ``μ̂`` moves when ``UB`` falls by ``BUNDLE_SERIOUS`` of the decrease the cuts predicted
 (``t`` doubled when it fell by half of it), else ``t`` shrinks by ``BUNDLE_DOWN`` down to ``BUNDLE_T_FLOOR`` of its
 start, ``BUNDLE_T0`` times Polyak's step ``(UB - LB)/‖g‖²``. The master need not be exact: the bound is read off
@@ -118,9 +119,10 @@ BUNDLE_DOWN = 0.9
 BUNDLE_T_FLOOR = 0.5
 #: A serious step (the centre moves) needs this share of the decrease the model predicted.
 BUNDLE_SERIOUS = 0.1
-#: Cuts kept (the newest); accelerated projected-gradient iterations per master solve.
+#: Cuts kept (the newest, the rest folded into their aggregate); accelerated projected-gradient iterations per
+#: master solve (seed 11, 20 m: bound 704 with 100, 703 with 50, 702 with 30; 50 kept).
 BUNDLE_CUTS = 20
-BUNDLE_MASTER_ITERS = 100
+BUNDLE_MASTER_ITERS = 50
 
 
 class _Sweep:
