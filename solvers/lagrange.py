@@ -13,19 +13,20 @@ relaxed problem, worth ``Σ_k μ_k + Σ_{k sprayed} (1 - μ_k) = count + Σ_{k n
 method chose the points. The best ``μ`` gives the LP bound of the level-expanded model (each head's route polytope
 is integral).
 
-**The dual** (``solver_options={"dual": …}``). ``"bundle"`` (default, ``BUNDLE_ITERATIONS = 40``): a proximal bundle
-method. Each evaluation at ``μ_j`` is a cut ``UB(μ) >= c_j + g_j·μ`` (``c_j`` the relaxed routes' weed count,
-``g_j = 1 - x_j``, ``x_jk`` the heads visiting ``k``: the routes stay routes for every ``μ``); the next point is
+**The dual** (``solver_options={"dual": …}``, ``stats["dual"]``). ``"bundle"`` (default from ``BUNDLE_FROM`` candidate
+weeds on, ``BUNDLE_ITERATIONS = 40``): a proximal bundle method. Each evaluation at ``μ_j`` is a cut
+``UB(μ) >= c_j + g_j·μ`` (``c_j`` the relaxed routes' weed count, ``g_j = 1 - x_j``, ``x_jk`` the heads visiting
+``k``: the routes stay routes for every ``μ``); the next point is
 ``argmin over μ >= 0 of max_j (c_j + g_j·μ) + ‖μ - μ̂‖²/(2t)`` over ``BUNDLE_CUTS`` cuts (the newest; older ones
-folded into their aggregate ``Σ α_j·cut_j`` with the master's weights, itself a valid cut), solved through its
-dual over the simplex of cut weights by accelerated projected gradient (``BUNDLE_MASTER_ITERS`` steps; ~4 ms at
-1 040 weeds); the centre ``μ̂`` moves when ``UB`` falls by ``BUNDLE_SERIOUS`` of the decrease the cuts predicted
-(``t`` doubled when it fell by half of it), else ``t`` shrinks by ``BUNDLE_DOWN`` down to ``BUNDLE_T_FLOOR`` of its
-start, ``BUNDLE_T0`` times Polyak's step ``(UB - LB)/‖g‖²``. The master need not be exact: the bound is read off
-the evaluations only. ``"subgradient"`` (the earlier method, ``MAX_ITERATIONS = 60``): steps
-``μ ← max(0, μ - θ·(UB - LB)/‖d‖²·d)`` along ``d = g + 0.7·d_prev``, ``g_k = 1 - (heads visiting k)`` (Polyak's
-step on a deflected subgradient, ``θ`` halved when ``UB`` stalls). Only the count is certified: the movement cost
-of the plan is a good one, not a proven least.
+folded into their aggregate ``Σ α_j·cut_j`` with the master's weights, itself a valid cut), solved through its dual
+over the simplex of cut weights by accelerated projected gradient (``BUNDLE_MASTER_ITERS`` steps; ~4 ms at 1 040
+weeds); the centre ``μ̂`` moves when ``UB`` falls by ``BUNDLE_SERIOUS`` of the decrease the cuts predicted (``t``
+doubled when it fell by half of it), else ``t`` shrinks by ``BUNDLE_DOWN`` down to ``BUNDLE_T_FLOOR`` of its start,
+``BUNDLE_T0`` times Polyak's step ``(UB - LB)/‖g‖²``. The master need not be exact: the bound is read off the
+evaluations only. ``"subgradient"`` (the earlier method, the default below ``BUNDLE_FROM``, ``MAX_ITERATIONS = 60``):
+steps ``μ ← max(0, μ - θ·(UB - LB)/‖d‖²·d)`` along ``d = g + 0.7·d_prev``, ``g_k = 1 - (heads visiting k)`` (Polyak's
+step on a deflected subgradient, ``θ`` halved when ``UB`` stalls). Only the count is certified: the movement cost of
+the plan is a good one, not a proven least.
 
 **The longest paths** are exact: states ``(k, l)`` in time order; a state's best value is its reward plus the best
 of its start arc, its near arcs (the crossing graph's, tested) and its far predecessors — every admissible state
@@ -57,7 +58,8 @@ longest paths instead of ~100, never fewer weeds than the start, ``bound_count``
 re-plan of 3 still runs); ``solver_options={"max_iterations": N}`` caps it (default 40 bundle, 60 subgradient).
 ``status``: ``feasible`` (the cost is not certified); ``stats``: ``bound_count``, ``gap_count`` (bound - count),
 ``gap_pct`` (in % of the ``candidates``, the reachable weeds), ``count_proven`` (``gap_count == 0``),
-``floor_count`` (the rest-to-rest optimum), ``iterations``, ``dp_evaluations``, ``lagrange_s``/``floor_s``/``polish_s``.
+``floor_count`` (the rest-to-rest optimum), ``iterations``, ``dp_evaluations``, ``lagrange_s``/``floor_s``/``polish_s``,
+``dual``.
 
 Size: one solver — the relaxation's sweep, its two dual methods and the primal repair share the sweep's arrays.
 """
@@ -106,8 +108,13 @@ THETA0 = 1.0
 DEFLECTION = 0.7
 #: Rounds of lexicographic re-plans (each head once per round) from a warm start (``solver_options["warm_start"]``).
 WARM_ROUNDS = 1
-#: The dual methods (``solver_options["dual"]``), the default first.
+#: The dual methods (``solver_options["dual"]``), the default at field scale first.
 DUALS = ("bundle", "subgradient")
+#: Candidate weeds from which the bundle is the default; below, the subgradient (a simulator frame of ~80 weeds at
+#: λ = 40: the master's ~1–4 ms per iteration outweighs the ~1 ms sweep; per-frame p95 183–199 ms against 138–166 ms,
+#: loss 33.40–33.49 % against 33.21–33.49 %, seeds 31 and 32, same run; 260 weeds: bound 176 against 177, 0.71 s
+#: against 0.82 s).
+BUNDLE_FROM = 200
 #: Proximal bundle: the prox weight ``t`` starts at this times Polyak's step ``(UB - LB)/‖g‖²`` (measured on a 5 m
 #: lane at λ = 40, seed 11, 60 evaluations: UB 177.1 with 4, 177.5 with 2, 179.2 with 0.5).
 BUNDLE_T0 = 4.0
@@ -308,7 +315,7 @@ class Lagrange:
             from bonnbot_opt.solvers.ssp import solve_ssp
 
             return solve_ssp(graph)  # rest-to-rest: the exact field-scale solver answers
-        dual = options.solver_options.get("dual", DUALS[0])
+        dual = options.solver_options.get("dual", DUALS[0] if graph.n >= BUNDLE_FROM else "subgradient")
         if dual not in DUALS:
             raise InvalidInputError("solver_options.dual", f"must be one of {', '.join(DUALS)}, got {dual!r}")
         max_it = options.solver_options.get("max_iterations", BUNDLE_ITERATIONS if dual == "bundle"
@@ -325,7 +332,7 @@ class Lagrange:
                                         "coordinate ascent only, no dual method)")
             return _solve_warm(graph, _warm_paths(graph, options.solver_options["warm_start"]))
         if graph.n == 0 or h == 0:
-            return GraphSolution([[] for _ in range(h)], _stats(0, 0, 0, 0, 0, 0, {}), FEASIBLE)
+            return GraphSolution([[] for _ in range(h)], {**_stats(0, 0, 0, 0, 0, 0, {}), "dual": dual}, FEASIBLE)
         return _solve(graph, max_it, options, dual)
 
 
@@ -484,6 +491,7 @@ def _solve(graph: RoutingGraph, max_it: int, options: SolveOptions, dual: str = 
     if bound < count:
         raise SolverError(f"lagrange: count {count} above its own proven bound {bound}")
     stats = _stats(count, bound, n, floor_count, it, evals, times)
+    stats["dual"] = dual
     return GraphSolution(best, stats, status, {"build_s": times["build_s"]})
 
 

@@ -20,7 +20,7 @@ from bonnbot_opt.model import Instance
 from bonnbot_opt.planning.instances import random_instance
 from bonnbot_opt.planning.planner import CROSSING_FIELD_SCALE
 from bonnbot_opt.planning.verify import verify
-from bonnbot_opt.solvers.lagrange import _Bundle, _project_simplex, _prox_master, _Sweep, warm_start_option
+from bonnbot_opt.solvers.lagrange import BUNDLE_FROM, _Bundle, _project_simplex, _prox_master, _Sweep, warm_start_option
 from bonnbot_opt.testing import exact_optimum, instances
 
 
@@ -58,6 +58,12 @@ def test_a_lane_of_a_hundred_weeds() -> None:
     assert plan.stats["floor_count"] == rest.sprayed <= plan.sprayed
     assert plan.stats["gap_pct"] <= 5.0
     assert plan.stats["iterations"] >= 1 and plan.stats["dp_evaluations"] >= plan.stats["iterations"]
+
+
+def test_the_dual_by_default_is_the_subgradient_below_bundle_from() -> None:
+    few = random_instance(BUNDLE_FROM - 20, 4, 40.0, "kinematic", seed=6).with_pass_speed(1.0)
+    plan = bonnbot_opt.plan(few, solver="lagrange")
+    assert plan.stats["candidates"] < BUNDLE_FROM and plan.stats["dual"] == "subgradient"
 
 
 def test_default_from_field_scale_on() -> None:
@@ -103,23 +109,27 @@ def test_a_time_limit_stops_the_subgradient_with_a_valid_plan() -> None:
 # ---------------------------------------------------------------- the dual methods (issue 22 item 4 target)
 @settings(max_examples=100, deadline=None)
 @given(instances(max_weeds=7, max_heads=3, model="kinematic", pass_speed=st.sampled_from([0.5, 1.0, 2.0])))
-def test_the_subgradient_dual_bound_is_valid_too(inst: Instance) -> None:
-    """The earlier dual (``dual="subgradient"``, kept selectable): rest-to-rest <= count <= optimum <= bound."""
-    plan = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"dual": "subgradient"})
+def test_the_bundle_dual_bound_is_valid_too(inst: Instance) -> None:
+    """The bundle dual (the default from ``BUNDLE_FROM`` weeds; the subgradient below, the test above): rest-to-rest
+    <= count <= optimum <= bound."""
+    plan = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"dual": "bundle"})
     _check(inst, plan)
+    assert plan.stats["dual"] == "bundle"
     rest = exact_optimum(inst.with_pass_speed(0.0))[0]
     assert rest <= plan.sprayed <= exact_optimum(inst)[0] <= plan.stats["bound_count"]
 
 
 def test_the_bundle_reaches_the_lp_bound_on_a_5_m_lane() -> None:
-    """260 weeds (λ = 40, H = 4, 1 m/s, seed 11): the LP relaxation of the level-expanded MILP is 176.0 (HiGHS,
-    docs/results.md), so no bound of this relaxation is below 176; the bundle method reaches it within its 40
-    iterations, the subgradient does not in 60 (177). Both plans verify."""
+    """260 weeds (λ = 40, H = 4, 1 m/s, seed 11; the bundle by default from ``BUNDLE_FROM = 200``): the LP
+    relaxation of the level-expanded MILP is 176.0 (HiGHS, docs/results.md), so no bound of this relaxation is below
+    176; the bundle method reaches it within its 40 iterations, the subgradient does not in 60 (177). Both plans
+    verify."""
     inst = random_instance(260, 4, 40.0, "kinematic", seed=11).with_pass_speed(1.0)
     new = bonnbot_opt.plan(inst, solver="lagrange")
     old = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"dual": "subgradient"})
     _check(inst, new)
     _check(inst, old)
+    assert new.stats["dual"] == "bundle" and old.stats["dual"] == "subgradient"
     assert new.stats["iterations"] <= 40 < old.stats["iterations"]
     assert new.stats["bound_count"] == 176 < old.stats["bound_count"]
 
