@@ -9,7 +9,8 @@ the levels: the objective is unchanged.
 
 Pairs of weeds at least ``gap = τ(W) + s + 2·pass_speed/a_max`` (+1 µs) apart are feasible at every pair of
 admissible levels (stop, move at rest, wait, accelerate; DESIGN §15): like the rest-to-rest DAG, only a sliding
-window of near pairs needs the test, and those arcs are computed here once, vectorised.
+window of near pairs needs the test, and those arcs are computed here once, vectorised; near pairs that a lateral
+rule proves feasible at every level pair (:func:`sure_pairs`) or at none (:func:`never_pairs`) skip it.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ if TYPE_CHECKING:
 
 #: Margin (s) added to the all-pairs gap, so that a far pair is feasible by a clear margin, not by rounding.
 GAP_MARGIN_S = 1e-6
+#: Margin (m) by which a never pair (:func:`never_pairs`) is out of reach, far above the rounding of the bound.
+NEVER_MARGIN_M = 1e-9
 
 
 def level_preference(m: int) -> list[int]:
@@ -53,6 +56,27 @@ def sure_pairs(dy: np.ndarray, dt: np.ndarray, instance: Instance) -> np.ndarray
     v, s = instance.pass_speed, instance.spray_time
     need = 2 * v / a + np.asarray(kinematics.move_time(np.abs(dy) + v * s + v * v / a, instance.axis.v_max, a))
     out: np.ndarray = dt - s >= need + GAP_MARGIN_S
+    return out
+
+
+def never_pairs(dy: np.ndarray, dt: np.ndarray, instance: Instance) -> np.ndarray:
+    """Boolean: is no level pair of a weed pair ``dy`` (m) apart laterally whose windows open ``dt`` (s) apart
+    feasible, by the lateral rule ``|dy| - V·s > d_hi(dt - s + FEAS_TOL; V, V) + 1 nm`` (``V = pass_speed``,
+    ``d_hi`` the farthest displacement in a duration between two velocities, :func:`kinematics._peak_distance`)?
+    A transfer covers ``D = dy - (v0 + v1)·s/2``, so ``|D| >= |dy| - V·s``, and a transfer of a duration within the
+    test's tolerance of ``dt - s`` exists only if ``|D| <= d_hi(dt - s + FEAS_TOL; |v0|, |v1|)`` (``d_lo`` mirrored);
+    ``d_hi`` grows with the duration and with both end velocities (its derivatives ``(peak - v0)/a`` and
+    ``(v_max - v0)/a`` are ``>= 0``), so ``d_hi(·; V, V)`` bounds every level pair, and the rest-to-rest rule of two
+    stops (``τ(|dy|) + s <= dt + FEAS_TOL``) needs ``|dy| <= d_hi(·; 0, 0)``. A necessary condition, so a never
+    pair has no arc, as the level-by-level test finds; ``False`` everywhere without ``a_max``."""
+    a = instance.axis.a_max
+    if a is None:
+        return np.zeros(np.shape(dy), bool)
+    v, s = instance.pass_speed, instance.spray_time
+    t = np.asarray(dt, float) - s + kinematics.FEAS_TOL
+    vv = np.full(t.shape, v)
+    reach = kinematics._peak_distance(np.maximum(t, 0.0), vv, vv, instance.axis.v_max, a)
+    out: np.ndarray = (t < 0) | (np.abs(dy) - v * s > reach + NEVER_MARGIN_M)
     return out
 
 
@@ -105,9 +129,13 @@ class CrossingGraph:
         counts = k_idx - far
         heads = np.repeat(k_idx, counts)
         tails = np.repeat(far, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
-        # expand every near pair over the level pairs (lj, lk); a pair the lateral rule calls sure needs no test
+        # a pair the lateral rules call never feasible has no arc; expand the others over the level pairs (lj, lk);
+        # a pair they call sure needs no test
+        dy, dt = graph.y[heads] - graph.y[tails], t0[heads] - t0[tails]
+        maybe = ~never_pairs(dy, dt, inst)
+        heads, tails, dy, dt = heads[maybe], tails[maybe], dy[maybe], dt[maybe]
         lj, lk = np.divmod(np.arange(L * L), L)
-        sure = sure_pairs(graph.y[heads] - graph.y[tails], t0[heads] - t0[tails], inst)
+        sure = sure_pairs(dy, dt, inst)
         T = np.repeat(tails, L * L)
         K = np.repeat(heads, L * L)
         LJ = np.tile(lj, len(tails))

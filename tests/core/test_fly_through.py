@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 import bonnbot_opt
 from bonnbot_opt import kinematics
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.formulations.crossing_graph import sure_pairs
+from bonnbot_opt.formulations.crossing_graph import never_pairs, sure_pairs
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.model import AxisLimits, Head, Instance, Plan, Weed, load_plan
 from bonnbot_opt.planning import verify as verify_mod
@@ -185,6 +185,56 @@ def test_sure_pairs_are_feasible_at_every_level_pair() -> None:
     heads = np.repeat(k, cnt)
     tails = np.repeat(cg.far, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))
     assert 0.1 < sure_pairs(g.y[heads] - g.y[tails], g.t0[heads] - g.t0[tails], inst).mean() < 0.9
+    L = cg.n_levels
+    tested = {(j, lj, kk, lk) for j, kk in zip(tails.tolist(), heads.tolist(), strict=True)
+              for lj in range(L) for lk in range(L)
+              if cg.admissible[j, lj] and cg.admissible[kk, lk]
+              and kinematics.crossing_transfer_feasible(g.y[j], cg.speeds[lj], g.y[kk], cg.speeds[lk],
+                                                        g.t0[kk] - g.t0[j], inst.axis, inst.spray_time)}
+    built = set(zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
+                    cg.near_head_level.tolist(), strict=True))
+    assert built == tested
+
+
+def test_never_pairs_are_infeasible_at_every_level_pair() -> None:
+    """The lateral rule that drops near pairs before the level test (``never_pairs``: ``|dy| - V·s`` beyond the
+    farthest displacement between two crossings at ``pass_speed`` in ``dt - s``): 20 000 random pairs at and around
+    the rule's threshold, each one called never infeasible (random levels) in kinematics and in verify, each one just
+    beyond it called never, some inside it feasible; and a 300-weed graph built with it has exactly the arcs of every
+    near level pair tested."""
+    rng = np.random.default_rng(6)
+    checked = 0
+    for a_max, ps, s in ((4.0, 2.0, 0.05), (10.0, 1.0, 0.011), (50.0, 2.0, 0.0), (4.0, 0.5, 0.011)):
+        axis = AxisLimits(0.0, 2.0, 5.0 if ps < 2 else 2.0, a_max)
+        inst = Instance(0.5, axis, s, (Head(0, 1.0),), (), pass_speed=ps, pass_levels=2)
+        v = rng.choice(inst.crossing_speeds, (2, 5000))
+        dt = s + rng.uniform(0, 0.6, 5000) * np.where(rng.random(5000) < 0.1, 0.0, 1.0)
+        t = dt - s + kinematics.FEAS_TOL
+        reach = kinematics._peak_distance(t, np.full(5000, ps), np.full(5000, ps), axis.v_max, a_max)
+        beyond = rng.random(5000) < 0.6  # just beyond the threshold; the others in a band around it
+        dy = reach + ps * s + np.where(beyond, 2e-9, rng.uniform(-0.2, 0.2, 5000))
+        dy *= np.where(rng.random(5000) < 0.5, -1.0, 1.0)
+        y0 = rng.uniform(0, 2, 5000)
+        y1 = y0 + dy
+        never = never_pairs(dy, dt, inst)
+        assert never[beyond].all() and not never.all()
+        ok = kinematics.crossing_transfer_feasible(y0, v[0], y1, v[1], dt, axis, s)
+        assert not (ok & never).any(), np.nonzero(ok & never)[0][:5]
+        assert ok[~never].any()
+        for i in np.flatnonzero(never)[::10].tolist():
+            assert not verify_mod._next_ok(inst, float(y0[i]), float(v[0, i]), float(y1[i]), float(v[1, i]),
+                                           float(dt[i]))
+        checked += int(never.sum())
+    assert checked > 12_000
+    inst = random_instance(300, 4, 40.0, "kinematic", seed=8).with_pass_speed(1.0)
+    g = RoutingGraph.build(inst)
+    cg = g.crossing
+    assert cg is not None
+    k = np.arange(g.n)
+    cnt = k - cg.far
+    heads = np.repeat(k, cnt)
+    tails = np.repeat(cg.far, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+    assert 0.1 < never_pairs(g.y[heads] - g.y[tails], g.t0[heads] - g.t0[tails], inst).mean() < 0.9
     L = cg.n_levels
     tested = {(j, lj, kk, lk) for j, kk in zip(tails.tolist(), heads.tolist(), strict=True)
               for lj in range(L) for lk in range(L)
