@@ -130,6 +130,11 @@ BUNDLE_SERIOUS = 0.1
 #: master solve (seed 11, 20 m: bound 704 with 100, 703 with 50, 702 with 30; 50 kept).
 BUNDLE_CUTS = 20
 BUNDLE_MASTER_ITERS = 50
+#: Subgradient steps of a warm start that carries multipliers (:func:`warm_start_option` with ``mu``), and their
+#: Polyak factor: a few steps from the last frame's ``μ`` (measured, 3 × 20 m, λ = 20/40, 1 m/s, seeds 33/34: 5 steps
+#: recover most of the cold plan's weeds, 15 no more and 2-3× the time; results.md, issue 22).
+WARM_DUAL_STEPS = 5
+WARM_THETA = 0.5
 
 
 class _Sweep:
@@ -330,39 +335,70 @@ class Lagrange:
             if "dual" in options.solver_options:
                 raise InvalidInputError("solver_options.warm_start", "takes no dual (a warm start runs the "
                                         "coordinate ascent only, no dual method)")
-            return _solve_warm(graph, _warm_paths(graph, options.solver_options["warm_start"]))
+            routes, mu = _parse_warm_mu(options.solver_options["warm_start"])
+            return _solve_warm(graph, _warm_paths(graph, routes), mu)
         if graph.n == 0 or h == 0:
             return GraphSolution([[] for _ in range(h)], {**_stats(0, 0, 0, 0, 0, 0, {}), "dual": dual}, FEASIBLE)
         return _solve(graph, max_it, options, dual)
 
 
-def warm_start_option(routes: Mapping[Any, Sequence[Any]]) -> str:
+def warm_start_option(routes: Mapping[Any, Sequence[Any]], mu: Mapping[Any, float] | None = None) -> str:
     """``solver_options["warm_start"]`` of routes ``{head id: weed ids in visiting order}``: the JSON list
-    ``[[head id, [weed id, …]], …]`` (solver options are scalars; JSON keeps integer and string ids apart)."""
-    return json.dumps([[h, list(ws)] for h, ws in routes.items()])
+    ``[[head id, [weed id, …]], …]`` (solver options are scalars; JSON keeps integer and string ids apart).
+    ``mu`` (``{weed id: μ >= 0}``, e.g. the last plan's ``stats["warm_mu"]`` read by :func:`warm_mu`; ``{}`` for the
+    first frame): the start carries multipliers, and the solve takes ``WARM_DUAL_STEPS`` subgradient steps from them
+    (weeds without one at ``0``): the JSON object ``{"routes": [...], "mu": [[weed id, μ], …]}``."""
+    rs = [[h, list(ws)] for h, ws in routes.items()]
+    if mu is None:
+        return json.dumps(rs)
+    return json.dumps({"routes": rs, "mu": [[w, float(m)] for w, m in mu.items()]})
+
+
+def warm_mu(stats: Mapping[str, Any]) -> dict[Any, float]:
+    """The multipliers a warm solve with ``mu`` leaves in its plan's ``stats["warm_mu"]``, as ``{weed id: μ}``
+    (the weeds with ``μ > 0``; ``{}`` when there are none)."""
+    raw = stats.get("warm_mu")
+    return {w: float(m) for w, m in json.loads(raw)} if isinstance(raw, str) else {}
 
 
 def _parse_warm(warm: object) -> dict[Any, list[Any]]:
     """The routes of a ``warm_start`` string (:func:`warm_start_option`); anything else is one line."""
+    return _parse_warm_mu(warm)[0]
+
+
+def _parse_warm_mu(warm: object) -> tuple[dict[Any, list[Any]], dict[Any, float] | None]:
+    """The routes and multipliers (``None``: none given) of a ``warm_start`` string (:func:`warm_start_option`);
+    anything else is one line."""
     try:
         if not isinstance(warm, str):
             raise ValueError
         data = json.loads(warm)
+        mu: dict[Any, float] | None = None
+        if isinstance(data, dict):
+            if set(data) != {"routes", "mu"} or not isinstance(data["mu"], list):
+                raise ValueError
+            mu = {}
+            for e in data["mu"]:
+                if not (isinstance(e, list) and len(e) == 2 and isinstance(e[1], (int, float))
+                        and not isinstance(e[1], bool) and math.isfinite(e[1]) and e[1] >= 0):
+                    raise ValueError
+                mu[e[0]] = float(e[1])
+            data = data["routes"]
         if not isinstance(data, list) or not all(isinstance(e, list) and len(e) == 2 and isinstance(e[1], list)
                                                  for e in data):
             raise ValueError
-        return {h: ws for h, ws in data}
+        return {h: ws for h, ws in data}, mu
     except (ValueError, TypeError):
         raise InvalidInputError("solver_options.warm_start", "must be routes [[head id, [weed id, ...]], ...] as "
-                                f"JSON (warm_start_option), got {warm!r}") from None
+                                "JSON, or {\"routes\": ..., \"mu\": [[weed id, mu >= 0], ...]} "
+                                f"(warm_start_option), got {warm!r}") from None
 
 
-def _warm_paths(graph: RoutingGraph, warm_option: object) -> list[list[int]]:
+def _warm_paths(graph: RoutingGraph, warm: Mapping[Any, Sequence[Any]]) -> list[list[int]]:
     """The warm start (``{head id: weed ids in visiting order}``, :func:`warm_start_option`) as node paths of
     ``graph``: the weeds not in the graph dropped, a weed in two routes kept by the first head, each route cut to its
     longest prefix that is crossable (:meth:`CrossingGraph.route_levels`; a prefix of a crossable route is
     crossable)."""
-    warm = _parse_warm(warm_option)
     cg = graph.crossing
     assert cg is not None
     inst = graph.instance
@@ -391,25 +427,68 @@ def _warm_paths(graph: RoutingGraph, warm_option: object) -> list[list[int]]:
     return paths
 
 
-def _solve_warm(graph: RoutingGraph, warm: list[list[int]]) -> GraphSolution:
+def _solve_warm(graph: RoutingGraph, warm: list[list[int]], mu0: Mapping[Any, float] | None = None) -> GraphSolution:
     """Online planning from the previous frame's routes (module docstring, "Warm start"): ``WARM_ROUNDS`` rounds of
-    exact lexicographic re-plans, each head over its own and the free weeds; no subgradient, no floor."""
+    exact lexicographic re-plans, each head over its own and the free weeds; no subgradient, no floor. With
+    multipliers ``mu0`` (``{weed id: μ}``, a weed without one at 0) first ``WARM_DUAL_STEPS`` deflected Polyak steps
+    from them (factor ``WARM_THETA``), the bound ``floor(min UB)`` of the steps proven as in the cold solve; the
+    start (1 round of the μ-tied ascent from the routes) and the relaxed routes' repair compete, the one with more
+    weeds is polished; the last ``μ`` goes to ``stats["warm_mu"]`` (JSON ``[[weed id, μ], …]``, ``μ > 0`` only)."""
     n = graph.n
     if n == 0 or graph.n_heads == 0:
         stats0 = _stats(0, 0, 0, -1, 0, 0, {})
         stats0.update(warm_count=0, floor_count=None)
+        if mu0 is not None:
+            stats0["warm_mu"] = "[]"
         return GraphSolution([[] for _ in range(graph.n_heads)], stats0, FEASIBLE)
     t = time.perf_counter()
     sweep = _Sweep(graph)
     build_s = time.perf_counter() - t
     t = time.perf_counter()
     start = sum(len(p) for p in warm)
-    best, evals = _ascent(graph, sweep, warm, None, WARM_ROUNDS, 1.0 / (n + 1), n * graph.instance.axis.width ** 2 + 1)
+    eps, big_m = 1.0 / (n + 1), n * graph.instance.axis.width ** 2 + 1
+    bound, iterations, evals = n, 0, 0
+    extra: dict[str, Any] = {}
+    paths = warm
+    if mu0 is not None:
+        ids = [graph.instance.weeds[w].id for w in graph.weeds.tolist()]
+        mu = np.array([mu0.get(w, 0.0) for w in ids])
+        paths, evals = _ascent(graph, sweep, warm, mu, 1, eps, big_m)
+        lb = sum(len(p) for p in paths)
+        heads = list(range(graph.n_heads))
+        direction = np.zeros(n)
+        ub_best = math.inf
+        relaxed: list[list[int]] = []
+        for _ in range(WARM_DUAL_STEPS):
+            iterations += 1
+            values, relaxed = sweep.longest(np.repeat((1.0 - mu)[:, None], graph.n_heads, axis=1), heads)
+            evals += 1
+            ub_best = min(ub_best, float(mu.sum() + values.sum()))
+            visits = np.zeros(n)
+            for p in relaxed:
+                visits[p] += 1
+            g = 1.0 - visits
+            if not g.any():
+                break
+            direction = g + DEFLECTION * direction
+            mu = np.maximum(0.0, mu - WARM_THETA * max(ub_best - lb, 1e-3) / float(direction @ direction) * direction)
+        if relaxed:
+            cand, e = _ascent(graph, sweep, _first_keeps(relaxed, n), mu, 1, eps, big_m)
+            evals += e
+            if sum(len(p) for p in cand) > lb:
+                paths = cand
+        if math.isfinite(ub_best):
+            bound = min(n, math.floor(ub_best + BOUND_SLACK))
+        extra["warm_mu"] = json.dumps([[w, m] for w, m in zip(ids, mu.tolist(), strict=True) if m > 0])
+    best, e = _ascent(graph, sweep, paths, None, WARM_ROUNDS, eps, big_m)
+    evals += e
     count = sum(len(p) for p in best)
     if count < start:  # cannot happen (a head's count never drops); fail loud if it does
         raise SolverError(f"lagrange: warm start sprays {start} weeds, the re-plan {count}")
-    stats = _stats(count, n, n, -1, 0, evals, {"polish_s": time.perf_counter() - t})
-    stats.update(warm_count=start, floor_count=None)
+    if bound < count:
+        raise SolverError(f"lagrange: count {count} above its own proven bound {bound}")
+    stats = _stats(count, bound, n, -1, iterations, evals, {"polish_s": time.perf_counter() - t})
+    stats.update(warm_count=start, floor_count=None, **extra)
     return GraphSolution(best, stats, FEASIBLE, {"build_s": build_s})
 
 

@@ -22,7 +22,9 @@ from bonnbot_opt.model import Instance, Plan, WeedId
 from bonnbot_opt.planning.planner import build_plan
 from bonnbot_opt.planning.planner import plan as core_plan
 from bonnbot_opt.solvers.base import available_solvers
-from bonnbot_opt.solvers.lagrange import warm_start_option
+from bonnbot_opt.solvers.lagrange import warm_mu, warm_start_option
+
+__all__ = ["crossing_joint_plan", "fast_solver", "moving_hits", "sequential_plan", "warm_mu"]
 
 #: The registered fast joint solver of the crossing problem, used when present.
 FAST_CROSSING_SOLVER = "lagrange"
@@ -65,16 +67,20 @@ def sequential_plan(instance: Instance) -> Plan:
     return dataclasses.replace(out, unsafe=unsafe) if unsafe else out
 
 
-def crossing_joint_plan(instance: Instance, warm: Mapping[int, list[int]] | None = None) -> Plan:
+def crossing_joint_plan(instance: Instance, warm: Mapping[int, list[int]] | None = None,
+                        mu: Mapping[int, float] | None = None) -> Plan:
     """The joint plan of an instance with ``pass_speed > 0``: the fast solver when registered, else
     :func:`sequential_plan` (one head: the exact ``dag-dp``). ``warm`` (online planning: ``{head id: weed ids}``,
-    the previous frame's uncommitted routes): the fast solver's warm start instead of its subgradient, so a frame
-    costs a few exact per-head re-plans (``lagrange``'s ``warm_start``, DESIGN §15)."""
+    the previous frame's uncommitted routes): the fast solver's warm start instead of its cold subgradient, so a
+    frame costs a few exact per-head re-plans (``lagrange``'s ``warm_start``, DESIGN §15); ``mu`` (``{weed id: μ}``,
+    the last warm plan's :func:`~bonnbot_opt.solvers.lagrange.warm_mu`, ``{}`` at first): the start also carries
+    the multipliers and takes a few subgradient steps from them."""
     if len(instance.heads) == 1:
         return core_plan(instance, assign="joint", solver="dag-dp")
     fast = fast_solver()
     if fast and warm is not None:
-        return core_plan(instance, assign="joint", solver=fast, solver_options={"warm_start": warm_start_option(warm)})
+        return core_plan(instance, assign="joint", solver=fast,
+                         solver_options={"warm_start": warm_start_option(warm, mu)})
     return core_plan(instance, assign="joint", solver=fast) if fast else sequential_plan(instance)
 
 

@@ -82,7 +82,7 @@ from bonnbot_opt.model import OBJECTIVES, Crop, Head, Instance, Weed
 from bonnbot_opt.planning import assignment
 from bonnbot_opt.planning.planner import plan as core_plan
 from bonnbot_opt.sim.fields import Field, make_field
-from bonnbot_opt.sim.fly_plan import crossing_joint_plan, moving_hits
+from bonnbot_opt.sim.fly_plan import crossing_joint_plan, moving_hits, warm_mu
 from bonnbot_opt.sim.motion import CommittedMove, make_brake, make_move, make_transfer
 from bonnbot_opt.sim.platform import Camera, SimConfig
 from bonnbot_opt.sim.zones import field_zones, with_field_zones
@@ -228,6 +228,7 @@ class Simulator:
         #: fly-through, joint: plan each frame from the previous frame's routes (``lagrange``'s warm start, a few
         #: exact per-head re-plans) instead of a cold ``lagrange`` solve (DESIGN §15)
         self.warm_start = bool(warm_start)
+        self._warm_mu: dict[int, float] = {}  # the last warm plan's multipliers (lagrange's warm_mu)
         self.config = config
         p, cam = config.platform, config.camera
         self.assign = assignment.check_strategy(assign or config.run.assign)
@@ -496,7 +497,9 @@ class Simulator:
             p = core_plan(inst, assign="joint", objective="hits", solver_options=ONLINE_COVER_OPTIONS)
         elif self.pass_speed > 0:  # fly-through: the fast joint solver when registered, else heads in order
             warm = {i: [s.targets[0] for s in r] for i, r in enumerate(self.routes)} if self.warm_start else None
-            p = crossing_joint_plan(inst, warm)
+            p = crossing_joint_plan(inst, warm, self._warm_mu if self.warm_start else None)
+            if self.warm_start:  # the multipliers the next frame starts from (weeds gone are left out there)
+                self._warm_mu = warm_mu(p.stats)
         else:
             p = core_plan(inst, assign="joint", solver=self._joint_solver)
         self.routes = self._routes_of(p)

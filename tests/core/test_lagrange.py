@@ -20,7 +20,15 @@ from bonnbot_opt.model import Instance
 from bonnbot_opt.planning.instances import random_instance
 from bonnbot_opt.planning.planner import CROSSING_FIELD_SCALE
 from bonnbot_opt.planning.verify import verify
-from bonnbot_opt.solvers.lagrange import BUNDLE_FROM, _Bundle, _project_simplex, _prox_master, _Sweep, warm_start_option
+from bonnbot_opt.solvers.lagrange import (
+    BUNDLE_FROM,
+    _Bundle,
+    _project_simplex,
+    _prox_master,
+    _Sweep,
+    warm_mu,
+    warm_start_option,
+)
 from bonnbot_opt.testing import exact_optimum, instances
 
 
@@ -229,6 +237,46 @@ def test_warm_start_verifies_and_never_sprays_fewer_than_its_start(inst: Instanc
     assert own.stats["warm_count"] == cold.sprayed <= own.sprayed
 
 
+@settings(max_examples=100, deadline=None)
+@given(instances(max_weeds=7, max_heads=3, model="kinematic", pass_speed=st.sampled_from([0.5, 1.0, 2.0])),
+       st.lists(st.floats(0.0, 3.0), min_size=9, max_size=9))
+def test_warm_start_with_multipliers_verifies_and_bounds_the_count(inst: Instance, mus: list[float]) -> None:
+    """A warm start that carries multipliers (any ``μ >= 0``, for weeds of the instance and others): the plan
+    verifies, sprays no fewer than its start and no more than the exact optimum, which its ``bound_count`` (from the
+    few subgradient steps) bounds; the multipliers it leaves are ``>= 0`` and those of the instance's weeds."""
+    cold = bonnbot_opt.plan(inst, solver="lagrange")
+    routes = {r.head: [int(w) for w in r.weeds] for r in cold.routes}
+    ids = [w.id for w in inst.weeds] + [10_000, 10_001]
+    mu = {w: m for w, m in zip(ids, mus, strict=False)}
+    for warm in (routes, {h: [] for h in routes}):
+        plan = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": warm_start_option(warm, mu)})
+        rep = verify(inst, plan)
+        assert rep.ok, rep.errors
+        opt = exact_optimum(inst)[0]
+        assert plan.stats["warm_count"] <= plan.sprayed <= opt <= plan.stats["bound_count"]
+        assert plan.stats["iterations"] >= 1 or not plan.stats["candidates"]
+        left = warm_mu(plan.stats)
+        assert all(m > 0 for m in left.values()) and set(left) <= {w.id for w in inst.weeds}
+    assert warm_mu(cold.stats) == {}
+
+
+def test_warm_start_with_multipliers_proves_a_bound_on_a_lane() -> None:
+    """On a 104-weed lane the multipliers of one warm solve, carried into the next, give a bound below the candidate
+    count (the plain warm start's is the trivial one) and a plan at least as good as the plain warm start's."""
+    inst = random_instance(104, 4, 40.0, "kinematic", seed=3).with_pass_speed(1.0)
+    cold = bonnbot_opt.plan(inst, solver="lagrange")
+    plain = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": _warm(cold)})
+    routes = {r.head: [int(w) for w in r.weeds] for r in cold.routes}
+    first = bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": warm_start_option(routes, {})})
+    again = bonnbot_opt.plan(inst, solver="lagrange",
+                             solver_options={"warm_start": warm_start_option(routes, warm_mu(first.stats))})
+    assert plain.stats["bound_count"] == plain.stats["candidates"]
+    for p in (first, again):
+        assert verify(inst, p).ok and p.sprayed >= cold.sprayed
+        assert cold.sprayed <= p.stats["bound_count"] < p.stats["candidates"]
+    assert again.stats["bound_count"] <= first.stats["bound_count"]
+
+
 def test_warm_start_cuts_a_route_at_its_first_uncrossable_weed() -> None:
     """A warm route whose head cannot make it past some weed keeps only its crossable prefix; a lane of a hundred
     weeds started from one head's whole lane still gives a verified plan at least as good as that prefix."""
@@ -245,7 +293,8 @@ def test_warm_start_cuts_a_route_at_its_first_uncrossable_weed() -> None:
     assert verify(inst, again).ok and again.sprayed >= cold.sprayed
 
 
-@pytest.mark.parametrize("bad", ["0:1", 3, "[[0, 1]]", "{}"])
+@pytest.mark.parametrize("bad", ["0:1", 3, "[[0, 1]]", "{}", '{"routes": []}', '{"routes": [], "mu": [[1, -1]]}',
+                                 '{"routes": [], "mu": [[1, true]]}', '{"routes": [], "mu": [[1]]}'])
 def test_bad_warm_start_is_one_line(bad: object) -> None:
     inst = random_instance(5, 2, 40.0, "kinematic", seed=4).with_pass_speed(1.0)
     with pytest.raises(InvalidInputError, match=r"^solver_options.warm_start: "):

@@ -217,24 +217,26 @@ def test_simulate_cli_takes_pass_speed(capsys):
 
 
 def test_online_warm_start_plans_from_the_previous_routes_and_verifies(monkeypatch):
-    """``warm_start=True``: after the first solve every frame's joint plan starts from the routes still planned (the
-    fast solver's warm start); the executed plan verifies against the whole lane and sprays within 10 % of the cold
-    online run (measured: issue 22's speed figures in docs/results.md)."""
+    """``warm_start=True``: after the first solve every frame's joint plan starts from the routes still planned and
+    the last plan's multipliers (the fast solver's warm start); the executed plan verifies against the whole lane
+    and sprays within 10 % of the cold online run (measured: issue 22's speed figures in docs/results.md)."""
     import bonnbot_opt.sim.simulator as sim_mod
 
     cfg = small_config(model="kinematic", heads=4, density=20.0, seed=4, pass_speed=1.0, assign="joint")
     fld = field_of(cfg)
-    warms = []
+    warms, mus = [], []
     orig = sim_mod.crossing_joint_plan
 
-    def spy(inst, warm=None):
+    def spy(inst, warm=None, mu=None):
         warms.append(warm)
-        return orig(inst, warm)
+        mus.append(mu)
+        return orig(inst, warm, mu)
 
     monkeypatch.setattr(sim_mod, "crossing_joint_plan", spy)
     r = simulate(cfg, fld, warm_start=True)
     assert len(warms) > 3 and all(w is not None for w in warms)
     assert sum(len(ws) for w in warms for ws in w.values()) > 0  # routes were carried over
+    assert mus[0] == {} and all(m is not None for m in mus) and any(mus[1:])  # and multipliers
     inst, plan = executed_plan(r)
     rep = bonnbot_opt.verify(inst, plan)
     assert rep.ok, rep.errors[:3]
