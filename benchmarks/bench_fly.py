@@ -15,6 +15,11 @@
   second row per seed: the gap reached with ``time_limit_s = 2``. These rows alone:
   ``python -c "from benchmarks.bench_fly import _lagrange; from benchmarks.__main__ import _print_row as p;
   [p(r) for r in _lagrange(20.0, (12, 13, 14))]"``.
+* ``online``: the simulator's per-frame joint plan time (p95 over the frames with a solve) on a 20 m × 3-row lane at
+  λ = 40 (kinematic, H = 4, 1 m/s, 2 levels, seed 31, not used for tuning) with ``lagrange``'s warm start from the
+  previous frame's routes and multipliers, against the rest-to-rest run of the same lane in the same run (baseline)
+  and, in ``extra``, the cold ``lagrange`` per frame (today's default) and the routes-only warm start (no
+  multipliers, the controller's), with every loss. Target (issue 22): p95 < 20 ms.
 """
 
 from __future__ import annotations
@@ -135,23 +140,31 @@ def _lagrange(length_m: float, seeds: tuple[int, ...]) -> list[Row]:
 
 
 def _online(length_m: float) -> list[Row]:
+    import bonnbot_opt.sim.simulator as sim_mod
     from bonnbot_opt.sim.fields import make_field
     from bonnbot_opt.sim.metrics import run_metrics
     from bonnbot_opt.sim.platform import load_config
     from bonnbot_opt.sim.simulator import simulate
 
+    joint = sim_mod.crossing_joint_plan
     out = {}
-    for name, ps, warm in (("rest", 0.0, False), ("cold", 1.0, False), ("warm", 1.0, True)):
+    for name, ps, warm in (("rest", 0.0, False), ("cold", 1.0, False), ("routes", 1.0, True), ("warm", 1.0, True)):
         cfg = load_config(None, {"density": 40, "heads": 4, "field.length": length_m, "run.bound": False,
                                  "model": "kinematic", "pass_speed": ps, "pass_levels": 2, "seed": 31})
         fld = make_field(cfg.field, tuple(cfg.platform.stroke), 31)
-        out[name] = run_metrics(simulate(cfg, fld, warm_start=warm))
+        if name == "routes":  # the warm start from the routes only (no multipliers): the controller's
+            sim_mod.crossing_joint_plan = lambda inst, w=None, mu=None: joint(inst, w, None)  # type: ignore[assignment]
+        try:
+            out[name] = run_metrics(simulate(cfg, fld, warm_start=warm))
+        finally:
+            sim_mod.crossing_joint_plan = joint
     p95 = {k: m["plan_time_p95_s"] * 1e3 for k, m in out.items()}
     loss = {k: m["loss_pct"] for k, m in out.items()}
     return [Row(TOPIC, f"online per-frame plan p95, {length_m:g} m × 3 rows λ=40 H=4, 1 m/s, warm start", p95["warm"],
                 "ms", baseline=p95["rest"], baseline_name="rest-to-rest per frame", ratio=p95["rest"] / p95["warm"],
                 target="< 20 ms", ok=p95["warm"] < 20.0,
-                extra=f"cold lagrange per frame p95 {p95['cold']:.1f} ms; loss warm {loss['warm']:.1f} %, cold "
+                extra=f"cold lagrange per frame p95 {p95['cold']:.1f} ms, routes-only warm {p95['routes']:.1f} ms; "
+                      f"loss warm (with μ) {loss['warm']:.1f} %, routes-only {loss['routes']:.1f} %, cold "
                       f"{loss['cold']:.1f} %, rest-to-rest {loss['rest']:.1f} %; {out['warm']['plan_frames']} solves "
                       "(shared machine)")]
 
