@@ -225,8 +225,8 @@ class Simulator:
                  reuse_plans: bool | None = None, det: Detections | None = None, objective: str | None = None,
                  warm_start: bool = False) -> None:
         config.validate()
-        #: fly-through, joint: plan each frame from the previous frame's routes (``lagrange``'s warm start, a few
-        #: exact per-head re-plans) instead of a cold ``lagrange`` solve (DESIGN §15)
+        #: fly-through, joint: plan each frame from the previous frame's routes and multipliers (``lagrange``'s warm
+        #: start: a few subgradient steps and exact per-head re-plans) instead of a cold ``lagrange`` solve (DESIGN §15)
         self.warm_start = bool(warm_start)
         self._warm_mu: dict[int, float] = {}  # the last warm plan's multipliers (lagrange's warm_mu)
         self.config = config
