@@ -31,11 +31,11 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from bonnbot_opt.errors import InvalidInputError
-from bonnbot_opt.formulations.crop_safety import CLEAR_TOL_M, aimable, crop_safe, offset_points
+from bonnbot_opt.formulations.crop_safety import CLEAR_TOL_M, aimable, crop_safe_swept, offset_points
 from bonnbot_opt.formulations.milp import RoutingMILP, StandardFormMILP
 from bonnbot_opt.formulations.route_graph import RoutingGraph
 from bonnbot_opt.formulations.zones import zone_clear
-from bonnbot_opt.model import Instance, Weed
+from bonnbot_opt.model import Crop, Instance, Weed
 
 #: Slack (m) of the coverage test; the verifier repeats it.
 COVER_TOL_M = 1e-9
@@ -93,7 +93,11 @@ def candidate_points(instance: Instance, weeds: Sequence[int] | np.ndarray | Non
     crossing from ``c`` covers ``w`` iff ``c ∈ D(w − δ, r) ∩ D(w + δ, r)``, ``δ = (0, v·s/2)``: the pair points (and
     the crop offset points) are then those of the circles about the *shifted centres* ``w ± δ`` (which includes each
     weed's own lens corners ``w ± (sqrt(r² − δ²), 0)``); the weeds themselves (the lenses' centres) still come
-    first. ``speed = 0`` is the rest-to-rest set, computed by the same code."""
+    first. ``speed = 0`` is the rest-to-rest set, computed by the same code. With crops a crossing candidate must keep
+    its swept segment ``c ∓ δ`` clear (:func:`~bonnbot_opt.formulations.crop_safety.crop_safe_swept`): the region
+    a crop forbids is then a stadium (circles of ``R`` about ``c ∓ δ`` joined by the sides ``x = c_x ± R``), and the
+    offset points gain the round ends' circles (about ``c ∓ δ``). Where a straight side meets a circle gives no
+    candidate: no grid search found a set that needs one (``tests/core/test_cover_fly.py``; not proven)."""
     r = footprint_radius(instance)
     idx = np.arange(len(instance.weeds)) if weeds is None else np.asarray(weeds, dtype=np.int64)
     xy = np.column_stack((instance.weed_x[idx], instance.weed_y[idx])) if idx.size else np.zeros((0, 2))
@@ -116,7 +120,12 @@ def candidate_points(instance: Instance, weeds: Sequence[int] | np.ndarray | Non
     lo, hi = instance.axis.stroke_lo, instance.axis.stroke_hi
     if instance.crops:  # crop keep-out (DESIGN §16): offset points, then only allowed points
         allp = np.concatenate((allp, offset_points(instance, idx, None if half == 0 else centres)))
-        allp = allp[crop_safe(allp, instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)]
+        if half:  # crossing at speed: the swept segment's exclusion region, a stadium about each crop (DESIGN §16)
+            cxy = instance.crop_xy
+            ends = np.unique(np.concatenate((cxy - [0.0, half], cxy + [0.0, half])), axis=0)
+            shifted = tuple(Crop(k, float(x), float(y)) for k, (x, y) in enumerate(ends.tolist()))
+            allp = np.concatenate((allp, offset_points(instance.with_crops(shifted), idx, centres)))  # round ends
+        allp = allp[crop_safe_swept(allp, half, instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)]
     if in_stroke:
         allp = allp[(allp[:, 1] >= lo) & (allp[:, 1] <= hi)]
     # merge coincident points, keeping the first (weeds come first)
@@ -204,7 +213,8 @@ class CoverProblem:
                 raise ValueError("CoverProblem.build: given points need one speed each exactly when pass_speed > 0")
         keep = np.ones(len(pts), dtype=bool)
         if instance.crops and points is not None:  # given points too: never a spray point near a crop (DESIGN §16)
-            keep &= crop_safe(pts, instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)
+            keep &= crop_safe_swept(pts, 0.0 if spd is None else np.abs(spd) * instance.spray_time / 2,
+                                    instance.crop_xy, instance.crop_exclusion + CLEAR_TOL_M / 2)
         if instance.has_zones:  # no spray disc touches a no-spray zone or leaves the field (DESIGN §16)
             keep &= zone_clear(pts, instance)
         if not keep.all():

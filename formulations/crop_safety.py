@@ -6,6 +6,10 @@ Frames and units: the instance's robot frame, metres. ``R = footprint/2 + crop_c
 ``R = crop_clearance``). A point ``p`` is **allowed** when every crop ``c`` has ``|p − c|² > R²`` in float64 (a crop
 exactly ``R`` away counts as wetted). The verifier repeats the rule in its own code.
 
+**Crossing at a speed** (fly-through, DESIGN §15/§16): a nozzle crossing ``p`` laterally at ``v`` sweeps the segment
+``[p − (0, |v|·s/2), p + (0, |v|·s/2)]`` during the valve window ``s``; the crossing is allowed when every crop's
+distance to that segment exceeds ``R`` (:func:`crop_safe_swept`; ``v = 0``: the point rule, bit for bit).
+
 **Offset points.** Where a weed's disc ``D(w, r)`` meets a crop's exclusion circle, and where two exclusion circles
 meet inside some weed's disc. They are computed on circles of radius ``R + CLEAR_TOL_M``, and every candidate must
 be ``CLEAR_TOL_M / 2`` clear, so that rounding (~1e-15 m) never decides whether a spray is allowed; the covering
@@ -42,6 +46,44 @@ def crop_safe(points: np.ndarray, crop_xy: np.ndarray, radius: float) -> np.ndar
             if bool((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= lim).any()):
                 ok[k] = False
     return ok
+
+
+def crop_safe_swept(points: np.ndarray, half: np.ndarray | float, crop_xy: np.ndarray, radius: float) -> np.ndarray:
+    """Boolean mask: ``True`` where every crop of ``crop_xy`` ((c, 2), m) lies more than ``radius`` (m) from the
+    lateral segment ``[p − (0, h), p + (0, h)]`` of each point ``p`` (``h = half``, m, ≥ 0, one per point or one for
+    all: ``|v|·s/2`` of a crossing at ``v``). Where ``h = 0`` it is :func:`crop_safe`'s test, bit for bit."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    h = np.abs(np.broadcast_to(np.asarray(half, dtype=float), (len(pts),)))
+    if not h.any():
+        return crop_safe(pts, crop_xy, radius)
+    ok = np.ones(len(pts), dtype=bool)
+    if len(crop_xy) == 0 or len(pts) == 0:
+        return ok
+    tree = cKDTree(crop_xy)
+    lim = radius * radius
+    for k in range(len(pts)):
+        near = tree.query_ball_point(pts[k], radius + h[k] + 1e-6)
+        if near:
+            d = crop_xy[near] - pts[k]
+            dy = d[:, 1] - np.clip(d[:, 1], -h[k], h[k])  # to the segment's nearest point
+            if bool((d[:, 0] * d[:, 0] + dy * dy <= lim).any()):
+                ok[k] = False
+    return ok
+
+
+def crossing_safe(instance: Instance) -> np.ndarray:
+    """Boolean (n, L): may weed ``j`` be crossed at ``instance.crossing_speeds[l]`` clear of the crops (the
+    ``targets`` objective: the weed is the spray point)? Every column is :func:`crop_safe_swept` of the weeds with
+    ``h = |v|·s/2`` and ``R`` = :attr:`~bonnbot_opt.model.Instance.crop_exclusion`; all ``True`` without crops."""
+    speeds = instance.crossing_speeds
+    n = len(instance.weeds)
+    if not instance.crops or not n:
+        return np.ones((n, len(speeds)), dtype=bool)
+    wxy = np.column_stack((instance.weed_x, instance.weed_y)).reshape(-1, 2)
+    cols = {}
+    for v in sorted({abs(float(v)) for v in speeds.tolist()}):
+        cols[v] = crop_safe_swept(wxy, v * instance.spray_time / 2, instance.crop_xy, instance.crop_exclusion)
+    return np.column_stack([cols[abs(float(v))] for v in speeds.tolist()])
 
 
 def nearest_crop_distance(points: np.ndarray, crop_xy: np.ndarray) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 With ``pass_speed > 0`` a head crosses weed ``k`` at a velocity from ``V = {l·pass_speed/m : l = -m..m}``, so a
 node of the route DAG becomes ``2m + 1`` states ``(k, l)``. A state is *admissible* when crossing there keeps the
-window and the braking distance inside the stroke (:func:`bonnbot_opt.kinematics.crossing_reach`); an arc
+window and the braking distance inside the stroke (:func:`bonnbot_opt.kinematics.crossing_reach`) and, with crops,
+the swept segment clear of them (:func:`~bonnbot_opt.formulations.crop_safety.crossing_safe`, DESIGN §16); an arc
 ``(j, lj) → (k, lk)`` exists when a transfer of exactly the time between the windows exists
 (:func:`bonnbot_opt.kinematics.crossing_transfer_feasible`). The movement cost of an arc is ``(y_k - y_j)²`` whatever
 the levels: the objective is unchanged.
@@ -21,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from bonnbot_opt import kinematics
+from bonnbot_opt.formulations.crop_safety import crossing_safe
 
 if TYPE_CHECKING:
     from bonnbot_opt.formulations.route_graph import RoutingGraph
@@ -114,8 +116,9 @@ class CrossingGraph:
         inst = graph.instance
         speeds = inst.crossing_speeds
         L = len(speeds)
-        adm = kinematics.crossing_reach(inst)[graph.weeds]
-        start = kinematics.crossing_start_levels(inst)[np.ix_(graph.heads, graph.weeds)]
+        # a level is admissible inside the stroke and, with crops, when its swept segment keeps clear (DESIGN §16)
+        adm = (kinematics.crossing_reach(inst) & crossing_safe(inst))[graph.weeds]
+        start = kinematics.crossing_start_levels(inst)[np.ix_(graph.heads, graph.weeds)] & adm[None, :, :]
         gap = kinematics.crossing_gap(inst) + GAP_MARGIN_S
         t0 = graph.t0
         n = graph.n

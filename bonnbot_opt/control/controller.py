@@ -559,8 +559,12 @@ class InterventionController:
             p = None
         if p is None:
             return f"head {i}: no fresh position for the crop check"
-        nozzle = (self.config.tool_x - self.heads[i].offset, self.config.tool_y0 + float(p))
-        return self.crop_guard.check(now + self.valves.open_delay(i), i, nozzle)
+        # a crossing sweeps v·pulse at its committed velocity v from where the nozzle is when the valve opens
+        rec = next((self.targets.get(c.target) for c in self.heads[i].committed if c.ticket == ticket), None)
+        v = 0.0 if rec is None else rec.v_cross
+        d0 = self.valves.open_delay(i)
+        nozzle = (self.config.tool_x - self.heads[i].offset, self.config.tool_y0 + float(p) + v * d0)
+        return self.crop_guard.check(now + d0, i, nozzle, v * self.config.pulse_s)
 
     def trip(self, reason: str, *, now: float | None = None, level: int = logging.ERROR) -> None:
         """Close every valve and cancel pending sprays, stop every axis (quick stop), abort the committed

@@ -2,7 +2,8 @@
 
 The planner already keeps spray points ``footprint/2 + crop_clearance`` away from the crops it was given; this
 guard re-checks each pulse against the crops known *at valve-open time* (a crop reported after the plan, a pose
-that moved since) and refuses the open when a crop lies within that radius of where the footprint's centre will be.
+that moved since) and refuses the open when a crop lies within that radius of where the footprint's centre will be
+— of any point of the lateral segment it sweeps while open, for a pulse crossed at speed (DESIGN §15/§16).
 
 Frames and units: crops and poses in the world frame (ENU, m; yaw rad counter-clockwise from world ``x``); a
 nozzle's ground point in the robot frame (``x`` forward, ``y`` left, m). Times on the controller's clock (s). The
@@ -163,10 +164,14 @@ class PulseGuard:
         rx, ry = nozzle_robot
         return px + cs * rx - sn * ry, py + sn * rx + cs * ry
 
-    def check(self, t: float, head: int, nozzle_robot: tuple[float, float]) -> str | None:
+    def check(self, t: float, head: int, nozzle_robot: tuple[float, float], sweep_m: float = 0.0) -> str | None:
         """Why the pulse of ``head`` opening at clock time ``t`` (s) must not open, or ``None`` (no crop within the
         radius and the disc clear of every zone, or nothing known). Every check while crops or zones are known is
-        recorded in :attr:`checks`."""
+        recorded in :attr:`checks`.
+
+        ``sweep_m`` (m, signed, robot-frame ``y``): a crossing nozzle moves from ``nozzle_robot`` to ``nozzle_robot +
+        (0, sweep_m)`` while the valve is open (``v·pulse`` at its committed crossing velocity ``v``); the pulse is
+        refused when a crop lies within the radius of any point of that segment (DESIGN §16). ``0``: the point."""
         with self._lock:
             tree, crops, zones, bgeom = self._tree, self._crops, list(self._zone_geoms), self._boundary_geom
         if tree is None and not zones and bgeom is None:
@@ -178,9 +183,15 @@ class PulseGuard:
             self.checks.append(PulseCheck(t, head, math.nan, math.nan, math.nan, lost, math.nan))
             return lost
         d = math.inf if tree is None else float(tree.query(c)[0])
+        swept = ""
+        if sweep_m and tree is not None:  # the segment's far end, on the same pose (a lateral sweep)
+            e = self.centre(t, (nozzle_robot[0], nozzle_robot[1] + sweep_m))
+            assert e is not None
+            d = _segment_distance(crops, tree, c, e)
+            swept = f" (swept {abs(sweep_m) * 1e3:.1f} mm while open)"
         why: str | None = None
         if d * d <= self.radius * self.radius:
-            why = (f"head {head}: footprint at ({c[0]:.4f}, {c[1]:.4f}) m is {d * 1e3:.1f} mm from a crop "
+            why = (f"head {head}: footprint at ({c[0]:.4f}, {c[1]:.4f}) m{swept} is {d * 1e3:.1f} mm from a crop "
                    f"(keep-out {self.radius * 1e3:.1f} mm)")
         dz, zone_why = self._zone_check(c)
         if why is None and zone_why is not None:
@@ -222,3 +233,19 @@ class PulseGuard:
         if not np.isfinite(arr).all():
             raise InvalidInputError("crops", "positions must be finite numbers (m)")
         return arr
+
+
+def _segment_distance(crops: np.ndarray, tree: cKDTree, a: tuple[float, float], b: tuple[float, float]) -> float:
+    """The distance (m) from the segment ``a``–``b`` (world, m) to the nearest of ``crops`` (``tree`` over them)."""
+    a_, b_ = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    mid, half = (a_ + b_) / 2, float(np.hypot(*(b_ - a_))) / 2
+    d0 = float(tree.query(mid)[0])
+    near = tree.query_ball_point(mid, d0 + half + 1e-9)
+    if not near:
+        return d0
+    ab = b_ - a_
+    L2 = float(ab @ ab)
+    rel = crops[near] - a_
+    u = np.clip(rel @ ab / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(near))
+    off = rel - u[:, None] * ab
+    return float(np.sqrt((off * off).sum(axis=1)).min())

@@ -204,7 +204,8 @@ def plan(
                                     "the coverage solvers take no limits (objective 'hits')")
         check_options(s.info, SolveOptions(solver_options=dict(solver_options or {})))
         return _plan_hits(instance, assign, solver, dict(solver_options or {}))
-    if instance.crops:  # crop keep-out (DESIGN §16): only weeds whose own point is allowed are aimed at
+    if instance.crops and (instance.pass_speed == 0 or not crop_safety.aimable(instance).all()):
+        # crop keep-out (DESIGN §16): only weeds whose own point is allowed are aimed at
         return _plan_targets_with_crops(instance, assign, solver, time_limit_s=time_limit_s, mip_gap=mip_gap,
                                         solver_options=solver_options, canonical=canonical)
     t0 = time.perf_counter()
@@ -281,11 +282,13 @@ def _route_speeds(graph: RoutingGraph, head: int, path: list[int], solver: str) 
 def _plan_targets_with_crops(instance: Instance, assign: str, solver: str, **options: Any) -> Plan:
     """The ``targets`` plan of an instance with crops: the weeds whose own point lies within ``footprint/2 +
     crop_clearance`` of a crop are ``unsafe`` and left out; the rest is planned as usual and the plan is rebuilt
-    against the whole instance (so a safe spray that also hits an unsafe weed counts it)."""
+    against the whole instance (so a safe spray that also hits an unsafe weed counts it). Crossed at speed
+    (``pass_speed > 0``) the rest keep their crops: a level is admissible only when its swept segment keeps clear
+    (:func:`~bonnbot_opt.formulations.crop_safety.crossing_safe`), and the stop always is for an aimable weed."""
     t0 = time.perf_counter()
     ok = crop_safety.aimable(instance)
     sub = dataclasses.replace(instance, weeds=tuple(w for w, k in zip(instance.weeds, ok.tolist(), strict=True) if k),
-                              crops=())
+                              crops=() if instance.pass_speed == 0 else instance.crops)
     p = plan(sub, assign, solver, **options)
     index = instance.weed_index
     paths = {instance.head_index[r.head]: [index[w] for w in r.weeds] for r in p.routes}

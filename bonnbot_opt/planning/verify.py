@@ -280,14 +280,29 @@ class _CropCheck:
         self.r = 0.0 if fp is None else fp / 2
         self.R = self.r + instance.crop_clearance
         self.has_footprint = fp is not None
-        self.grid = _WeedGrid(instance.crops, max(self.r + self.R + 3 * CROP_TOL_M, 1e-6))
+        sweep = instance.pass_speed * instance.spray_time / 2  # the longest half-segment a crossing sweeps (m)
+        self.grid = _WeedGrid(instance.crops, max(self.r + self.R + 3 * CROP_TOL_M + sweep, 1e-6))
 
-    def nearest(self, x: float, y: float) -> float:
-        """The distance (m) to the nearest crop within the grid's reach (``inf`` when none is that close)."""
+    def nearest(self, x: float, y: float, half: float = 0.0) -> float:
+        """The distance (m) from the segment ``x, [y − half, y + half]`` to the nearest crop within the grid's reach
+        (``inf`` when none is that close)."""
         best = math.inf
         for c in self.grid.within(x, y, self.grid.cell):
-            best = min(best, math.hypot(x - c.x, y - c.y))
+            ty = min(max(c.y, y - half), y + half)
+            best = min(best, math.hypot(x - c.x, ty - c.y))
         return best
+
+    def swept_allowed(self, x: float, y: float, half: float) -> bool:
+        """A nozzle crossing ``(x, y)`` laterally sweeps ``x, [y − half, y + half]`` (m) in the valve window: every
+        crop farther than ``R`` from that segment (its nearest point clamped in plain Python; ``half = 0``: the
+        point rule)."""
+        lim = self.R * self.R
+        for c in self.grid.within(x, y, self.R + half):
+            ty = min(max(c.y, y - half), y + half)
+            dx, dy = c.x - x, c.y - ty
+            if dx * dx + dy * dy <= lim:
+                return False
+        return True
 
     def allowed(self, x: float, y: float, margin: float = 0.0) -> bool:
         """Every crop farther than ``R`` (+ ``margin``, m) from ``(x, y)``."""
@@ -330,13 +345,19 @@ def _check_crops(instance: Instance, plan: Plan, out: Verification) -> None:
     for r_i, route in enumerate(plan.routes):
         where = f"routes[{r_i}] (head {route.head!r})"
         if plan.objective_name == "hits":
-            points = [(f"spray {k}", sp.x, sp.y) for k, sp in enumerate(route.sprays)]
+            points = [(f"spray {k}", sp.x, sp.y, sp.speed or 0.0) for k, sp in enumerate(route.sprays)]
         else:  # a targets route sprays at its weeds (_check_sprays holds its listed sprays to them)
-            points = [(f"weed {wid!r}", weeds[wid].x, weeds[wid].y) for wid in route.weeds if wid in weeds]
-        for label, x, y in points:
+            points = [(f"weed {wid!r}", weeds[wid].x, weeds[wid].y, route.speed_of(k))
+                      for k, wid in enumerate(route.weeds) if wid in weeds]
+        for label, x, y, v in points:
             if not check.allowed(x, y):
                 out.errors.append(f"{where}: {label} at ({x!r}, {y!r}) is {check.nearest(x, y):.6g} m from a crop, "
                                   f"within footprint/2 + crop_clearance = {check.R:.6g} m")
+            elif v and not check.swept_allowed(x, y, abs(v) * instance.spray_time / 2):
+                half = abs(v) * instance.spray_time / 2
+                out.errors.append(f"{where}: {label} crossed at {v!r} m/s sweeps ±{half:.6g} m, "
+                                  f"{check.nearest(x, y, half):.6g} m from a crop, within footprint/2 + "
+                                  f"crop_clearance = {check.R:.6g} m (DESIGN §16)")
     listed = set(plan.unsafe)
     hits = plan.objective_name == "hits"
     for w in instance.weeds:

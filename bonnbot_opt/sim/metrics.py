@@ -53,7 +53,7 @@ from bonnbot_opt.planning.planner import plan as core_plan
 from bonnbot_opt.sim.fields import Field
 from bonnbot_opt.sim.fly_plan import crossing_joint_plan
 from bonnbot_opt.sim.platform import SimConfig
-from bonnbot_opt.sim.simulator import RunResult, detections, with_field_crops
+from bonnbot_opt.sim.simulator import RunResult, detections, swept_hits, with_field_crops
 from bonnbot_opt.sim.zones import field_zones, pulses_in_zones, with_field_zones
 
 #: Metric keys that are wall-clock measurements (they differ between identical runs).
@@ -81,10 +81,17 @@ def hits(fld: Field, centres: np.ndarray, radius: float, speeds: np.ndarray | No
          spray_time: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Boolean masks (weeds hit, crops hit) of discs of ``radius`` (m) at ``centres`` ((k, 2), lane frame); with
     ``speeds`` (m/s, fly-through) a nozzle crossing its centre at that lateral speed for ``spray_time`` (s) hits what
-    stays within the radius through the window: within it from both window ends ``centre ∓ (0, v·s/2)``."""
+    stays within the radius through the window: within it from both window ends ``centre ∓ (0, v·s/2)``; a crop is
+    wet when it comes within the radius at any time of the window (:func:`~bonnbot_opt.sim.simulator.swept_hits`,
+    DESIGN §16: its distance to the swept segment)."""
     if speeds is not None and np.any(speeds != 0):
         half = np.column_stack((np.zeros(len(centres)), np.asarray(speeds, dtype=float) * spray_time / 2))
-        return _segment_hits(fld.weeds, centres, half, radius), _segment_hits(fld.crops, centres, half, radius)
+        ch = np.zeros(len(fld.crops), dtype=bool)
+        if len(fld.crops) and len(centres):
+            tree = cKDTree(fld.crops)
+            for c, v in zip(np.asarray(centres, dtype=float), np.asarray(speeds, dtype=float).tolist(), strict=True):
+                ch[swept_hits(tree, c, v, spray_time, radius)] = True
+        return _segment_hits(fld.weeds, centres, half, radius), ch
     wh = np.zeros(fld.n_weeds, dtype=bool)
     ch = np.zeros(len(fld.crops), dtype=bool)
     if len(centres):

@@ -33,8 +33,10 @@ Each frame (:meth:`Simulator.make_step`) runs five steps in order:
    is sprayed at that time; the footprint (a disc of ``footprint`` diameter centred on the detected position,
    where the nozzle is at that time — :meth:`Detections.aim`, which a source with a pose estimate moves by the
    localisation error) is tested against the true position of every weed and every crop of the
-   field (a spray can also hit a neighbour weed, or a crop). The robot's travel during the valve time
-   (``γ·s`` = 5.5 mm for 11 ms) is not smeared into the footprint.
+   field (a spray can also hit a neighbour weed, or a crop). A nozzle crossing at ``v`` *hits a weed* that stays
+   within the radius through the window, but *wets a crop* that comes within it at any time: the crop's distance
+   to the swept segment ``centre ∓ (0, v·s/2)`` is at most the radius (:func:`swept_hits`, DESIGN §16). The
+   robot's travel during the valve time (``γ·s`` = 5.5 mm for 11 ms) is not smeared into the footprint.
 
 Replanning only when something changed
 --------------------------------------
@@ -429,8 +431,8 @@ class Simulator:
                 # a moving nozzle hits what stays within the radius through the window (both window ends)
                 if self._weed_tree is not None:
                     self.weed_hit[moving_hits(self._weed_tree, centre, stop.speed, self.spray_time, self.radius)] = True
-                if self._crop_tree is not None:
-                    self.crop_hit[moving_hits(self._crop_tree, centre, stop.speed, self.spray_time, self.radius)] = True
+                if self._crop_tree is not None:  # a crop is wet by any moment of the window (DESIGN §16)
+                    self.crop_hit[swept_hits(self._crop_tree, centre, stop.speed, self.spray_time, self.radius)] = True
 
     def make_step(self) -> bool:
         """Run one frame (all five steps); ``False`` once the run is over."""
@@ -532,6 +534,21 @@ class Simulator:
                 p = core_plan(inst, assign="joint", solver="dag-dp")
             self.routes[i] = self._routes_of(p)[0]
             self._drop(p, mine)
+
+
+def swept_hits(tree: cKDTree, centre: np.ndarray, v: float, spray_time: float, radius: float) -> list[int]:
+    """Indices of the points of ``tree`` (lane frame, m) that a nozzle crossing ``centre`` laterally at ``v`` (m/s)
+    for ``spray_time`` (s) comes within ``radius`` (m) of at *some* time of the window: their distance to the segment
+    ``centre ∓ (0, |v|·s/2)`` is at most ``radius`` (``v = 0``: the disc at ``centre``). What a crop must fear."""
+    if v == 0:
+        return sorted(tree.query_ball_point(centre, radius))
+    half = abs(v) * spray_time / 2
+    near = tree.query_ball_point(centre, radius + half)
+    if not near:
+        return []
+    d = tree.data[near] - np.asarray(centre, dtype=float)
+    dy = d[:, 1] - np.clip(d[:, 1], -half, half)
+    return sorted(np.asarray(near)[d[:, 0] * d[:, 0] + dy * dy <= radius * radius].tolist())
 
 
 def with_field_crops(inst: Instance, crops: np.ndarray, robot_x: float, exclusion: float | None) -> Instance:

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import bonnbot_opt
@@ -27,15 +27,17 @@ R = FOOTPRINT / 2
 
 
 def _lens_sets(xy: np.ndarray, grid: np.ndarray, half: float, crops: np.ndarray, excl: float) -> set[frozenset[int]]:
-    """The weed sets that grid points (allowed ones: every crop more than ``excl + CLEAR_TOL_M`` away) cover when the
-    nozzle crosses them at ``half = v·s/2``: within ``R`` of both window ends."""
+    """The weed sets that grid points (allowed ones: every crop more than ``excl + CLEAR_TOL_M`` from the swept
+    segment, DESIGN §16) cover when the nozzle crosses them at ``half = v·s/2``: within ``R`` of both window ends."""
     lo = grid - [0.0, half]
     hi = grid + [0.0, half]
     d_lo = ((lo[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2) <= R * R
     d_hi = ((hi[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2) <= R * R
     cov = d_lo & d_hi
     if len(crops):
-        ok = (((grid[:, None, :] - crops[None, :, :]) ** 2).sum(axis=2) > (excl + CLEAR_TOL_M) ** 2).all(axis=1)
+        dy = crops[None, :, 1] - grid[:, None, 1]
+        dy = dy - np.clip(dy, -half, half)  # to the nearest point of the swept segment
+        ok = ((crops[None, :, 0] - grid[:, None, 0]) ** 2 + dy * dy > (excl + CLEAR_TOL_M) ** 2).all(axis=1)
         cov = cov[ok]
     return {frozenset(np.nonzero(row)[0].tolist()) for row in cov if row.any()}
 
@@ -44,9 +46,11 @@ def _lens_sets(xy: np.ndarray, grid: np.ndarray, half: float, crops: np.ndarray,
 @given(st.lists(st.tuples(st.integers(-30, 30), st.integers(-30, 30)), min_size=1, max_size=4),
        st.sampled_from([0.0, 1.0, 2.5, 5.0]), st.booleans(), st.lists(st.tuples(st.integers(-40, 40),
                                                                                  st.integers(-40, 40)), max_size=2))
+@example(mm=[(15, 1), (-12, -25)], v=1.0, with_crops=True, crop_mm=[(39, -38), (6, -4)])  # needs the round ends
 def test_level_candidates_cover_every_set_a_grid_point_covers(mm, v, with_crops, crop_mm):
     """Covering claim with speeds (and exclusions): every weed set that some point of a 1 mm grid covers through
-    the whole window (and, with crops, lies clear of them) is covered by one candidate of that level."""
+    the whole window (and, with crops, whose swept segment is clear of them) is covered by one candidate of that
+    level. The example needs the offset points on the circles about the crops ∓ δ (the swept rule's round ends)."""
     axis, spray = axis_for("kinematic")
     xy = np.array([(0.5 + a / 1000, 0.6 + b / 1000) for a, b in mm], dtype=float)
     crops = (np.array([(0.5 + a / 1000, 0.6 + b / 1000) for a, b in crop_mm], dtype=float) if with_crops

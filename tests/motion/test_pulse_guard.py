@@ -185,3 +185,35 @@ def test_the_field_boundary_refuses_a_disc_that_reaches_outside():
     assert g.check(0.0, 0, (0.0, 0.351)) is None
     with pytest.raises(InvalidInputError, match="not a valid polygon"):
         g.set_zones([Zone("bow", ((0, 0), (3, 1), (3, 0), (0, 2)))])
+
+
+def test_a_crossing_pulse_is_checked_along_its_swept_segment():
+    """Fly-through (csp, pass_speed 1 m/s, levels 0.5 m/s): a crop reported after a crossing is committed, 3.15 cm
+    beside its weed along the crossing's direction — clear of the point (keep-out 3 cm) and of where the nozzle is when
+    the valve opens, not of where it is when it closes (0.5 m/s · 11 ms = 5.5 mm later): the pulse is refused, the
+    reason names the sweep (DESIGN §16)."""
+    guard = PulseGuard(0.05, 0.005)
+    clock = Clock()
+    axes = [KinematicAxis(0.3, clock=clock)]
+    valves = SimulatedValveBank(1, clock=clock, threaded=False)
+    config = ControllerConfig(head_offsets=(0.0,), tool_y0=0.0, forget_behind_m=math.inf, pass_speed=1.0,
+                              axis_mode="csp")
+    ctl = InterventionController(axes, valves, config, clock=clock, crop_guard=guard)
+    ctl.start()
+    weeds = [(0.5 + 0.03 * k, 0.3 + 0.03 * (k % 2)) for k in range(8)]
+    added: list[tuple[int, float]] = []
+
+    def add_crop(t: float) -> None:
+        for rec in ctl.targets.values():
+            if not added and rec.status == TargetStatus.COMMITTED and rec.v_cross != 0.0:
+                x, y = weeds[rec.id]
+                guard.add_crops([(x, y + math.copysign(0.0315, rec.v_cross))])
+                added.append((rec.id, rec.v_cross))
+
+    _drive(ctl, clock, valves, weeds, 5.0, on_cycle=add_crop)
+    assert added
+    tid, v = added[0]
+    assert ctl.targets[tid].status == TargetStatus.REFUSED
+    (mine,) = [c for c in guard.skipped if c.x == pytest.approx(weeds[tid][0], abs=0.01)
+               and c.y == pytest.approx(weeds[tid][1], abs=0.01)]
+    assert "swept 5.5 mm" in (mine.reason or "") and 0.0255 < mine.crop_distance < 0.03
