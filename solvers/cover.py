@@ -356,14 +356,7 @@ def _regroup(problem: CoverProblem, paths: list[list[int]], grouping: str, hitta
     With crossing speeds the new groups go to stops (speed-0 nodes) only; :func:`_level_round` adds the speeds."""
     covers = problem.covers
     stops = _stop_nodes(problem)
-    assigned: dict[int, list[int]] = {}
-    hit: set[int] = set()
-    for path in paths:
-        for k in path:
-            grp = [j for j in covers[k].tolist() if j not in hit]
-            hit.update(grp)
-            if grp:
-                assigned[k] = grp
+    assigned, hit = _groups_of(covers, paths)
     left = hittable - hit
     if grouping == "global":
         groups = global_groups(problem, left, stops_only=stops is not None)
@@ -376,6 +369,20 @@ def _regroup(problem: CoverProblem, paths: list[list[int]], grouping: str, hitta
     nodes = np.array(sorted(assigned), dtype=np.int64)
     weight = np.array([len(assigned[k]) for k in nodes.tolist()], dtype=np.int64)
     return weighted_flow(problem, nodes, weight), bool(groups)
+
+
+def _groups_of(covers: Any, paths: list[list[int]]) -> tuple[dict[int, list[int]], set[int]]:
+    """Each spray of ``paths`` (heads in order) with the weeds it is first to hit (sprays that hit nothing new left
+    out), and every weed hit."""
+    assigned: dict[int, list[int]] = {}
+    hit: set[int] = set()
+    for path in paths:
+        for k in path:
+            grp = [j for j in covers[k].tolist() if j not in hit]
+            hit.update(grp)
+            if grp:
+                assigned[k] = grp
+    return assigned, hit
 
 
 def _pruned(problem: CoverProblem, paths: list[list[int]]) -> list[list[int]]:
@@ -400,14 +407,7 @@ def _level_round(problem: CoverProblem, paths: list[list[int]], hittable: set[in
     after the other, each by the weighted flow over the groups the heads before it left (so no group is counted
     twice; a joint flow would take one group at two levels by two heads), then prune sprays that hit nothing new."""
     covers = problem.covers
-    assigned: dict[int, list[int]] = {}
-    hit: set[int] = set()
-    for path in paths:
-        for k in path:
-            grp = [j for j in covers[k].tolist() if j not in hit]
-            hit.update(grp)
-            if grp:
-                assigned[k] = grp
+    assigned, hit = _groups_of(covers, paths)
     for k, grp in singleton_groups(problem, hittable - hit, _stop_nodes(problem)):
         assigned.setdefault(k, []).extend(grp)
     xy = np.round(problem.node_xy(), 12)
