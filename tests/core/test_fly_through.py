@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +151,29 @@ def test_far_pairs_are_feasible_at_every_level_pair() -> None:
     assert checked == 20_000
 
 
+def _assert_built_arcs_are_the_tested_level_pairs(seed: int, rule: Callable[..., np.ndarray]) -> None:
+    """A 300-weed lane (λ = 40, 1 m/s): ``rule`` decides between 10 % and 90 % of its near pairs, and the crossing
+    graph built with it has exactly the arcs of every admissible near level pair the exact-duration test passes."""
+    inst = random_instance(300, 4, 40.0, "kinematic", seed=seed).with_pass_speed(1.0)
+    g = RoutingGraph.build(inst)
+    cg = g.crossing
+    assert cg is not None
+    k = np.arange(g.n)
+    cnt = k - cg.far
+    heads = np.repeat(k, cnt)
+    tails = np.repeat(cg.far, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+    assert 0.1 < rule(g.y[heads] - g.y[tails], g.t0[heads] - g.t0[tails], inst).mean() < 0.9
+    L = cg.n_levels
+    tested = {(j, lj, kk, lk) for j, kk in zip(tails.tolist(), heads.tolist(), strict=True)
+              for lj in range(L) for lk in range(L)
+              if cg.admissible[j, lj] and cg.admissible[kk, lk]
+              and kinematics.crossing_transfer_feasible(g.y[j], cg.speeds[lj], g.y[kk], cg.speeds[lk],
+                                                        g.t0[kk] - g.t0[j], inst.axis, inst.spray_time)}
+    built = set(zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
+                    cg.near_head_level.tolist(), strict=True))
+    assert built == tested
+
+
 def test_sure_pairs_are_feasible_at_every_level_pair() -> None:
     """The lateral rule of the crossing graph (``sure_pairs``: a near pair is feasible at every admissible level
     pair once its windows open ``2V/a + τ(|dy| + V·s + V²/a) + s`` apart, so it is not tested level by level):
@@ -176,24 +200,7 @@ def test_sure_pairs_are_feasible_at_every_level_pair() -> None:
                                        float(dt[i]))
         checked += 5000
     assert checked == 20_000
-    inst = random_instance(300, 4, 40.0, "kinematic", seed=7).with_pass_speed(1.0)
-    g = RoutingGraph.build(inst)
-    cg = g.crossing
-    assert cg is not None
-    k = np.arange(g.n)
-    cnt = k - cg.far
-    heads = np.repeat(k, cnt)
-    tails = np.repeat(cg.far, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))
-    assert 0.1 < sure_pairs(g.y[heads] - g.y[tails], g.t0[heads] - g.t0[tails], inst).mean() < 0.9
-    L = cg.n_levels
-    tested = {(j, lj, kk, lk) for j, kk in zip(tails.tolist(), heads.tolist(), strict=True)
-              for lj in range(L) for lk in range(L)
-              if cg.admissible[j, lj] and cg.admissible[kk, lk]
-              and kinematics.crossing_transfer_feasible(g.y[j], cg.speeds[lj], g.y[kk], cg.speeds[lk],
-                                                        g.t0[kk] - g.t0[j], inst.axis, inst.spray_time)}
-    built = set(zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
-                    cg.near_head_level.tolist(), strict=True))
-    assert built == tested
+    _assert_built_arcs_are_the_tested_level_pairs(7, sure_pairs)
 
 
 def test_never_pairs_are_infeasible_at_every_level_pair() -> None:
@@ -226,24 +233,7 @@ def test_never_pairs_are_infeasible_at_every_level_pair() -> None:
                                            float(dt[i]))
         checked += int(never.sum())
     assert checked > 12_000
-    inst = random_instance(300, 4, 40.0, "kinematic", seed=8).with_pass_speed(1.0)
-    g = RoutingGraph.build(inst)
-    cg = g.crossing
-    assert cg is not None
-    k = np.arange(g.n)
-    cnt = k - cg.far
-    heads = np.repeat(k, cnt)
-    tails = np.repeat(cg.far, cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))
-    assert 0.1 < never_pairs(g.y[heads] - g.y[tails], g.t0[heads] - g.t0[tails], inst).mean() < 0.9
-    L = cg.n_levels
-    tested = {(j, lj, kk, lk) for j, kk in zip(tails.tolist(), heads.tolist(), strict=True)
-              for lj in range(L) for lk in range(L)
-              if cg.admissible[j, lj] and cg.admissible[kk, lk]
-              and kinematics.crossing_transfer_feasible(g.y[j], cg.speeds[lj], g.y[kk], cg.speeds[lk],
-                                                        g.t0[kk] - g.t0[j], inst.axis, inst.spray_time)}
-    built = set(zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
-                    cg.near_head_level.tolist(), strict=True))
-    assert built == tested
+    _assert_built_arcs_are_the_tested_level_pairs(8, never_pairs)
 
 
 def _reach_example(**kw: object) -> Instance:
