@@ -66,6 +66,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                                    "the hit rate. --emulate: 4 emulated dryve D1 axes over Modbus TCP on 127.0.0.1, "
                                    "in real time; otherwise in-process kinematic axes on a simulated clock.")
     r.add_argument("--emulate", action="store_true", help="use the dryve D1 emulator on loopback (real time)")
+    r.add_argument("--emulator", default=None, choices=["process", "thread"],
+                   help="with --emulate: serve the emulated drives from a child process (default; a drive is "
+                        "hardware of its own) or from a thread of this process (the earlier design, a baseline); "
+                        "not with --soak (its drives run on a thread)")
     r.add_argument("--length", type=float, default=None, help="field length (m, default 3; or give --duration)")
     r.add_argument("--duration", type=float, default=None, metavar="S",
                    help="run this long (s): sets the field length for --speed (instead of --length)")
@@ -181,15 +185,18 @@ def _run(args: argparse.Namespace) -> int:
 
     gc.collect()
     gc.freeze()  # a real-time loop: full collections of the start-up heap would stall cycles (ros/_node.spin)
+    from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.sim.field_run import run_field
     from bonnbot_opt.validation import number
 
     number(args.period, "--period", lo=1e-3, hi=1.0, unit="s")  # a control cycle between 1 ms and 1 s
     if args.soak is not None:
+        if args.emulator is not None:
+            raise InvalidInputError("--emulator", "not with --soak: the soak serves its drives from a thread (it "
+                                    "reads their trace buffers)")
         return _soak(args)
     if args.density is None:
         args.density = 10.0
-    from bonnbot_opt.errors import InvalidInputError
     from bonnbot_opt.sim.fault_campaign import campaign_length_m
 
     if args.duration is not None:
@@ -226,6 +233,9 @@ def _run(args: argparse.Namespace) -> int:
             raise InvalidInputError("--as-applied", "applies to one run, not a campaign (--chaos)")
         if args.pass_speed or args.assign != "joint":
             raise InvalidInputError("--pass-speed" if args.pass_speed else "--assign", "not with --chaos")
+        if args.emulator is not None:
+            raise InvalidInputError("--emulator", "not with --chaos: the campaign's runs serve their drives from "
+                                    "a child process (the default)")
         return _campaign(args)
     bar: Any = None
     on_cycle = None
@@ -243,7 +253,8 @@ def _run(args: argparse.Namespace) -> int:
                         axis_mode=args.mode, footprint=args.footprint, on_cycle=on_cycle,
                         inject=args.inject, inject_duration_s=args.inject_duration,
                         sample_every_s=args.sample_every, pass_speed=args.pass_speed, assign=args.assign,
-                        as_applied=args.as_applied is not None, valves_config=vcfg)
+                        as_applied=args.as_applied is not None, valves_config=vcfg,
+                        emulator=args.emulator or "process")
     finally:
         if bar is not None:
             bar.close()

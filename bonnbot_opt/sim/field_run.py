@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -81,7 +82,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
               on_cycle: Any = None, inject: Sequence[str | Injection] = (),
               inject_duration_s: float = 0.3, watchdog: bool | None = None, chaos: ChaosDraws | None = None,
               sample_every_s: float | None = None, reset_trips: bool = False, pass_speed: float = 0.0,
-              assign: str = "joint", as_applied: bool = False, valves_config: Any = None) -> FieldRunResult:
+              assign: str = "joint", as_applied: bool = False, valves_config: Any = None,
+              emulator: str = "process") -> FieldRunResult:
     """Drive a uniform field (``length`` m × the 1.3 m stroke, ``density`` weeds/m²) under the robot at
     ``speed`` through the intervention controller; the camera sees weeds ``camera`` = (near, far) m ahead of
     the first axis. ``emulate``: dryve emulator on 127.0.0.1 in real time; otherwise kinematic axes on a
@@ -110,7 +112,12 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     ``as_applied``: also record every commanded and every skipped valve pulse with why (``as_applied``; DESIGN §16).
     ``valves_config``: the valve bank's :class:`~bonnbot_opt.hardware.valve_service.ValveConfig` (per-valve
     calibrated open/close delays, compensated by the bank; its GPIO pins are not used: the valves are simulated);
-    ``None``: 11 ms to open, 0 to close, every valve."""
+    ``None``: 11 ms to open, 0 to close, every valve. ``emulator`` (with ``emulate``): ``"process"`` serves the
+    emulated drives from a child process (:mod:`bonnbot_opt.hardware.dryve.emulator_process`; a real D1 is hardware
+    of its own, and the emulator then takes no share of this interpreter from the csp writers), ``"thread"`` from a
+    thread of this process (the design before, kept as the baseline); a child that dies trips the controller (its
+    drives stop answering) and ends the run with :class:`~bonnbot_opt.hardware.dryve.emulator_process.
+    EmulatorProcessError`."""
     import numpy as np
 
     from bonnbot_opt.control.controller import ControllerConfig, InterventionController
@@ -128,6 +135,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             raise InvalidInputError(f"--{name}", f"must be > 0, got {val}")
     if not 1 <= heads <= 8:
         raise InvalidInputError("--heads", f"must be 1..8, got {heads}")
+    if emulator not in ("process", "thread"):
+        raise InvalidInputError("--emulator", f"must be 'process' or 'thread', got {emulator!r}")
     injections = sorted((i if isinstance(i, Injection) else parse_injection(i, heads) for i in inject),
                         key=lambda i: i.t_s)
     if chaos is not None and injections:
@@ -154,10 +163,14 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     radius = footprint / 2
     cycle_ms: list[float] = []
     overruns = fallbacks = 0
+    emulator_pid: int | None = None
     if emulate:
         from bonnbot_opt.hardware.dryve import Axis, run_in_thread
+        from bonnbot_opt.hardware.dryve.emulator_process import run_in_process
 
-        with run_in_thread(axes=heads) as emu:
+        serve: Any = run_in_process if emulator == "process" else run_in_thread
+        with serve(axes=heads) as emu:
+            emulator_pid = getattr(emu, "pid", None) or os.getpid()
             drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
                       for k, port in enumerate(emu.ports)]
             valves: Any = vcfg.bank(heads)  # simulated: its events are the valve log
@@ -301,6 +314,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         extra={"never_seen": int(len(weeds) - len(recs)), "profile_fallbacks_solver": ctl.solver.counters["fallbacks"],
                "refused_opens": len(valves.refused), "holds": [f"{t - t_base:.3f}: {r}" for t, r in ctl.holds],
                "notes": [f"{t - t_base:.3f}: {r}" for t, r in ctl.notes], "pass_speed": pass_speed,
+               **({"emulator": emulator, "emulator_pid": emulator_pid} if emulate else {}),
                **crossing_speed_errors(recs.values(), head_samples, {h.id: h.index for h in ctl.heads},
                                        cfg.plan_spray_time)},
         weed_hit=[bool(h) for h in hit],

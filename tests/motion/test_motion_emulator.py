@@ -278,3 +278,34 @@ def test_fly_through_on_emulated_drives_in_csp_mode_at_one_metre_per_second():
     assert res.planned_hit == res.planned, res.to_dict()
     assert ex["crossings"] >= 3 and ex["crossing_speed_err_mean_mps"] <= 0.1, ex["crossing_worst"]
     assert ex["crossing_speed_err_max_mps"] <= 0.35, ex["crossing_worst"]
+
+
+def test_run_emulate_serves_its_drives_from_a_child_process_and_a_dead_child_trips_the_controller():
+    """``run --emulate``'s drives are a child process (a D1 is hardware of its own; the emulator then takes no share
+    of the csp writers' interpreter, results.md "The csp writer's timing"). Killed mid-run, its drives stop
+    answering: the controller trips within a few cycles, saying so, opens no valve after that, and the run ends
+    with the child's error instead of reading a trace nobody wrote."""
+    import os
+
+    from bonnbot_opt.hardware.dryve.emulator_process import EmulatorProcessError
+
+    seen: dict = {}
+
+    def on_cycle(ctl, t, emu):
+        seen.setdefault("pid", emu.pid)
+        if t >= 1.0 and "killed" not in seen:
+            emu.kill()
+            seen["killed"] = t
+        elif "killed" in seen and "tripped" not in seen and ctl.state is ControllerState.FAULTED:
+            seen["tripped"] = t
+            seen["ctl"] = ctl
+
+    with pytest.raises(EmulatorProcessError, match="is gone"):
+        run_field(emulate=True, length=0.8, density=10.0, seed=3, heads=1, on_cycle=on_cycle)
+    assert seen["pid"] is not None and seen["pid"] != os.getpid()
+    assert "tripped" in seen, seen
+    assert seen["tripped"] - seen["killed"] <= 0.5, seen
+    ctl = seen["ctl"]
+    t_trip, why = ctl.faults[0]
+    assert "axis 0: no answer" in why, why  # the trip names the drive that stopped answering
+    assert all(a <= t_trip for a, _b in ctl.valves.spray_intervals(0)), (t_trip, ctl.valves.spray_intervals(0))
