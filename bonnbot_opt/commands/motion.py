@@ -70,6 +70,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="with --emulate: serve the emulated drives from a child process (default; a drive is "
                         "hardware of its own) or from a thread of this process (the earlier design, a baseline); "
                         "not with --soak (its drives run on a thread)")
+    r.add_argument("--qp-worker", action="store_true",
+                   help="with --emulate --method qp: solve the profile QPs in a worker process holding the warm "
+                        "solver (same budget and fallback; a dead worker trips the controller)")
     r.add_argument("--length", type=float, default=None, help="field length (m, default 3; or give --duration)")
     r.add_argument("--duration", type=float, default=None, metavar="S",
                    help="run this long (s): sets the field length for --speed (instead of --length)")
@@ -194,6 +197,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.emulator is not None:
             raise InvalidInputError("--emulator", "not with --soak: the soak serves its drives from a thread (it "
                                     "reads their trace buffers)")
+        if args.qp_worker:
+            raise InvalidInputError("--qp-worker", "not with --soak")
         return _soak(args)
     if args.density is None:
         args.density = 10.0
@@ -236,6 +241,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.emulator is not None:
             raise InvalidInputError("--emulator", "not with --chaos: the campaign's runs serve their drives from "
                                     "a child process (the default)")
+        if args.qp_worker:
+            raise InvalidInputError("--qp-worker", "not with --chaos")
         return _campaign(args)
     bar: Any = None
     on_cycle = None
@@ -254,7 +261,7 @@ def _run(args: argparse.Namespace) -> int:
                         inject=args.inject, inject_duration_s=args.inject_duration,
                         sample_every_s=args.sample_every, pass_speed=args.pass_speed, assign=args.assign,
                         as_applied=args.as_applied is not None, valves_config=vcfg,
-                        emulator=args.emulator or "process")
+                        emulator=args.emulator or "process", qp_worker=args.qp_worker)
     finally:
         if bar is not None:
             bar.close()

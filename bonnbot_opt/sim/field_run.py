@@ -83,7 +83,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
               inject_duration_s: float = 0.3, watchdog: bool | None = None, chaos: ChaosDraws | None = None,
               sample_every_s: float | None = None, reset_trips: bool = False, pass_speed: float = 0.0,
               assign: str = "joint", as_applied: bool = False, valves_config: Any = None,
-              emulator: str = "process") -> FieldRunResult:
+              emulator: str = "process", qp_worker: bool = False) -> FieldRunResult:
     """Drive a uniform field (``length`` m × the 1.3 m stroke, ``density`` weeds/m²) under the robot at
     ``speed`` through the intervention controller; the camera sees weeds ``camera`` = (near, far) m ahead of
     the first axis. ``emulate``: dryve emulator on 127.0.0.1 in real time; otherwise kinematic axes on a
@@ -117,7 +117,9 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     of its own, and the emulator then takes no share of this interpreter from the csp writers), ``"thread"`` from a
     thread of this process (the design before, kept as the baseline); a child that dies trips the controller (its
     drives stop answering) and ends the run with :class:`~bonnbot_opt.hardware.dryve.emulator_process.
-    EmulatorProcessError`."""
+    EmulatorProcessError`. ``qp_worker`` (with ``emulate`` and ``profile_method="qp"``): the profile QPs are solved
+    by a worker process holding the warm solver (:class:`~bonnbot_opt.motion.profile_worker.ProfileWorker`, same
+    budget and fallback); a worker that dies trips the controller and ends the run with its error."""
     import numpy as np
 
     from bonnbot_opt.control.controller import ControllerConfig, InterventionController
@@ -137,6 +139,9 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         raise InvalidInputError("--heads", f"must be 1..8, got {heads}")
     if emulator not in ("process", "thread"):
         raise InvalidInputError("--emulator", f"must be 'process' or 'thread', got {emulator!r}")
+    if qp_worker and not (emulate and profile_method == "qp"):
+        raise InvalidInputError("--qp-worker", "needs --emulate and --method qp (it moves the QP off the real-time "
+                                "controller's interpreter)")
     injections = sorted((i if isinstance(i, Injection) else parse_injection(i, heads) for i in inject),
                         key=lambda i: i.t_s)
     if chaos is not None and injections:
@@ -174,7 +179,14 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
                       for k, port in enumerate(emu.ports)]
             valves: Any = vcfg.bank(heads)  # simulated: its events are the valve log
-            ctl = InterventionController(drives, valves, cfg, watchdog=watchdog)
+            worker: Any = None
+            if qp_worker:
+                from bonnbot_opt.motion.profile_worker import ProfileWorker
+
+                worker = ProfileWorker(cfg.profile_backend)
+            ctl = InterventionController(drives, valves, cfg, watchdog=watchdog, profile_solver=worker)
+            if worker is not None:
+                worker.on_dead = ctl.trip  # a dead worker trips the controller, saying so
             schedule: InjectionSchedule | ChaosSchedule = InjectionSchedule(emu, injections, inject_duration_s)
             try:
                 ctl.start(home=True, home_speed_mps=0.5)
@@ -208,7 +220,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                     k += 1
                     time.sleep(max(0.0, t0 + k * period_s - time.monotonic()))
                 time.sleep(0.05)
-                traces = [emu.trace(i, since=trace_since) for i in range(heads)]
+                traces: list[tuple[Any, Any]] = [emu.trace(i, since=trace_since) for i in range(heads)]
             finally:
                 schedule.stop()
                 injector.applied = [(j, ta) for j, ta, _ in schedule.log]
@@ -216,6 +228,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                 for d in drives:
                     d.close()
                 valves.shutdown()
+                if worker is not None:
+                    worker.close()
 
         def head_y(i: int, t: Any) -> Any:
             tt, pp = traces[i]
@@ -314,7 +328,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         extra={"never_seen": int(len(weeds) - len(recs)), "profile_fallbacks_solver": ctl.solver.counters["fallbacks"],
                "refused_opens": len(valves.refused), "holds": [f"{t - t_base:.3f}: {r}" for t, r in ctl.holds],
                "notes": [f"{t - t_base:.3f}: {r}" for t, r in ctl.notes], "pass_speed": pass_speed,
-               **({"emulator": emulator, "emulator_pid": emulator_pid} if emulate else {}),
+               **({"emulator": emulator, "emulator_pid": emulator_pid, "qp_worker": qp_worker} if emulate else {}),
                **crossing_speed_errors(recs.values(), head_samples, {h.id: h.index for h in ctl.heads},
                                        cfg.plan_spray_time)},
         weed_hit=[bool(h) for h in hit],

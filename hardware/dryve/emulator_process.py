@@ -125,7 +125,8 @@ class EmulatorProcess:
             if not self._conn.poll(timeout_s):
                 raise EmulatorProcessError(f"the emulator's child process (pid {self.pid}) did not answer "
                                            f"within {timeout_s:g} s")
-            return tuple(self._conn.recv())  # type: ignore[return-value]
+            status, value = self._conn.recv()
+            return str(status), value
         except (EOFError, OSError) as exc:
             if self._proc is not None:
                 self._proc.join(1.0)

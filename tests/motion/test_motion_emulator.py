@@ -309,3 +309,24 @@ def test_run_emulate_serves_its_drives_from_a_child_process_and_a_dead_child_tri
     t_trip, why = ctl.faults[0]
     assert "axis 0: no answer" in why, why  # the trip names the drive that stopped answering
     assert all(a <= t_trip for a, _b in ctl.valves.spray_intervals(0)), (t_trip, ctl.valves.spray_intervals(0))
+
+
+def test_run_emulate_with_the_qp_worker_solves_there_and_a_dead_worker_trips_the_controller():
+    """``run --emulate --qp-worker``: the profile QPs are solved by the worker process (its counters, not this
+    process's), and a worker killed mid-run trips the controller with its reason and ends the run with its error."""
+    from bonnbot_opt.motion.profile_worker import ProfileWorkerError
+
+    seen: dict = {}
+
+    def on_cycle(ctl, t, emu):
+        seen["ctl"] = ctl
+        if t >= 1.5 and "killed" not in seen:
+            seen["solves"] = ctl.solver.worker_counters()["qp_solves"]
+            ctl.solver.kill()
+            seen["killed"] = t
+
+    with pytest.raises(ProfileWorkerError, match="profile worker"):
+        run_field(emulate=True, length=1.5, density=12.0, seed=2, heads=1, qp_worker=True, on_cycle=on_cycle)
+    ctl = seen["ctl"]
+    assert seen["solves"] > 0 and ctl.solver.counters["qp_solves"] == 0
+    assert len(ctl.faults) == 1 and "profile worker" in ctl.faults[0][1], ctl.faults  # tripped, then shut down
