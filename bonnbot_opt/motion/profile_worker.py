@@ -7,9 +7,11 @@ controller sends the :class:`~bonnbot_opt.formulations.profile_problem.ProfilePr
 C code that holds the interpreter's lock for milliseconds) then runs on another interpreter, and waiting on the pipe
 releases the lock, so the csp writers' threads run meanwhile (results.md, "The csp writer's timing").
 
-The budget is the same as the in-process solver's: the child solves within ``budget_s`` (its QP's own rule), and the
-parent waits ``budget_s + margin_s``; an answer later than that is not used — the analytic profile is, its reason
-naming the worker's silence — and is discarded when it comes. Fail closed: a worker that is gone (killed, crashed)
+The budget is the same as the in-process solver's: the request carries its deadline (``time.monotonic()``, one clock
+for both processes), the child solves until then (its QP's own budget rule) and skips a request it reads after it (so
+that late requests do not pile up behind each other), and the parent waits ``budget_s + margin_s``; an answer later
+than that is not used — the analytic profile is, its reason naming the worker's silence — and is dropped when it
+comes. Fail closed: a worker that is gone (killed, crashed)
 makes :meth:`ProfileWorker.solve` call ``on_dead(reason)`` once (the controller's ``trip``: valves closed, axes
 halted) and raise :class:`ProfileWorkerError` naming its pid and exit code; no profile is made after that.
 """
@@ -56,7 +58,12 @@ def _serve(conn: Connection, backend: str, budget_s: float | None) -> None:
         rid, kind, args, kw = msg
         try:
             if kind == "solve_qp":
-                value: Any = solver.solve_qp(*args, **kw)
+                deadline = kw.pop("deadline")  # time.monotonic() s (one clock for both processes) or None
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:  # read after its caller gave up: not solved (no backlog)
+                    value: Any = "profile worker: the request expired before the worker read it"
+                else:
+                    value = solver.solve_qp(*args, **{**kw, "budget_s": left})
             elif kind == "warm_up":
                 solver.warm_up(*args, **kw)
                 value = None
@@ -157,8 +164,9 @@ class ProfileWorker(ProfileSolver):
         (``None``: unlimited) and says so when no answer came by then."""
         budget = self.budget_s if budget_s == -1.0 else budget_s
         wait = None if budget is None else budget + self.margin_s
+        deadline = None if budget is None else time.monotonic() + budget  # the child solves until then, or skips
         value = self._request("solve_qp", (problem,),
-                              {"budget_s": budget, "defer_after": defer_after, "defer_budget_s": defer_budget_s},
+                              {"deadline": deadline, "defer_after": defer_after, "defer_budget_s": defer_budget_s},
                               wait)
         if value is _LATE:
             return f"profile worker: no answer within its budget ({1e3 * (wait or 0.0):.1f} ms)"
