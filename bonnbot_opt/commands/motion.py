@@ -244,6 +244,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.qp_worker:
             raise InvalidInputError("--qp-worker", "not with --chaos")
         return _campaign(args)
+    if args.qp_worker and not (args.emulate and args.method == "qp"):
+        raise InvalidInputError("--qp-worker", "needs --emulate and --method qp (it moves the QP off the real-time "
+                                "controller's interpreter)")
     bar: Any = None
     on_cycle = None
     if args.emulate and args.format != "json":  # real time: a bar (on stderr) in simulated seconds

@@ -72,3 +72,16 @@ def test_run_in_simulated_time_prints_the_hit_rate(capsys):
     assert data["planned_hit"] == data["planned"] and 0 <= data["hit_pct"] <= 100
     assert "hit_rate" not in data  # one key per meaning: hit_pct
     assert main(["run", "--length", "-1"]) == 2
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (["--emulate", "--soak", "1", "--emulator", "thread"], "--emulator"),
+    (["--emulate", "--chaos", "1", "--duration", "20", "--emulator", "process"], "--emulator"),
+    (["--emulate", "--soak", "1", "--qp-worker"], "--qp-worker"),
+    (["--qp-worker"], "--qp-worker"),  # no real-time controller to take the QP off
+    (["--emulate", "--method", "analytic", "--qp-worker"], "--qp-worker"),
+])
+def test_run_refuses_an_emulator_or_qp_worker_choice_it_cannot_honour_in_one_line(args, field, capsys):
+    assert main(["run", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err, err
