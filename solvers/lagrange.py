@@ -167,24 +167,27 @@ class _Sweep:
         cost = np.insert(cost, ins, 0.0)
         cnt = np.maximum(cnt, 1)
         sptr = np.concatenate(([0], np.cumsum(cnt)))
-        tl, cl, sl = tails.tolist(), cost.tolist(), sptr.tolist()
-        self.arcs_l = [tl[sl[u]:sl[u + 1]] for u in range(n * L)]  # per state, for the backtrack
-        self.cost_l = [cl[sl[u]:sl[u + 1]] for u in range(n * L)]
+        #: per state's near arcs, as flat lists sliced on demand by the backtrack (``_arcs_l[_sl[u]:_sl[u + 1]]``)
+        self._arcs_l, self._cost_l, self._sl = tails.tolist(), cost.tolist(), sptr.tolist()
         nptr = sptr[::L]
-        self.tidx = [tails[nptr[k]:nptr[k + 1]] for k in range(n)]
-        self.cidx = [cost[nptr[k]:nptr[k + 1], None] for k in range(n)]
-        self.seg = [sptr[k * L:(k + 1) * L] - nptr[k] for k in range(n)]
-        # groups of consecutive nodes with no arc among them (near or far): the count sweep does a group at once
+        # groups of consecutive nodes with no arc among them (near or far): a sweep does a group at once
         far_np = cg.far
         maxtail = np.full(n, -1)
         has = np.diff(cg.near_ptr) > 0
         if cg.near_tail.size:
             maxtail[has] = np.maximum.reduceat(cg.near_tail, cg.near_ptr[:-1][has])
         self.groups: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []
+        #: per group, for the cost-weighted sweep: the near arcs' costs (arcs, 1), m², the largest far count
+        #: ``F`` and ``y[:F, None] - y[None, a:b]`` (F, b - a), m, with the mask ``j >= far[k]`` (F, b - a)
+        self.gcost: list[tuple[np.ndarray, int, np.ndarray, np.ndarray]] = []
         a = 0
         for k in range(1, n + 1):
             if k == n or maxtail[k] >= a or far_np[k] > a:
-                self.groups.append((a, k, tails[nptr[a]:nptr[k]], sptr[a * L:k * L] - nptr[a], far_np[a:k]))
+                gfar = far_np[a:k]
+                self.groups.append((a, k, tails[nptr[a]:nptr[k]], sptr[a * L:k * L] - nptr[a], gfar))
+                f = int(gfar.max())
+                self.gcost.append((cost[nptr[a]:nptr[k], None], f, graph.y[:f, None] - graph.y[None, a:k],
+                                   np.arange(f)[:, None] >= gfar[None, :]))
                 a = k
 
     def longest(self, reward: np.ndarray, heads: list[int], cost_weight: float = 0.0
@@ -204,31 +207,25 @@ class _Sweep:
         V = Vf[:-1].reshape(n, L, C)
         PM = np.full((n + 1, C), _NEG)  # PM[c]: best value of any state of nodes 0..c-1 (no movement cost)
         NB = np.full((n, C), _NEG)  # best value over each node's levels
-        far, tidx, seg, cidx = self.far, self.tidx, self.seg, self.cidx
         maximum, reduceat, mreduce = np.maximum, np.maximum.reduceat, np.maximum.reduce
-        y = self.y
-        if not withcost:
-            accumulate = np.maximum.accumulate
-            for a, b, gt, gseg, gfar in self.groups:
-                blk = V[a:b]
+        accumulate = np.maximum.accumulate
+        for (a, b, gt, gseg, gfar), (gc, f, gd, gmask) in zip(self.groups, self.gcost, strict=True):
+            blk = V[a:b]
+            if withcost:
+                # a node's near arcs, less the weighted cost; its far predecessors ``j < far[k]`` priced one by one
+                # (the same floating-point operations node by node: the values do not depend on the grouping)
+                maximum(reduceat(Vf[gt] - cost_weight * gc, gseg, axis=0).reshape(b - a, L, C), start[a:b], out=blk)
+                if f:
+                    fv = NB[:f, None, :] - (cost_weight * gd * gd)[:, :, None]  # (F, b - a, C)
+                    fv[gmask] = _NEG
+                    maximum(blk, mreduce(fv, axis=0)[:, None, :], out=blk)
+            else:
                 maximum(reduceat(Vf[gt], gseg, axis=0).reshape(b - a, L, C), start[a:b], out=blk)
                 maximum(blk, PM[gfar][:, None, :], out=blk)  # PM[0] = -inf: no far predecessor
-                blk += radd[a:b]
-                nb = mreduce(blk, axis=1)
-                NB[a:b] = nb
-                PM[a + 1:b + 1] = accumulate(np.concatenate((PM[a:a + 1], nb)), axis=0)[1:]
-        for k in range(n if withcost else 0):
-            vals = Vf[tidx[k]] - cost_weight * cidx[k]
-            b = V[k]
-            maximum(reduceat(vals, seg[k], axis=0), start[k], out=b)
-            fk = far[k]
-            if fk:
-                d = y[:fk] - y[k]
-                maximum(b, (NB[:fk] - (cost_weight * d * d)[:, None]).max(axis=0), out=b)
-            b += radd[k]
-            nb = mreduce(b, axis=0)
-            NB[k] = nb
-            maximum(PM[k], nb, out=PM[k + 1])
+            blk += radd[a:b]
+            nb = mreduce(blk, axis=1)
+            NB[a:b] = nb
+            PM[a + 1:b + 1] = accumulate(np.concatenate((PM[a:a + 1], nb)), axis=0)[1:]
         values = np.maximum(PM[n], 0.0)
         paths = [self._backtrack(Vf, NB, PM, start, c, cost_weight) if PM[n, c] > 0 else [] for c in range(C)]
         return values, paths
@@ -245,11 +242,13 @@ class _Sweep:
         u = int(Vf[:-1, c].argmax())
         k, lvl = divmod(u, L)
         path = [k]
+        arcs_l, cost_l, sl = self._arcs_l, self._cost_l, self._sl
         while True:
             fk = self.far[k]
-            arcs = self.arcs_l[u]
+            lo, hi = sl[u], sl[u + 1]
+            arcs = arcs_l[lo:hi]
             if cost_weight > 0:
-                near = [Vc[t] - cost_weight * cc for t, cc in zip(arcs, self.cost_l[u], strict=True)]
+                near = [Vc[t] - cost_weight * cc for t, cc in zip(arcs, cost_l[lo:hi], strict=True)]
             else:
                 near = [Vc[t] for t in arcs]
             best_near = max(near)
