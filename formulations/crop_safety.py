@@ -38,14 +38,20 @@ def crop_safe(points: np.ndarray, crop_xy: np.ndarray, radius: float) -> np.ndar
     ok = np.ones(len(pts), dtype=bool)
     if len(crop_xy) == 0 or len(pts) == 0:
         return ok
-    tree = cKDTree(crop_xy)
-    lim = radius * radius
-    for k, near in enumerate(tree.query_ball_point(pts, radius + 1e-6)):
-        if near:
-            d = crop_xy[near] - pts[k]
-            if bool((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= lim).any()):
-                ok[k] = False
+    k, c = _near_pairs(cKDTree(crop_xy), pts, radius + 1e-6)
+    d = crop_xy[c] - pts[k]
+    ok[k[d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= radius * radius]] = False
     return ok
+
+
+def _near_pairs(tree: cKDTree, pts: np.ndarray, r: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """``(point index, crop index)`` of every crop of ``tree`` within ``r`` (m; one per point or one for all) of a
+    point, as flat arrays (one ``query_ball_point`` call for all points)."""
+    near = tree.query_ball_point(pts, r)
+    sizes = np.fromiter((len(q) for q in near), dtype=np.int64, count=len(pts))
+    k = np.repeat(np.arange(len(pts)), sizes)
+    c = np.fromiter((i for q in near for i in q), dtype=np.int64, count=int(sizes.sum()))
+    return k, c
 
 
 def crop_safe_swept(points: np.ndarray, half: np.ndarray | float, crop_xy: np.ndarray, radius: float) -> np.ndarray:
@@ -59,15 +65,10 @@ def crop_safe_swept(points: np.ndarray, half: np.ndarray | float, crop_xy: np.nd
     ok = np.ones(len(pts), dtype=bool)
     if len(crop_xy) == 0 or len(pts) == 0:
         return ok
-    tree = cKDTree(crop_xy)
-    lim = radius * radius
-    for k in range(len(pts)):
-        near = tree.query_ball_point(pts[k], radius + h[k] + 1e-6)
-        if near:
-            d = crop_xy[near] - pts[k]
-            dy = d[:, 1] - np.clip(d[:, 1], -h[k], h[k])  # to the segment's nearest point
-            if bool((d[:, 0] * d[:, 0] + dy * dy <= lim).any()):
-                ok[k] = False
+    k, c = _near_pairs(cKDTree(crop_xy), pts, radius + h + 1e-6)  # each point's own search radius
+    d = crop_xy[c] - pts[k]
+    dy = d[:, 1] - np.clip(d[:, 1], -h[k], h[k])  # to the segment's nearest point
+    ok[k[d[:, 0] * d[:, 0] + dy * dy <= radius * radius]] = False
     return ok
 
 
