@@ -237,32 +237,35 @@ class _Sweep:
         sweep (plain floats here: a route has a few hundred states, a state a few dozen arcs)."""
         L = self.L
         Vc = Vf[:, c].tolist()
+        get = Vc.__getitem__
         PMc = PM[:, c].tolist()
         NBc = NB[:, c]
+        stc = start[:, :, c].ravel().tolist()  # stc[u]: the start arc's value of state u = k·L + l
         u = int(Vf[:-1, c].argmax())
         k, lvl = divmod(u, L)
         path = [k]
-        arcs_l, cost_l, sl = self._arcs_l, self._cost_l, self._sl
+        arcs_l, cost_l, sl, far, y = self._arcs_l, self._cost_l, self._sl, self.far, self.y
+        withcost = cost_weight > 0
         while True:
-            fk = self.far[k]
+            fk = far[k]
             lo, hi = sl[u], sl[u + 1]
             arcs = arcs_l[lo:hi]
-            if cost_weight > 0:
+            if withcost:
                 near = [Vc[t] - cost_weight * cc for t, cc in zip(arcs, cost_l[lo:hi], strict=True)]
             else:
-                near = [Vc[t] for t in arcs]
+                near = list(map(get, arcs))
             best_near = max(near)
             far_val, j = _NEG, -1
             if fk:
-                if cost_weight > 0:
-                    d = self.y[:fk] - self.y[k]
+                if withcost:
+                    d = y[:fk] - y[k]
                     fv = NBc[:fk] - cost_weight * d * d
                     j = int(fv.argmax())
                     far_val = float(fv[j])
                 else:
                     far_val = PMc[fk]
                     j = bisect.bisect_left(PMc, far_val, 1, fk + 1) - 1
-            st = float(start[k, lvl, c])
+            st = stc[u]
             top = max(best_near, far_val, st)
             if top == _NEG:
                 raise SolverError("lagrange: a route state without a predecessor (inconsistent sweep)")
