@@ -275,10 +275,18 @@ def crossing_transfer_feasible(y0: ArrayLike, v0: ArrayLike, y1: ArrayLike, v1: 
     exactly ``dt - s``. Two stops use the rest-to-rest rule :func:`pair_feasible` itself (waiting allowed)."""
     y0, v0, y1, v1, dt = np.broadcast_arrays(*(np.asarray(a, float) for a in (y0, v0, y1, v1, dt)))
     s = spray_time
-    moving = transfer_feasible((y1 - v1 * s / 2) - (y0 + v0 * s / 2), dt - s, v0, v1, axis.v_max, axis.a_max)
     stops = (v0 == 0) & (v1 == 0)
-    out: np.ndarray = np.where(stops, pair_feasible(y1 - y0, dt, axis, s), moving)
-    return out
+    if stops.ndim:  # each rule on its own elements only (elementwise: the same values as both on all)
+        out = np.empty(stops.shape, bool)
+        mv = ~stops
+        y0m, v0m, y1m, v1m = y0[mv], v0[mv], y1[mv], v1[mv]
+        out[mv] = transfer_feasible((y1m - v1m * s / 2) - (y0m + v0m * s / 2), dt[mv] - s, v0m, v1m, axis.v_max,
+                                    axis.a_max)
+        out[stops] = pair_feasible(y1[stops] - y0[stops], dt[stops], axis, s)
+        return out
+    moving = transfer_feasible((y1 - v1 * s / 2) - (y0 + v0 * s / 2), dt - s, v0, v1, axis.v_max, axis.a_max)
+    out0: np.ndarray = np.where(stops, pair_feasible(y1 - y0, dt, axis, s), moving)
+    return out0
 
 
 def crossing_start_feasible(y_head: ArrayLike, y1: ArrayLike, v1: ArrayLike, slack: ArrayLike,
@@ -300,7 +308,23 @@ def crossing_start_levels(instance: Instance) -> np.ndarray:
 
     A weed reachable through any route is reachable as a first target at the level the route crosses it: the
     route's trajectory from the head's state (at rest, or moving: ``Head.v``) is itself a first move of that
-    duration (DESIGN §15)."""
+    duration (DESIGN §15). The last instance's answer is kept (an instance is immutable; ``plan()`` asks for it
+    once for reachability and again for the crossing graph's start arcs); the array returned is read-only."""
+    global _START_LEVELS
+    last = _START_LEVELS
+    if last is not None and last[0] is instance:
+        return last[1]
+    out = _crossing_start_levels(instance)
+    out.flags.writeable = False
+    _START_LEVELS = (instance, out)
+    return out
+
+
+#: ``(instance, crossing_start_levels(instance))`` of the last call (one entry; compared by identity).
+_START_LEVELS: tuple[Instance, np.ndarray] | None = None
+
+
+def _crossing_start_levels(instance: Instance) -> np.ndarray:
     t = instance.passing_times()
     v = instance.crossing_speeds
     ok = crossing_start_feasible(instance.head_y[:, None, None], instance.weed_y[None, :, None], v[None, None, :],

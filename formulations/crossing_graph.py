@@ -137,15 +137,10 @@ class CrossingGraph:
         dy, dt = graph.y[heads] - graph.y[tails], t0[heads] - t0[tails]
         maybe = ~never_pairs(dy, dt, inst)
         heads, tails, dy, dt = heads[maybe], tails[maybe], dy[maybe], dt[maybe]
-        lj, lk = np.divmod(np.arange(L * L), L)
         sure = sure_pairs(dy, dt, inst)
-        T = np.repeat(tails, L * L)
-        K = np.repeat(heads, L * L)
-        LJ = np.tile(lj, len(tails))
-        LK = np.tile(lk, len(tails))
-        S = np.repeat(sure, L * L)
-        keep = adm[T, LJ] & adm[K, LK]
-        T, K, LJ, LK, S = T[keep], K[keep], LJ[keep], LK[keep], S[keep]
+        # the admissible level pairs of each pair, pair by pair, then (lj, lk) in row-major order
+        P, LJ, LK = np.nonzero(adm[tails][:, :, None] & adm[heads][:, None, :])
+        T, K, S = tails[P], heads[P], sure[P]
         test = ~S
         ok = S.copy()
         if test.any():
