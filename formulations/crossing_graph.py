@@ -210,20 +210,24 @@ class CrossingGraph:
         L, m = self.n_levels, self.zero
         prefs = [m + o for o in level_preference(m) if 0 <= m + o < L]
         q = len(path)
-        step = self.step_masks(path)  # step[p][lj][lk]: (path[p], lj) -> (path[p+1], lk) feasible
-        # completable[p][l]: the route from (path[p], l) on is feasible
-        completable = [[False] * L for _ in range(q)]
-        completable[-1] = [bool(self.admissible[path[-1], lvl]) for lvl in range(L)]
+        # bit masks over levels: step[p][lj] has bit lk when (path[p], lj) -> (path[p+1], lk) is feasible
+        step: list[list[int]] = (self._step_array(path).astype(np.int64) << np.arange(L, dtype=np.int64)).sum(
+            axis=2).tolist() if q > 1 else []
+        # completable[p]: bit l when the route from (path[p], l) on is feasible
+        completable = [0] * q
+        completable[-1] = sum(1 << lvl for lvl in range(L) if self.admissible[path[-1], lvl])
         for p in range(q - 2, -1, -1):
-            completable[p] = [any(completable[p + 1][lk] and step[p][lj][lk] for lk in range(L)) for lj in range(L)]
+            nxt, row = completable[p + 1], step[p]
+            completable[p] = sum(1 << lj for lj in range(L) if row[lj] & nxt)
+        first = self.start_ok[head, path[0]].tolist()
         out: list[int] = []
-        for p, k in enumerate(path):
+        for p in range(q):
             for lvl in prefs:
-                if not completable[p][lvl]:
+                if not completable[p] >> lvl & 1:
                     continue
-                if p == 0 and not self.start_ok[head, k, lvl]:
+                if p == 0 and not first[lvl]:
                     continue
-                if p > 0 and not step[p - 1][out[-1]][lvl]:
+                if p > 0 and not step[p - 1][out[-1]] >> lvl & 1:
                     continue
                 out.append(lvl)
                 break
@@ -236,6 +240,11 @@ class CrossingGraph:
         :meth:`pair_ok` tests): a far pair at every admissible level pair, a near pair at its near arcs' levels."""
         if len(path) < 2:
             return []
+        masks: list[list[list[bool]]] = self._step_array(path).tolist()
+        return masks
+
+    def _step_array(self, path: list[int]) -> np.ndarray:
+        """:meth:`step_masks` as a boolean array ``(len(path) - 1, L, L)`` (``path`` of two nodes at least)."""
         L = self.n_levels
         a = np.asarray(path[:-1], dtype=np.int64)
         b = np.asarray(path[1:], dtype=np.int64)
@@ -247,5 +256,4 @@ class CrossingGraph:
             lo, hi = int(ptr[b[p]]), int(ptr[b[p] + 1])
             sel = np.flatnonzero(tail[lo:hi] == a[p]) + lo
             out[p, self.near_tail_level[sel], self.near_head_level[sel]] = True
-        masks: list[list[list[bool]]] = out.tolist()
-        return masks
+        return out
