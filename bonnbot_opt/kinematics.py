@@ -324,6 +324,17 @@ def crossing_start_levels(instance: Instance) -> np.ndarray:
 _START_LEVELS: tuple[Instance, np.ndarray] | None = None
 
 
+def keep_start_levels(instance: Instance, levels: np.ndarray) -> None:
+    """Keep ``levels`` as :func:`crossing_start_levels` of ``instance``: for an instance whose heads and weeds are
+    another's (the crop rule's sub-instance, :func:`bonnbot_opt.plan`), ``levels`` being the columns of those weeds
+    in the other's answer; each entry depends on its own head and weed only (elementwise operations, and
+    :func:`crossing_reach` per weed), so the array is the one a fresh call computes, bit for bit."""
+    global _START_LEVELS
+    out = np.array(levels, dtype=bool)
+    out.flags.writeable = False
+    _START_LEVELS = (instance, out)
+
+
 def _crossing_start_levels(instance: Instance) -> np.ndarray:
     t = instance.passing_times()
     v = instance.crossing_speeds

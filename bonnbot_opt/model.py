@@ -27,9 +27,9 @@ import numpy as np
 from bonnbot_opt import platform_facts
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.io import read_json
+from bonnbot_opt.validation import MAX_MAGNITUDE, describe, finite, integer, number, positive
 from bonnbot_opt.validation import crop_clearance as _crop_clearance
 from bonnbot_opt.validation import crop_clearance as _zone_clearance  # the same rule: [0, 1] m
-from bonnbot_opt.validation import describe, finite, integer, number, positive
 
 INSTANCE_SCHEMA = "bonnbot-opt/instance/v1"
 PLAN_SCHEMA = "bonnbot-opt/plan/v1"
@@ -533,6 +533,8 @@ def _points_from(value: Any, name: str, kind: type[Weed] | type[Crop]) -> tuple[
 
 def _check_points(items: Sequence[Any], name: str, kind: type | None = None) -> None:
     """Points (weeds, crops) with unique ids and finite positions (and of class ``kind`` when given)."""
+    if _plainly_valid(items, kind):
+        return
     seen: set[Any] = set()
     for j, w in enumerate(items):
         f = f"{name}[{j}]"
@@ -544,6 +546,25 @@ def _check_points(items: Sequence[Any], name: str, kind: type | None = None) -> 
         seen.add(w.id)
         _finite(w.x, f"{f}.x")
         _finite(w.y, f"{f}.y")
+
+
+def _plainly_valid(items: Sequence[Any], kind: type | None) -> bool:
+    """Do all ``items`` pass :func:`_check_points` with plain fields (ids ``int`` or non-empty ``str``, positions
+    ``float`` within ±:data:`~bonnbot_opt.validation.MAX_MAGNITUDE`, ``NaN`` and ``inf`` fail the comparison)? A
+    check without building field names (the simulator builds a few instances a frame); ``False`` leaves the rules
+    and their messages to the per-point loop (other types, an error)."""
+    seen: set[Any] = set()
+    for w in items:
+        if kind is not None and not isinstance(w, kind):
+            return False
+        i, x, y = w.id, w.x, w.y
+        t = type(i)
+        if not (t is int or (t is str and i)) or type(x) is not float or type(y) is not float:
+            return False
+        if not (-MAX_MAGNITUDE <= x <= MAX_MAGNITUDE and -MAX_MAGNITUDE <= y <= MAX_MAGNITUDE):
+            return False
+        seen.add(i)
+    return len(seen) == len(items)
 
 
 def _validate_pass(inst: Instance) -> None:

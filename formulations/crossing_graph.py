@@ -115,7 +115,6 @@ class CrossingGraph:
     def build(cls, graph: RoutingGraph) -> CrossingGraph:
         inst = graph.instance
         speeds = inst.crossing_speeds
-        L = len(speeds)
         # a level is admissible inside the stroke and, with crops, when its swept segment keeps clear (DESIGN §16)
         adm = (kinematics.crossing_reach(inst) & crossing_safe(inst))[graph.weeds]
         start = kinematics.crossing_start_levels(inst)[np.ix_(graph.heads, graph.weeds)] & adm[None, :, :]

@@ -223,9 +223,10 @@ class _Sweep:
                 maximum(reduceat(Vf[gt], gseg, axis=0).reshape(b - a, L, C), start[a:b], out=blk)
                 maximum(blk, PM[gfar][:, None, :], out=blk)  # PM[0] = -inf: no far predecessor
             blk += radd[a:b]
-            nb = mreduce(blk, axis=1)
-            NB[a:b] = nb
-            PM[a + 1:b + 1] = accumulate(np.concatenate((PM[a:a + 1], nb)), axis=0)[1:]
+            mreduce(blk, axis=1, out=NB[a:b])
+            pm = PM[a + 1:b + 1]
+            accumulate(NB[a:b], axis=0, out=pm)
+            maximum(pm, PM[a], out=pm)
         values = np.maximum(PM[n], 0.0)
         paths = [self._backtrack(Vf, NB, PM, start, c, cost_weight) if PM[n, c] > 0 else [] for c in range(C)]
         return values, paths

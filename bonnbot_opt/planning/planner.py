@@ -289,13 +289,18 @@ def _plan_targets_with_crops(instance: Instance, assign: str, solver: str, **opt
     ok = crop_safety.aimable(instance)
     sub = dataclasses.replace(instance, weeds=tuple(w for w, k in zip(instance.weeds, ok.tolist(), strict=True) if k),
                               crops=() if instance.pass_speed == 0 else instance.crops)
+    reach = None
+    if instance.pass_speed > 0:  # one weed's start levels do not depend on the others: computed once for both
+        levels = kinematics.crossing_start_levels(instance)
+        reach = np.flatnonzero(~levels.any(axis=(0, 2))).tolist()
+        kinematics.keep_start_levels(sub, levels[:, ok])
     p = plan(sub, assign, solver, **options)
     index = instance.weed_index
     paths = {instance.head_index[r.head]: [index[w] for w in r.weeds] for r in p.routes}
     speeds = {instance.head_index[r.head]: list(r.speeds) for r in p.routes} if instance.pass_speed > 0 else None
     full = build_plan(instance, paths, assign=p.assign, solver=p.solver, stats=p.stats, status=p.status,
                       build_s=p.build_s, setup_s=p.setup_s, solve_s=p.solve_s,
-                      solve_time_s=time.perf_counter() - t0, speeds=speeds)
+                      solve_time_s=time.perf_counter() - t0, speeds=speeds, unreachable=reach)
     return dataclasses.replace(full, unsafe=tuple(instance.weeds[j].id for j in np.nonzero(~ok)[0].tolist()))
 
 
