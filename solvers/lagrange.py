@@ -672,11 +672,14 @@ def _ascent(graph: RoutingGraph, sweep: _Sweep, paths: list[list[int]], mu: np.n
             reward = np.where((owner < 0) | (owner == i), tie, _NEG)
             _, (new,) = sweep.longest(reward[:, None], [i], weight)
             evals += 1
-            old_v, new_v = graph.path_value(i, paths[i]), graph.path_value(i, new)
-            better = new_v[0] > old_v[0] or (new_v[0] == old_v[0] and (new_v[1] < old_v[1] if mu is None
-                                                                       else new != paths[i]))
+            q_old, q_new = len(paths[i]), len(new)  # the counts; the costs decide a tie only in the polish
+            if mu is None:
+                better = q_new > q_old or (q_new == q_old and graph.path_value(i, new)[1]
+                                           < graph.path_value(i, paths[i])[1])
+            else:
+                better = q_new > q_old or (q_new == q_old and new != paths[i])
             if better:
-                gained |= new_v[0] > old_v[0]
+                gained |= q_new > q_old
                 owner[paths[i]] = -1
                 owner[new] = i
                 paths[i] = new
