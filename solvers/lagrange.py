@@ -170,6 +170,16 @@ class _Sweep:
         #: per state's near arcs, as flat lists sliced on demand by the backtrack (``_arcs_l[_sl[u]:_sl[u + 1]]``)
         self._arcs_l, self._cost_l, self._sl = tails.tolist(), cost.tolist(), sptr.tolist()
         nptr = sptr[::L]
+        # the count sweep's rows: states, the padding state, the start arcs' values (s0 + u), the prefix maxima
+        # (p0 + c); each state's arcs then its start and its far predecessors' prefix maximum, as two more arcs
+        nl = n * L
+        self.s0, self.p0 = nl + 1, 2 * nl + 1
+        owner = np.repeat(np.arange(nl), cnt)
+        cptr = np.concatenate(([0], np.cumsum(cnt + 2)))
+        ctails = np.empty(int(cptr[-1]), dtype=np.int64)
+        ctails[np.arange(len(tails)) + 2 * owner] = tails
+        ctails[cptr[1:] - 2] = self.s0 + np.arange(nl)
+        ctails[cptr[1:] - 1] = self.p0 + np.repeat(cg.far, L)
         # groups of consecutive nodes with no arc among them (near or far): a sweep does a group at once
         far_np = cg.far
         maxtail = np.full(n, -1)
@@ -177,6 +187,8 @@ class _Sweep:
         if cg.near_tail.size:
             maxtail[has] = np.maximum.reduceat(cg.near_tail, cg.near_ptr[:-1][has])
         self.groups: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []
+        #: per group, for the count sweep: its arcs (pseudo-arcs included) and their segments per state
+        self.gcount: list[tuple[np.ndarray, np.ndarray]] = []
         #: per group, for the cost-weighted sweep: the near arcs' costs (arcs, 1), m², the largest far count
         #: ``F`` and ``y[:F, None] - y[None, a:b]`` (F, b - a), m, with the mask ``j >= far[k]`` (F, b - a)
         self.gcost: list[tuple[np.ndarray, int, np.ndarray, np.ndarray]] = []
@@ -185,6 +197,7 @@ class _Sweep:
             if k == n or maxtail[k] >= a or far_np[k] > a:
                 gfar = far_np[a:k]
                 self.groups.append((a, k, tails[nptr[a]:nptr[k]], sptr[a * L:k * L] - nptr[a], gfar))
+                self.gcount.append((ctails[cptr[a * L]:cptr[k * L]], cptr[a * L:k * L] - cptr[a * L]))
                 f = int(gfar.max())
                 self.gcost.append((cost[nptr[a]:nptr[k], None], f, graph.y[:f, None] - graph.y[None, a:k],
                                    np.arange(f)[:, None] >= gfar[None, :]))
@@ -203,15 +216,31 @@ class _Sweep:
         withcost = cost_weight > 0
         if withcost:
             start = start - cost_weight * self.start_cost[:, :, heads]
-        Vf = np.full((n * L + 1, C), _NEG)  # state values; the last row is the padding state
-        V = Vf[:-1].reshape(n, L, C)
-        PM = np.full((n + 1, C), _NEG)  # PM[c]: best value of any state of nodes 0..c-1 (no movement cost)
-        NB = np.full((n, C), _NEG)  # best value over each node's levels
         maximum, reduceat, mreduce = np.maximum, np.maximum.reduceat, np.maximum.reduce
         accumulate = np.maximum.accumulate
-        for (a, b, gt, gseg, gfar), (gc, f, gd, gmask) in zip(self.groups, self.gcost, strict=True):
-            blk = V[a:b]
-            if withcost:
+        NB = np.full((n, C), _NEG)  # best value over each node's levels
+        nl = n * L
+        if not withcost:
+            # one array: state values, the padding state, the start arcs (s0 + u), the prefix maxima (p0 + c); a
+            # state's best predecessor (near arcs, its start, its far predecessors' PM) is one maximum over them
+            W = np.full((2 * nl + n + 2, C), _NEG)
+            W[self.s0:self.p0] = start.reshape(nl, C)
+            Vf = W[:nl + 1]
+            V = Vf[:-1].reshape(n, L, C)
+            PM = W[self.p0:]  # PM[c]: best value of any state of nodes 0..c-1 (no movement cost); PM[0] = -inf
+            for (a, b, _, _, _), (gt, gseg) in zip(self.groups, self.gcount, strict=True):
+                blk = V[a:b]
+                np.add(reduceat(W[gt], gseg, axis=0).reshape(b - a, L, C), radd[a:b], out=blk)
+                mreduce(blk, axis=1, out=NB[a:b])
+                pm = PM[a + 1:b + 1]
+                accumulate(NB[a:b], axis=0, out=pm)
+                maximum(pm, PM[a], out=pm)
+        else:
+            Vf = np.full((nl + 1, C), _NEG)  # state values; the last row is the padding state
+            V = Vf[:-1].reshape(n, L, C)
+            PM = np.full((n + 1, C), _NEG)
+            for (a, b, gt, gseg, _), (gc, f, gd, gmask) in zip(self.groups, self.gcost, strict=True):
+                blk = V[a:b]
                 # a node's near arcs, less the weighted cost; its far predecessors ``j < far[k]`` priced one by one
                 # (the same floating-point operations node by node: the values do not depend on the grouping)
                 maximum(reduceat(Vf[gt] - cost_weight * gc, gseg, axis=0).reshape(b - a, L, C), start[a:b], out=blk)
@@ -219,14 +248,11 @@ class _Sweep:
                     fv = NB[:f, None, :] - (cost_weight * gd * gd)[:, :, None]  # (F, b - a, C)
                     fv[gmask] = _NEG
                     maximum(blk, mreduce(fv, axis=0)[:, None, :], out=blk)
-            else:
-                maximum(reduceat(Vf[gt], gseg, axis=0).reshape(b - a, L, C), start[a:b], out=blk)
-                maximum(blk, PM[gfar][:, None, :], out=blk)  # PM[0] = -inf: no far predecessor
-            blk += radd[a:b]
-            mreduce(blk, axis=1, out=NB[a:b])
-            pm = PM[a + 1:b + 1]
-            accumulate(NB[a:b], axis=0, out=pm)
-            maximum(pm, PM[a], out=pm)
+                blk += radd[a:b]
+                mreduce(blk, axis=1, out=NB[a:b])
+                pm = PM[a + 1:b + 1]
+                accumulate(NB[a:b], axis=0, out=pm)
+                maximum(pm, PM[a], out=pm)
         values = np.maximum(PM[n], 0.0)
         paths = [self._backtrack(Vf, NB, PM, start, c, cost_weight) if PM[n, c] > 0 else [] for c in range(C)]
         return values, paths
