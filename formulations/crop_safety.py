@@ -20,6 +20,8 @@ clear of a crop cannot "hit", within that slack, a weed lying on the crop.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -48,9 +50,9 @@ def _near_pairs(tree: cKDTree, pts: np.ndarray, r: np.ndarray | float) -> tuple[
     """``(point index, crop index)`` of every crop of ``tree`` within ``r`` (m; one per point or one for all) of a
     point, as flat arrays (one ``query_ball_point`` call for all points)."""
     near = tree.query_ball_point(pts, r)
-    sizes = np.fromiter((len(q) for q in near), dtype=np.int64, count=len(pts))
+    sizes = np.fromiter(map(len, near), dtype=np.int64, count=len(pts))
     k = np.repeat(np.arange(len(pts)), sizes)
-    c = np.fromiter((i for q in near for i in q), dtype=np.int64, count=int(sizes.sum()))
+    c = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(sizes.sum()))
     return k, c
 
 
