@@ -301,3 +301,52 @@ def test_bad_warm_start_is_one_line(bad: object) -> None:
         bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": bad})  # type: ignore[dict-item]
     with pytest.raises(InvalidInputError, match=r"^solver_options.warm_start: takes no max_iterations"):
         bonnbot_opt.plan(inst, solver="lagrange", solver_options={"warm_start": "[]", "max_iterations": 3})
+
+
+def _reference_values(graph: RoutingGraph, reward: np.ndarray, head: int, weight: float) -> float:
+    """The best route value of one head, state by state in plain floats straight from the crossing graph's arcs:
+    ``V(k, l) = max(start, near arcs V(j, lj) - w·c, far states V(j, lj) - w·(y_k - y_j)²) + reward_k`` (admissible
+    states only); the sweep must give it bit for bit (maxima are exact, each candidate one subtraction)."""
+    cg = graph.crossing
+    assert cg is not None
+    n, L = graph.n, cg.n_levels
+    y = graph.y.tolist()
+    V = [[-np.inf] * L for _ in range(n)]
+    near: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for t, tl, k, kl in zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
+                            cg.near_head_level.tolist(), strict=True):
+        near.setdefault((k, kl), []).append((t, tl))
+    best = 0.0
+    for k in range(n):
+        for lv in range(L):
+            if not cg.admissible[k, lv] or reward[k] == -np.inf:
+                continue
+            cands = [0.0 - weight * float(graph.start_cost[head, k])] if cg.start_ok[head, k, lv] else []
+            cands += [V[j][lj] - weight * ((y[k] - y[j]) ** 2) for j, lj in near.get((k, lv), [])]
+            cands += [V[j][lj] - weight * (y[j] - y[k]) * (y[j] - y[k]) for j in range(int(cg.far[k]))
+                      for lj in range(L)]
+            top = max(cands, default=-np.inf)
+            V[k][lv] = top + float(reward[k])
+            best = max(best, V[k][lv])
+    return best
+
+
+@pytest.mark.parametrize("weight", [0.0, 1e-3])
+def test_the_grouped_sweep_equals_a_state_by_state_longest_path(weight: float) -> None:
+    """``_Sweep.longest`` (nodes in groups, a state's start and far term folded into its arcs) against the plain
+    recursion on a 150-weed lane at λ = 40 with crops off, 1 m/s, ``m = 2``: the same value for every head, to the
+    bit, with random rewards (30 % or 85 % of the weeds unavailable), count and cost-weighted; each route it returns is
+    crossable and avoids the unavailable weeds."""
+    inst = random_instance(150, 4, 40.0, "kinematic", seed=7).with_pass_speed(1.0)
+    graph = RoutingGraph.build(inst)
+    sweep = _Sweep(graph)
+    rng = np.random.default_rng(2)
+    assert graph.crossing is not None
+    for unavailable in (0.3, 0.85):  # with few weeds left a far predecessor is often the best one
+        reward = np.where(rng.uniform(size=graph.n) < unavailable, -np.inf, rng.choice([0.2, 1.0, 5.0], graph.n))
+        values, routes = sweep.longest(np.repeat(reward[:, None], graph.n_heads, axis=1),
+                                       list(range(graph.n_heads)), weight)
+        for h in range(graph.n_heads):
+            assert values[h] == _reference_values(graph, reward, h, weight)
+            assert routes[h] and graph.crossing.route_levels(h, routes[h]) is not None
+            assert np.isfinite(reward[routes[h]]).all()
