@@ -143,3 +143,24 @@ def test_simulator_counts_a_crop_the_nozzle_passes() -> None:
     assert swept_hits(tree, np.array([0.5, 0.6]), 0.0, 0.011, 0.025) == []
     assert swept_hits(tree, np.array([0.5, 0.6]), 2.0, 0.011, 0.025) == [0]
     assert swept_hits(tree, np.array([0.5, 0.6]), -2.0, 0.011, 0.025) == [0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(fly_crop_instances(max_weeds=8))
+def test_the_crop_sub_instance_start_levels_are_a_fresh_computation(inst: Instance) -> None:
+    """``plan()``'s crop path gives the sub-instance of the aimable weeds the columns of the full instance's start
+    levels (``kinematics.keep_start_levels``): equal to computing them afresh for the sub-instance, and the plan's
+    ``unreachable`` list equals the one from the full instance's own start feasibility."""
+    from bonnbot_opt import kinematics
+    from bonnbot_opt.formulations import crop_safety
+
+    ok = crop_safety.aimable(inst)
+    sub = dataclasses.replace(inst, weeds=tuple(w for w, k in zip(inst.weeds, ok.tolist(), strict=True) if k))
+    full = kinematics._crossing_start_levels(inst)
+    assert np.array_equal(kinematics._crossing_start_levels(sub), full[:, ok])
+    plan = bonnbot_opt.plan(inst, assign="joint", solver="lagrange")
+    rep = bonnbot_opt.verify(inst, plan)
+    assert rep.ok, rep.errors
+    assert plan.sprayed == bonnbot_opt.plan(sub, assign="joint", solver="lagrange").sprayed
+    reach = kinematics._crossing_start_levels(inst).any(axis=(0, 2))
+    assert set(plan.unreachable) == {inst.weeds[j].id for j in np.flatnonzero(~reach).tolist()}
