@@ -196,3 +196,31 @@ def test_values_at_the_stated_bounds_plan_and_verify_without_overflow(solver):
     for bad, field in [(1e9 * (1 + 1e-15), "robot_speed"), (1e-9 * (1 - 1e-12), "robot_speed")]:
         with pytest.raises(InvalidInputError, match=f"^{field}: "):
             bonnbot_opt.load_instance({**d, "robot_speed": bad})
+
+
+@pytest.mark.parametrize(("weed", "crop", "field"), [
+    ((1, math.nan, 0.2), None, "weeds[1].x"),
+    ((1, 0.5, math.inf), None, "weeds[1].y"),
+    ((1, 2e9, 0.2), None, "weeds[1].x"),
+    ((True, 0.5, 0.2), None, "weeds[1].id"),
+    (("", 0.5, 0.2), None, "weeds[1].id"),
+    ((0, 0.5, 0.2), None, "weeds[1].id"),
+    (None, ("d", -math.inf, 0.2), "crops[1].x"),
+    (None, ("c", 0.5, 0.2), "crops[1].id"),
+])
+def test_points_built_in_python_are_checked_like_parsed_ones(weed, crop, field) -> None:
+    """An instance built in Python (the simulator's way) runs the point rules too, whether its fields are plain
+    floats (the fast check) or not: a bad second weed or crop is one line naming it; numpy floats and integer
+    positions are accepted."""
+    from bonnbot_opt.model import Crop, Instance, Weed
+
+    base = Instance.from_dict({**GOOD, "weeds": [{"id": 0, "x": 0.5, "y": 0.2}]})
+    weeds = (Weed(0, 0.5, 0.2),) + ((Weed(*weed),) if weed else (Weed(1, 0.6, 0.3),))
+    crops = (Crop("c", 0.4, 0.9),) + ((Crop(*crop),) if crop else ())
+    with pytest.raises(InvalidInputError) as e:
+        base.with_weeds(weeds).with_crops(crops)
+    assert e.value.field == field
+    import numpy as np
+
+    ok = base.with_weeds((Weed(0, np.float64(0.5), 0.2), Weed(1, 1, 0))).with_crops((Crop("c", 0.4, 0.9),))
+    assert len(ok.weeds) == 2
