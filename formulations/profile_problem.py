@@ -291,6 +291,17 @@ def step_bucket(n: int) -> int:
     return int(math.ceil(n / 16) * 16)
 
 
+def move_sizes(spray_time: float, dt: float = DEFAULT_DT, max_steps: int = DEFAULT_MAX_STEPS) -> list[int]:
+    """Every step count :func:`move_grid` can give a move of a problem with this ``spray_time`` (s), ``dt`` (s) and
+    ``max_steps`` (a problem without that cap has no bounded set): ``step_bucket`` steps to the window (capped as
+    :func:`move_grid` caps them; none for a move in no time) plus the window's ``⌈spray_time/dt⌉``. A bounded,
+    known set: the QP problems a control loop builds before it starts (DESIGN §17, "Long runs")."""
+    w = int(math.ceil(spray_time / dt - 1e-9)) if spray_time > 1e-12 else 0
+    cap = max(2, max_steps - max_steps % 2)
+    steps = {step_bucket(m) for m in range(max_steps + 1)}
+    return sorted({(cap if m > max_steps else m) + w for m in steps | {cap}} - {0})
+
+
 def _limits(problem: ProfileProblem) -> tuple[float, float, float, float]:
     """Tightened (stroke_lo, stroke_hi, v_max, a_max) used inside the QP (``a_max`` may be inf)."""
     ax = problem.axis

@@ -45,6 +45,7 @@ import numpy as np
 from bonnbot_opt.errors import InvalidInputError
 from bonnbot_opt.formulations.axis_profile import AxisProfile, ProfileSegment
 from bonnbot_opt.formulations.profile_problem import (
+    DEFAULT_DT,
     AxisQP,
     Grid,
     Move,
@@ -82,6 +83,11 @@ REL_TOL = 1e-6
 ABS_A_TOL = 1e-6
 POS_TOL = 1e-7
 STROKE_TOL = 1e-9
+#: Solved moves remembered (LRU). A move is met again only while it stays in the horizon (the next cycles, shifted in
+#: time): replaying the 41 610 look-ups of a 2-minute soak (4 heads, λ = 20) through LRUs of each size, 128 entries
+#: hit as often as an unbounded cache (93.3 %), 32 lose 0.5 points; 256 leaves room for 8 heads, at ~0.2 MB. The
+#: old 2048 bought no hit and took minutes of a real-time soak to fill (~2 MiB of its rss growth, DESIGN §17).
+DEFAULT_CACHE_SIZE = 256
 
 
 class ProfileSolveError(InvalidInputError):
@@ -233,7 +239,7 @@ class QPProfileSolver:
     """
 
     def __init__(self, backend: str = DEFAULT_BACKEND, *, budget_s: float | None = DEFAULT_BUDGET_S,
-                 cache_size: int = 2048, backend_options: dict[str, Any] | None = None,
+                 cache_size: int = DEFAULT_CACHE_SIZE, backend_options: dict[str, Any] | None = None,
                  rescue: str | None = "auto") -> None:
         if backend not in BACKENDS:
             raise InvalidInputError("backend", f"must be one of {', '.join(BACKENDS)}, got {backend!r} "
@@ -258,7 +264,20 @@ class QPProfileSolver:
         self._lock = threading.RLock()
         #: Counters: QP solves, cache hits, problems built; ``fallbacks``: counted by the caller that falls back.
         self.counters = {"qp_solves": 0, "qp_failures": 0, "cache_hits": 0, "fallbacks": 0, "structures": 0,
-                         "profiles": 0}
+                         "late_structures": 0, "profiles": 0}
+        self._warmed = False
+
+    def held(self) -> dict[str, int]:
+        """What the solver keeps between calls (its rescue's included): ``structures`` (CasADi problems built),
+        ``late_structures`` (built after :meth:`warm_up`), ``solutions`` (cached moves), ``warm`` (warm starts).
+        Each is bounded once warmed up: by the warm-up's sizes and ``cache_size`` (DESIGN §17, "Long runs")."""
+        with self._lock:
+            out = {"structures": len(self._qps), "late_structures": self.counters["late_structures"],
+                   "solutions": len(self._solutions), "warm": len(self._warm)}
+            if self._rescue is not None:
+                for k, v in self._rescue.held().items():
+                    out[k] += v
+            return out
 
     # -- CasADi problems ----------------------------------------------------------------------------
     def _plugin_options(self, n: int) -> dict[str, Any]:
@@ -288,21 +307,47 @@ class QPProfileSolver:
                 fn = qp.opti.to_function(f"axis_qp_{control}_{n}", [*qp.parameters, qp.u], [qp.u])
             entry = self._qps[key] = (qp, fn)
             self.counters["structures"] += 1
+            if self._warmed:
+                self.counters["late_structures"] += 1
+                log.warning("%s profile QP of %d %s steps (%s) built after the warm-up", self.backend, n, control,
+                            "full" if rows is None else "relaxation")
         return entry
 
     def warm_up(self, sizes: Sequence[int], control: str = "acceleration", a_ref: float = 10.0,
                 spray_steps: int = 3, *, crossing: bool = False) -> None:
-        """Build the problems of moves with these step counts (``spray_steps`` of them in the window) now, so
-        that a control loop's first cycles are fast; ``crossing``: those of moves to a crossing too (the velocity
-        fixed through the window, DESIGN §15)."""
+        """Build the problems of moves with these step counts (``spray_steps`` of them in the window) now and solve
+        each once (at rest: the back-end allocates its workspace on a problem's first solve), so that a control
+        loop's first cycles are fast and its memory is set before it starts; ``crossing``: those of moves to a
+        crossing too (the velocity fixed through the window, DESIGN §15). A problem built later counts in
+        ``counters["late_structures"]`` and is logged: a size the caller's set missed, or a full QP (its own or the
+        rescue's), built only when a relaxation fails — none was in 5 simulated and 2.5 emulated soak minutes
+        (DESIGN §17, "Long runs"), so they are not built ahead (~19 MiB and 1.5 s for the 21 sizes; ~90 ms and
+        0.6–2.8 MiB each when one is built in a cycle)."""
         with self._lock:
+            self._warmed = False  # (a second warm-up's problems are not late)
             for n in sizes:
                 n = int(n)
                 w = min(spray_steps, n - 1)
                 rows = (tuple(range(n - w - 1, n)), (n - 1,))
-                self._entry(n, control, a_ref, rows)
-                if crossing:
-                    self._entry(n, control, a_ref, (rows[0], rows[0]))
+                for r in ((rows, (rows[0], rows[0])) if crossing else (rows,)):
+                    self._prime((n, control, a_ref, r))
+            self._warmed = True
+            if self._rescue is not None:
+                self._rescue._warmed = True
+
+    def _prime(self, key: tuple[Any, ...]) -> None:
+        """Build the problem of ``key`` and solve it once on a grid at rest (``u = 0`` keeps every bound)."""
+        n, control, a_ref, rows = key
+        qp, fn = self._entry(n, control, a_ref, rows)
+        if key in self._called:
+            return
+        h = np.full(n, DEFAULT_DT)
+        n_a = n if control == "acceleration" else n + 1
+        grid = Grid(np.concatenate([[0.0], np.cumsum(h)]), h, 0.0, 0.0, 0.0, np.full(n + 1, -1.0), np.full(n + 1, 1.0),
+                    np.full(n + 1, -1.0), np.full(n + 1, 1.0), np.full(n_a, -a_ref), np.full(n_a, a_ref), control)
+        with _c_stdout_silenced(True):
+            self._called.add(key)
+            fn(*qp.values(grid), np.zeros(n))
 
     def _solve_grid(self, grid: Grid, a_ref: float, rows: _Rows | None = None) -> tuple[np.ndarray | None, str]:
         """Control values per step (m/s² or m/s³) of the grid's QP (or of its relaxation ``rows``), or

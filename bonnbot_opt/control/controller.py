@@ -50,7 +50,7 @@ from bonnbot_opt.control.target_map import TargetMap, TargetRecord, TargetStatus
 from bonnbot_opt.control.watchdog import DriveWatchdog
 from bonnbot_opt.errors import BonnbotError, InvalidInputError
 from bonnbot_opt.formulations.axis_profile import AxisProfile
-from bonnbot_opt.formulations.profile_problem import DEFAULT_DT, DEFAULT_MAX_STEPS, ProfileProblem, step_bucket
+from bonnbot_opt.formulations.profile_problem import DEFAULT_DT, ProfileProblem, move_sizes
 from bonnbot_opt.hardware.valves import ValveBank
 from bonnbot_opt.model import Head, Instance, Weed
 from bonnbot_opt.motion.analytic import analytic_profile
@@ -164,9 +164,9 @@ class InterventionController:
         if warm_up and self.config.profile_method == "qp":
             st = self.config.plan_spray_time
             w = int(math.ceil(st / DEFAULT_DT - 1e-9)) if st > 1e-12 else 0
-            sizes = sorted({step_bucket(m) + w for m in range(1, DEFAULT_MAX_STEPS + 1)})
             a, cross = self.config.axis.a_max, self.config.pass_speed > 0
-            self.solver.warm_up(sizes, "acceleration", 10.0 if a is None else float(a), crossing=cross)
+            self.solver.warm_up(move_sizes(st), "acceleration", 10.0 if a is None else float(a), spray_steps=w,
+                                crossing=cross)
         if warm_up:  # the planner's first call pays for lazy imports (OR-Tools): not in a cycle
             inst = Instance(self.config.robot_speed, self.config.axis, self.config.plan_spray_time,
                             (Head(self.heads[0].id, self.config.axis.stroke_lo, 0.0, 0.0),),

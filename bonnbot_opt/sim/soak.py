@@ -320,7 +320,8 @@ def run_soak(*, duration_s: float, emulate: bool = False, density: float = 20.0,
     def buffers(ctl: Any, valves: Any, trace_len: int) -> dict[str, int]:
         return {"lane_weeds": int(len(lane.x)), "valve_events": len(valves.events), "trace_samples": trace_len,
                 "targets": len(ctl.targets), "map_cells": len(ctl.map._index),
-                "logs": len(ctl.holds) + len(ctl.resumes) + len(ctl.notes) + len(ctl.faults) + len(valves.refused)}
+                "logs": len(ctl.holds) + len(ctl.resumes) + len(ctl.notes) + len(ctl.faults) + len(valves.refused),
+                **{f"qp_{k}": v for k, v in ctl.solver.held().items()}}
 
     def after_cycle(ctl: Any, valves: Any, scorer: _Scorer, rep: Any, t_rel: float, t_abs: float,
                     trace_len: Callable[[], int]) -> None:
