@@ -216,6 +216,8 @@ class _Scorer:
     def _score(self, i: int, a: float, b: float, lane: LazyLane) -> None:
         self.intervals += 1
         tt = np.arange(a, b + 1e-9, 0.0005)
+        if tt.size == 0:  # a close that acts before its open (the open's latency longer): no spray, no hit
+            return
         xs = self.robot_x(tt) - self.offsets[i]  # the nozzle along the lane (tool_x = 0)
         if i not in self._cache:
             self._cache[i] = self.trace(i, a - 0.1)

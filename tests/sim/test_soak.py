@@ -88,6 +88,17 @@ def test_the_logs_keep_their_newest_entries_and_the_controller_still_reads_refus
     assert ctl._refused_seen == 100 and valves.refused[ctl._refused_seen] == (300, 0, 300, "r")
 
 
+def test_a_close_that_acts_before_its_open_scores_no_hit_and_does_not_stop_the_run():
+    """Under load an open's latency can outlast the close's (their effective times in the wrong order): an interval
+    that ends before it starts sprays nothing (it once raised in ``min`` of no samples and ended an emulated soak)."""
+    lane = LazyLane(20.0, (0.0, 1.2), 0)
+    lane.upto(5.0)
+    sc = soak._Scorer(None, 1, (0.0,), 0.025, lambda t: np.asarray(t) * 0.5,
+                      lambda i, t0: (np.array([0.0, 10.0]), np.array([0.6, 0.6])), True)
+    sc._score(0, 2.0, 1.99, lane)
+    assert sc.intervals == 1 and not lane.hit.any()
+
+
 def test_the_weed_map_keeps_no_empty_cells_of_forgotten_targets():
     """A long lane's map: forgetting the targets behind must forget their index cells too (else one per weed)."""
     from bonnbot_opt.control.target_map import TargetMap, TargetStatus, WeedSighting
