@@ -69,6 +69,8 @@ def _serve(conn: Connection, backend: str, budget_s: float | None) -> None:
                 value = None
             elif kind == "counters":
                 value = dict(solver.counters)
+            elif kind == "held":
+                value = solver.held()
             else:
                 raise ValueError(f"unknown request {kind!r}")
             conn.send((rid, "ok", value))
@@ -193,6 +195,11 @@ class ProfileWorker(ProfileSolver):
     def worker_counters(self) -> dict[str, int]:
         """The child's solver's counters (QP solves, cache hits, ...)."""
         value = self._request("counters", (), {}, 10.0)
+        return {} if value is _LATE else dict(value)
+
+    def held(self) -> dict[str, int]:
+        """What the child's solver keeps (:meth:`~bonnbot_opt.solvers.profile_qp.QPProfileSolver.held`)."""
+        value = self._request("held", (), {}, 10.0)
         return {} if value is _LATE else dict(value)
 
     def close(self) -> None:

@@ -31,6 +31,7 @@ def test_the_worker_solves_the_qp_in_another_process_falls_back_when_late_and_tr
         assert np.allclose(got.p, here.p, atol=1e-9) and np.allclose(got.t, here.t)
         assert worker.worker_counters()["qp_solves"] > 0  # solved there, not here
         assert worker.counters["qp_solves"] == 0
+        assert worker.held()["solutions"] > 0  # the child's cache, not this process's empty one
         late = worker.solve(_problem(), budget_s=0.0)  # nothing can answer within 0 s + 3 ms from a cold cache
         if late.method == "fallback":
             assert "profile worker" in late.reason or "budget" in late.reason, late.reason
