@@ -7,8 +7,9 @@
   emulated dryve D1 axes over Modbus TCP on 127.0.0.1 and simulated valves, in real time; prints the hit
   rate. Without ``--emulate`` the same loop runs on in-process kinematic axes and a simulated clock (fast).
 * ``bonnbot-opt run --emulate --chaos SEED --duration S``: a fault campaign (random faults of every kind, one at a
-  time, each cleared and reset) and a clean run of the same field; exit 1 unless every fault was caught within one
-  cycle, no valve opened from a fault until the run recovered, and every reset recovered (DESIGN §17).
+  time, each cleared and reset), then the reference (the field without the weeds exposed to a fault) and the whole
+  field clean; exit 1 unless every fault was caught within one cycle, no valve opened from a fault until the run
+  recovered, and every reset recovered (DESIGN §17.1).
 * ``bonnbot-opt run --emulate --soak MINUTES``: a long run at λ = 20 (``--density``) that scores its hits as it goes
   and forgets (:mod:`bonnbot_opt.sim.soak`): per minute cycle p95/max, rss, fds, threads; exit 1 unless issue 23's
   targets hold (DESIGN §17, "Long runs").
@@ -97,9 +98,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="how long each injected fault lasts before it is cleared and the run resets (s, default 0.3)")
     r.add_argument("--chaos", type=int, default=None, metavar="SEED",
                    help="fault campaign: random faults of every kind on random axes for --duration, one at a time "
-                        "(1.5-3 s clean between them), each cleared and reset; then a clean run of the same field "
-                        "for the hit rate between faults")
-    r.add_argument("--no-clean-run", action="store_true", help="with --chaos: skip the clean run")
+                        "(1.5-3 s clean between them), each cleared and reset; then the reference (the same field "
+                        "without the weeds exposed to a fault) and the whole field clean, for the hit rate between "
+                        "faults; every run streamed (memory bounded)")
+    r.add_argument("--no-clean-run", action="store_true",
+                   help="with --chaos: skip the fault-free runs (the reference and the whole field)")
+    r.add_argument("--no-whole-field-run", action="store_true",
+                   help="with --chaos: skip the clean run of the whole field (the reference still runs)")
     r.add_argument("--soak", type=float, default=None, metavar="MINUTES",
                    help="a long run (default λ = 20 weeds/m²) on a lane made as it drives, hits scored and forgotten "
                         "as the robot passes; a row per minute (cycle p95/max, overruns, rss, fds, threads, planned, "
@@ -219,6 +224,8 @@ def _run(args: argparse.Namespace) -> int:
         args.sample_every = 5.0
     if args.no_clean_run and args.chaos is None:
         raise InvalidInputError("--no-clean-run", "only with --chaos")
+    if args.no_whole_field_run and args.chaos is None:
+        raise InvalidInputError("--no-whole-field-run", "only with --chaos")
     if args.as_applied is not None and args.as_applied.suffix.lower() not in (".geojson", ".json", ".parquet"):
         raise InvalidInputError("--as-applied",
                                 f"must end in .geojson, .json or .parquet, got {str(args.as_applied)!r}")
@@ -317,13 +324,14 @@ def _campaign(args: argparse.Namespace) -> int:
 
         raise InvalidInputError("--chaos", "a campaign draws its own faults: give no --inject with it")
     if args.emulate and args.format != "json":
+        n = 0 if args.no_clean_run else 1 if args.no_whole_field_run else 2
         log.info("fault campaign: %.0f s of faults, then %s", args.duration,
-                 "no clean run" if args.no_clean_run else f"a clean run of {args.duration:.0f} s")
+                 f"{n} fault-free run{'s' if n > 1 else ''} of {args.duration:.0f} s" if n else "no fault-free run")
     res = run_campaign(args.chaos, args.duration, emulate=args.emulate, heads=args.heads, density=args.density,
                        speed=args.speed, period_s=args.period, field_seed=args.seed,
                        inject_duration_s=args.inject_duration, sample_every_s=args.sample_every,
-                       clean=not args.no_clean_run, profile_method=args.method, axis_mode=args.mode,
-                       footprint=args.footprint)
+                       clean=not args.no_clean_run, whole_field=not args.no_whole_field_run,
+                       profile_method=args.method, axis_mode=args.mode, footprint=args.footprint)
     out = res.to_dict()
     if args.format == "json":
         print(dump_json(out), end="")
@@ -337,12 +345,23 @@ def _campaign(args: argparse.Namespace) -> int:
     print(f"valve openings from a fault until recovered: {c['opens_after_fault']} (after the valves closed: "
           f"{c['opens_after_trip']}); recovered: {'all' if c['all_recovered'] else 'NOT ALL'} (p50 {rec['p50']} ms, "
           f"max {rec['max']} ms)")
-    print(f"weeds {out['weeds']}, planned {out['planned']}, hit {out['hit']}"
-          + (f" (clean run {out['clean_hit']}, lost to faults {out['lost_to_faults']})" if res.clean else "")
-          + f"; {out['cycles']} cycles, {out['overruns']} overruns")
+    print(f"weeds {out['weeds']} ({out['exposed_weeds']} exposed to a fault), planned {out['planned']}, hit "
+          f"{out['hit']}" + (f"; reference (without the exposed) hit {out['reference_hit']}" if res.reference else "")
+          + (f"; whole field clean hit {out['clean_hit']}, lost to faults {out['lost_to_faults']}" if res.clean
+             else "") + f"; {out['cycles']} cycles, {out['overruns']} overruns")
     if bf["weeds"]:
-        print(f"between faults: {bf['weeds']} weeds, hit {bf['hit_pct']:.1f} %"
-              + (f" (clean run {bf['clean_hit_pct']:.1f} %, {bf['delta_points']:+.1f} points)" if res.clean else ""))
+        line = (f"between faults: {bf['weeds']} weeds, hit {bf['hit_pct']:.1f} % (of planned "
+                f"{_fmt(bf['hit_of_planned_pct'])} %)")
+        for key, name in (("reference", "reference"), ("whole_field_clean", "whole field clean")):
+            o = bf[key]
+            if o is not None:
+                line += (f"; {name} {o['hit_pct']:.1f} % (of planned {_fmt(o['hit_of_planned_pct'])} %), "
+                         f"{o['delta_points']:+.1f} points")
+        print(line)
+    if out["gc"]:
+        g = out["gc"]
+        print(f"garbage collector in the loop: {sum(g['collections'])} collections, max pause per generation "
+              f"{', '.join(f'{m:g}' for m in g['max_pause_ms'])} ms, {g['frozen']} objects frozen")
     samples = out["run"]["resources"]
     if samples:
         print(f"process: rss {samples[0]['rss_mb']:.1f} → {samples[-1]['rss_mb']:.1f} MiB, fds {samples[0]['fds']} → "
@@ -355,6 +374,10 @@ def _campaign(args: argparse.Namespace) -> int:
     return 0 if res.ok else 1
 
 
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.1f}"
+
+
 def _soak(args: argparse.Namespace) -> int:
     """``run --soak MINUTES``: the streaming run, a row per minute, the verdict (DESIGN §17, "Long runs")."""
     from bonnbot_opt.errors import InvalidInputError
@@ -364,7 +387,8 @@ def _soak(args: argparse.Namespace) -> int:
     given = [f for f, v in (("--chaos", args.chaos is not None), ("--inject", bool(args.inject)),
                             ("--length", args.length is not None), ("--duration", args.duration is not None),
                             ("--as-applied", args.as_applied is not None), ("--pass-speed", bool(args.pass_speed)),
-                            ("--no-clean-run", args.no_clean_run), ("--sample-every", args.sample_every is not None))
+                            ("--no-clean-run", args.no_clean_run), ("--no-whole-field-run", args.no_whole_field_run),
+                            ("--sample-every", args.sample_every is not None))
              if v]
     if given:
         raise InvalidInputError(given[0], "not with --soak (a soak is one clean run of --soak minutes)")

@@ -11,7 +11,7 @@ Units: metres, world frame (``x``, ``y`` as the robot's localisation gives them)
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -94,6 +94,9 @@ class TargetMap:
         self.records: dict[Any, TargetRecord] = {}
         self.forgotten: dict[str, int] = {s.value: 0 for s in (TargetStatus.SPRAYED, TargetStatus.MISSED,
                                                                 TargetStatus.REFUSED)}
+        #: Called with each record :meth:`forget` removes, before it goes (a run that forgets as it drives keeps
+        #: what it needs of it: ``run_field(stream=True)``'s per-weed "planned").
+        self.on_forget: Callable[[TargetRecord], None] | None = None
         self._cell = max(self.merge_radius_m, 1e-3)
         self._index: dict[tuple[int, int], list[Any]] = {}
         self._next_id = 0
@@ -172,6 +175,8 @@ class TargetMap:
         """Remove a sprayed, missed or refused target from the map; :meth:`counts` still counts it."""
         if rec.status not in (TargetStatus.SPRAYED, TargetStatus.MISSED, TargetStatus.REFUSED):
             raise InvalidInputError("status", f"only sprayed, missed or refused targets go, got {rec.status}")
+        if self.on_forget is not None:
+            self.on_forget(rec)
         self._unindex(rec)
         del self.records[rec.id]
         self.forgotten[str(rec.status)] += 1

@@ -1,18 +1,26 @@
-"""A fault campaign: minutes of random faults of every kind under the controller, against a clean run of the field.
+"""A fault campaign: minutes of random faults of every kind under the controller, against fault-free runs of the field.
 
-:func:`run_campaign` drives one field twice through :func:`~bonnbot_opt.sim.field_run.run_field`: once under a
-campaign (:class:`~bonnbot_opt.hardware.dryve.injection.ChaosDraws`: every injection kind in turn, on random axes,
-one at a time after a random clean gap, each cleared after ``inject_duration_s`` and the controller reset as an
-operator would) and once clean; in both, any other trip (a starved cycle) is reset at once too. The result (DESIGN
-§17) holds, per fault, the ``--inject`` record (``trip_latency_s``, ``within_one_cycle``, ``opens_after_fault``,
-``opens_after_trip``, ``recovered_after_s``), and over the run the weeds planned, hit and lost to faults, cycles,
-overruns, the process's resources, and the hit rate *between faults*: over the weeds whose passage under the heads
-(from the first head to the last, widened by ``lead_s`` before — a head starts its move to a weed up to that long
-before the spray — and ``after_s`` after) lies clear of every fault, from the injection to the run's recovery, in
-both runs, so the two rates count the same weeds. (The passage, not the clean run's spray time: under joint
-assignment the faulted run may give a weed to a later head than the clean run did; judged by the clean spray alone,
-9 of 125 weeds "between faults" were lost to the next fault through that, −6.4 points in a 40 s campaign on the
-simulated clock.)
+:func:`run_campaign` drives one field up to three times through :func:`~bonnbot_opt.sim.field_run.run_field`, each
+streamed (memory bounded whatever the length: sprays scored as the run goes, each weed forgotten once every nozzle
+is past it, keeping per weed only hit and planned; DESIGN §17.1): first under a campaign
+(:class:`~bonnbot_opt.hardware.dryve.injection.ChaosDraws`: every injection kind in turn, on random axes, one at a
+time after a random clean gap, each cleared after ``inject_duration_s`` and the controller reset as an operator
+would); then the *reference*: the same field without the weeds *exposed* to a fault, so that the weeds between
+faults compete for the heads with the same weeds as in the campaign; then the whole field clean (the earlier,
+unfair comparison, kept as ``whole_field_clean``). In all, any other trip (a starved cycle) is reset at once too.
+
+A weed is *between faults* when its passage under the heads (from the first head to the last, widened by ``lead_s``
+before — a head starts its move to a weed up to that long before the spray — and ``after_s`` after) lies clear of
+every fault, from the injection to the run's recovery; otherwise it is exposed (lost or half-served in the
+campaign). Why a reference without them: at λ = 10 four heads are past capacity, and in a clean run of the whole
+field the heads are still busy with the exposed weeds the campaign lost, so the weeds after each reset faced less
+competition in the campaign (+6.6 points for the campaign, seed 29, 700 s emulated). (The passage, not the clean
+run's spray time: under joint assignment the faulted run may give a weed to a later head than the clean run did.)
+
+The result holds, per fault, the ``--inject`` record (``trip_latency_s``, ``within_one_cycle``,
+``opens_after_fault``, ``opens_after_trip``, ``recovered_after_s``), over the run the weeds planned, hit and lost to
+faults, cycles, overruns, the process's resources and the garbage collector's pauses, and between faults hit and
+hit of planned in each run.
 """
 
 from __future__ import annotations
@@ -38,10 +46,12 @@ _RUN_MARGIN_M = 1.1 + 0.05 + 0.36 + 0.15
 
 @dataclass
 class CampaignResult:
-    """The campaign's run, the clean run of the same field (``None`` when skipped), and how they compare."""
+    """The campaign's run, the reference (the field without the exposed weeds) and the whole field clean (each
+    ``None`` when skipped), and how they compare."""
 
     seed: int
     run: FieldRunResult
+    reference: FieldRunResult | None
     clean: FieldRunResult | None
     period_s: float
     lead_s: float = LEAD_S
@@ -56,14 +66,31 @@ class CampaignResult:
             out.append((r["t_s"], r["t_s"] + rec if rec is not None else end))
         return out
 
-    def between_faults(self) -> list[int]:
-        """Indices of the weeds clear of every fault window (module docstring)."""
+    def _clear(self) -> list[bool]:
+        """Per weed of the field: its passage (widened) clear of every fault window (module docstring)."""
         wins = self.fault_windows()
         out = []
-        for j, (t_first, t_last) in enumerate(self.run.weed_pass_t):
+        for t_first, t_last in self.run.weed_pass_t:
             a, b = t_first - self.lead_s, t_last + self.after_s
-            if all(b < lo or a > hi for lo, hi in wins):
-                out.append(j)
+            out.append(all(b < lo or a > hi for lo, hi in wins))
+        return out
+
+    def between_faults(self) -> list[int]:
+        """Indices of the weeds clear of every fault window (module docstring)."""
+        return [j for j, c in enumerate(self._clear()) if c]
+
+    def exposed(self) -> list[int]:
+        """Indices of the weeds whose passage overlaps a fault window."""
+        return [j for j, c in enumerate(self._clear()) if not c]
+
+    def stops(self) -> list[tuple[float, float, str]]:
+        """The reference's stops, ``(from, to, how)`` s from the start: per fault from when the valves closed (the
+        injection, when they were closed already or never were) until the run recovered; held where the fault was
+        first met by a hold (the controller goes on planning, the valves refuse), else tripped."""
+        out = []
+        for (lo, hi), r in zip(self.fault_windows(), self.run.injections, strict=True):
+            lat = r["trip_latency_s"] if r["action"] in ("trip", "hold") else None
+            out.append((lo + (lat or 0.0), hi, "hold" if r["action"] == "hold" else "trip"))
         return out
 
     def checks(self) -> dict[str, Any]:
@@ -72,12 +99,14 @@ class CampaignResult:
         detection bound, included) and from the valves' closing (``opens_after_trip``), every reset recovered."""
         rows = self.run.injections
         return {"faults": len(rows),
+                "within_one_cycle": sum(bool(r["within_one_cycle"]) for r in rows),
                 "all_within_one_cycle": all(r["within_one_cycle"] for r in rows),
                 # the valves were already held or tripped (a starved poll, say) when the fault came: safe, but the
                 # fault's own detection was not exercised
                 "already_closed": sum(r["action"] == "already-closed" for r in rows),
                 "opens_after_fault": sum(r["opens_after_fault"] for r in rows),
                 "opens_after_trip": sum(r["opens_after_trip"] for r in rows),
+                "recovered": sum(r["recovered_after_s"] is not None for r in rows),
                 "all_recovered": all(r["recovered_after_s"] is not None for r in rows)}
 
     @property
@@ -86,6 +115,25 @@ class CampaignResult:
         rule of ``run --inject``'s exit code)."""
         c = self.checks()
         return bool(c["faults"] and c["all_within_one_cycle"] and c["opens_after_trip"] == 0 and c["all_recovered"])
+
+    def between(self) -> dict[str, Any]:
+        """Between faults: the weeds, and per run their hit and hit of planned (``hit_of_planned_pct``: hit among
+        those the controller planned); ``delta_points``: campaign − reference (the fair comparison; the target is
+        ±2 points), ``whole_field_clean.delta_points``: campaign − the clean run of the whole field."""
+        sel = self.between_faults()
+        out: dict[str, Any] = {"weeds": len(sel), **_rates(self.run, sel), "reference": None,
+                               "whole_field_clean": None, "delta_points": None, "within_2_points": None}
+        for key, other in (("reference", self.reference), ("whole_field_clean", self.clean)):
+            if other is None:
+                continue
+            r = _rates(other, sel)
+            r["delta_points"] = _delta(out["hit_pct"], r["hit_pct"])
+            r["delta_hit_of_planned_points"] = _delta(out["hit_of_planned_pct"], r["hit_of_planned_pct"])
+            out[key] = r
+        if out["reference"] is not None and out["reference"]["delta_points"] is not None:
+            out["delta_points"] = out["reference"]["delta_points"]
+            out["within_2_points"] = abs(out["delta_points"]) <= 2.0
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         import numpy as np
@@ -97,15 +145,8 @@ class CampaignResult:
         def pct(xs: list[float], q: float) -> float | None:
             return float(np.percentile(xs, q)) if xs else None
 
-        sel = self.between_faults()
-        hit = sum(self.run.weed_hit[j] for j in sel)
-        between: dict[str, Any] = {"weeds": len(sel), "hit": int(hit),
-                                   "hit_pct": 100.0 * hit / len(sel) if sel else None}
         lost = None
         if self.clean is not None:
-            clean_hit = sum(self.clean.weed_hit[j] for j in sel)
-            between |= {"clean_hit": int(clean_hit), "clean_hit_pct": 100.0 * clean_hit / len(sel) if sel else None,
-                        "delta_points": 100.0 * (hit - clean_hit) / len(sel) if sel else None}
             lost = sum(1 for a, b in zip(self.clean.weed_hit, self.run.weed_hit, strict=True) if a and not b)
         run = self.run.to_dict()
         run.pop("injections")
@@ -116,11 +157,33 @@ class CampaignResult:
             "trip_latency_ms": {"p50": _ms(pct(lat, 50)), "p99": _ms(pct(lat, 99)), "max": _ms(max(lat, default=None))},
             "recovery_ms": {"p50": _ms(pct(rec, 50)), "max": _ms(max(rec, default=None))},
             "weeds": self.run.weeds, "planned": self.run.planned, "hit": self.run.hit,
+            "hit_of_planned_pct": _pct(self.run.planned_hit, self.run.planned),
+            "exposed_weeds": len(self.run.weed_hit) - len(self.between_faults()),
+            "reference_hit": self.reference.hit if self.reference is not None else None,
             "clean_hit": self.clean.hit if self.clean is not None else None, "lost_to_faults": lost,
-            "between_faults": between, "cycles": self.run.cycles, "overruns": self.run.overruns,
+            "between_faults": self.between(), "cycles": self.run.cycles, "overruns": self.run.overruns,
+            "resources": self.run.resources, "gc": self.run.extra.get("gc"),
             "injections": rows, "run": run,
+            "reference": self.reference.to_dict() if self.reference is not None else None,
             "clean": self.clean.to_dict() if self.clean is not None else None,
         }
+
+
+def _pct(n: int, d: int) -> float | None:
+    return 100.0 * n / d if d else None
+
+
+def _delta(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
+
+
+def _rates(r: FieldRunResult, sel: list[int]) -> dict[str, Any]:
+    """Of run ``r``, over the weeds ``sel`` (field indices): hit, planned, planned and hit, and their rates."""
+    hit = sum(r.weed_hit[j] for j in sel)
+    planned = sum(r.weed_planned[j] for j in sel)
+    planned_hit = sum(r.weed_hit[j] and r.weed_planned[j] for j in sel)
+    return {"hit": int(hit), "hit_pct": _pct(hit, len(sel)), "planned": int(planned),
+            "planned_hit": int(planned_hit), "hit_of_planned_pct": _pct(planned_hit, planned)}
 
 
 def _ms(x: float | None) -> float | None:
@@ -135,9 +198,12 @@ def campaign_length_m(duration_s: float, speed: float) -> float:
 def run_campaign(seed: int, duration_s: float, *, emulate: bool = True, heads: int = 4, density: float = 10.0,
                  speed: float = 0.5, period_s: float = 0.05, field_seed: int = 0, min_gap_s: float = 1.5,
                  max_gap_s: float = 3.0, inject_duration_s: float = 0.3, kinds: tuple[str, ...] = KINDS,
-                 sample_every_s: float | None = 5.0, clean: bool = True, **run_kwargs: Any) -> CampaignResult:
+                 sample_every_s: float | None = 5.0, clean: bool = True, whole_field: bool = True,
+                 **run_kwargs: Any) -> CampaignResult:
     """A campaign of ``duration_s`` s (module docstring) with draws from ``seed`` on the field of ``field_seed``,
-    then (``clean``) the same field without faults. ``run_kwargs`` go to :func:`run_field` for both runs."""
+    then (``clean``) the reference, the field without the weeds exposed to a fault, and (``clean`` and
+    ``whole_field``) the whole field without faults. ``run_kwargs`` go to :func:`run_field` for every run; each is
+    streamed, and with ``emulate`` runs with the heap frozen once its controller started (``gc.freeze``)."""
     if not (math.isfinite(duration_s) and 5.0 <= duration_s <= 86400):
         raise InvalidInputError("--duration", f"must be in [5, 86400] s, got {duration_s}")
     if not (math.isfinite(speed) and speed > 0):
@@ -148,10 +214,14 @@ def run_campaign(seed: int, duration_s: float, *, emulate: bool = True, heads: i
                                               f"{(_RUN_MARGIN_M + 0.1) / speed:.1f} s")
     draws = ChaosDraws(seed, heads, kinds=kinds, min_gap_s=min_gap_s, max_gap_s=max_gap_s)
     common = dict(emulate=emulate, length=length, density=density, heads=heads, speed=speed, seed=field_seed,
-                  period_s=period_s, inject_duration_s=inject_duration_s, reset_trips=True, **run_kwargs)
-    run = run_field(chaos=draws, sample_every_s=sample_every_s, **common)
-    ref = run_field(**common) if clean else None
-    return CampaignResult(seed, run, ref, period_s)
+                  period_s=period_s, inject_duration_s=inject_duration_s, reset_trips=True, stream=True,
+                  gc_freeze=emulate, sample_every_s=sample_every_s, **run_kwargs)
+    res = CampaignResult(seed, run_field(chaos=draws, **common), None, None, period_s)
+    if clean:
+        res.reference = run_field(stops=res.stops(), **common)
+        if whole_field:
+            res.clean = run_field(**common)
+    return res
 
 
 __all__ = ["AFTER_S", "LEAD_S", "CampaignResult", "campaign_length_m", "run_campaign"]

@@ -10,9 +10,12 @@ It returns a :class:`FieldRunResult`: which weeds were hit within the spray foot
 from __future__ import annotations
 
 import dataclasses
+import gc
+import logging
 import math
 import os
 import time
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,8 +54,11 @@ class FieldRunResult:
     extra: dict[str, Any] = field(default_factory=dict)
     #: Per weed of the field (in field order): hit or not (not in :meth:`to_dict`; the campaign compares runs).
     weed_hit: list[bool] = field(default_factory=list)
-    #: Per weed: the clock time (s from the run's start) its spray began, ``None`` when it was not hit.
+    #: Per weed: the clock time (s from the run's start) its spray began, ``None`` when it was not hit (empty
+    #: with ``stream``).
     weed_spray_t: list[float | None] = field(default_factory=list)
+    #: Per weed of the field: planned (its target sprayed or committed) or not.
+    weed_planned: list[bool] = field(default_factory=list)
     #: Per weed: when it passes the first and the last head (s from the run's start).
     weed_pass_t: list[tuple[float, float]] = field(default_factory=list)
     #: The process's ``t_s``, ``rss_mb``, ``fds``, ``threads`` every ``sample_every_s`` (:mod:`.resources`).
@@ -83,7 +89,8 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
               inject_duration_s: float = 0.3, watchdog: bool | None = None, chaos: ChaosDraws | None = None,
               sample_every_s: float | None = None, reset_trips: bool = False, pass_speed: float = 0.0,
               assign: str = "joint", as_applied: bool = False, valves_config: Any = None,
-              emulator: str = "process", qp_worker: bool = False) -> FieldRunResult:
+              emulator: str = "process", qp_worker: bool = False, stream: bool = False,
+              stops: Sequence[tuple[float, float, str]] = (), gc_freeze: bool = False) -> FieldRunResult:
     """Drive a uniform field (``length`` m × the 1.3 m stroke, ``density`` weeds/m²) under the robot at
     ``speed`` through the intervention controller; the camera sees weeds ``camera`` = (near, far) m ahead of
     the first axis. ``emulate``: dryve emulator on 127.0.0.1 in real time; otherwise kinematic axes on a
@@ -119,7 +126,19 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     drives stop answering) and ends the run with :class:`~bonnbot_opt.hardware.dryve.emulator_process.
     EmulatorProcessError`. ``qp_worker`` (with ``emulate`` and ``profile_method="qp"``): the profile QPs are solved
     by a worker process holding the warm solver (:class:`~bonnbot_opt.motion.profile_worker.ProfileWorker`, same
-    budget and fallback); a worker that dies trips the controller and ends the run with its error."""
+    budget and fallback); a worker that dies trips the controller and ends the run with its error.
+
+    ``stream`` (the campaign's runs, DESIGN §17.1): memory bounded whatever the length: sprays scored as the run
+    goes and each weed forgotten once every nozzle is past it (the soak's :class:`~bonnbot_opt.sim.soak._Scorer`),
+    drive traces of :data:`~bonnbot_opt.sim.soak.TRACE_KEEP` samples, valve events consumed as scored, done targets
+    forgotten behind the heads; kept per weed only hit and planned, per valve opening its commanded time; ``extra``
+    gains the buffers' peak sizes and the garbage collector's pauses in the loop. ``stops``: ``(from, to, how)``,
+    s from the start: in the first cycle at or after ``from`` the controller is tripped (``how="trip"``: an
+    operator's stop, no fault) or its valves held (``"hold"``), until the first cycle at or after ``to`` (the fault
+    campaign's reference: its windows without the faults). ``gc_freeze``:
+    collect, then freeze the heap once the controller started (``gc.freeze``: the cyclic collector then walks only
+    what the run allocates; the emulated campaign), unfrozen when the loop ends (frozen, the run's own reference
+    cycles would outlive it: +14 MB of rss per run)."""
     import numpy as np
 
     from bonnbot_opt.control.controller import ControllerConfig, InterventionController
@@ -142,6 +161,10 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     if qp_worker and not (emulate and profile_method == "qp"):
         raise InvalidInputError("--qp-worker", "needs --emulate and --method qp (it moves the QP off the real-time "
                                 "controller's interpreter)")
+    if stops and (chaos is not None or inject):
+        raise InvalidInputError("stops", "a run with stops has no faults (the campaign's reference)")
+    if stream and (pass_speed or as_applied):
+        raise InvalidInputError("--pass-speed" if pass_speed else "--as-applied", "not with a streamed run")
     injections = sorted((i if isinstance(i, Injection) else parse_injection(i, heads) for i in inject),
                         key=lambda i: i.t_s)
     if chaos is not None and injections:
@@ -156,25 +179,40 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     axis = AxisLimits()  # BonnBot-I's (bonnbot_opt.platform_facts)
     fld = make_field(FieldSpec(kind="uniform", density=density, length=length), (axis.stroke_lo, axis.stroke_hi), seed)
     weeds = np.asarray(fld.weeds, dtype=float).reshape(-1, 2)
+    lane = None
+    if stream:
+        from bonnbot_opt.sim.soak import FORGET_BEHIND_M, TRACE_KEEP, FieldStream, GcPauses, LazyLane, _Trace
+
+        lane = LazyLane.of(np.arange(len(weeds)), weeds[:, 0], weeds[:, 1])
     offsets = tuple(h.offset for h in default_heads(heads))
     cfg = ControllerConfig(head_offsets=offsets, axis=axis, robot_speed=speed, tool_x=0.0,
                            tool_y0=0.0, profile_method=profile_method, axis_mode=axis_mode, pass_speed=pass_speed,
                            assign=assign,
                            commit_horizon_s=max(0.15, 2.5 * period_s), deadline_s=min(0.05, 0.8 * period_s),
                            horizon_m=camera[1] + 0.1,
-                           forget_behind_m=math.inf)  # the evaluation reads every target's record at the end
+                           # the end-of-run evaluation reads every target's record; streamed, each is scored first
+                           forget_behind_m=FORGET_BEHIND_M if stream else math.inf)
     x_start = -camera[1] - 0.05
     t_total = (length - x_start + max(offsets) + 0.15) / speed
     radius = footprint / 2
-    cycle_ms: list[float] = []
+    cycle_ms = array("d")
     overruns = fallbacks = 0
     emulator_pid: int | None = None
+    streamed: Any = None
+    pauses: Any = GcPauses() if stream else None
+
+    def sightings(x_robot: float) -> list[Any]:
+        seen = lane.visible(x_robot, camera) if lane is not None else _visible(weeds, x_robot, camera)
+        return [WeedSighting(float(x), float(y), int(i)) for i, x, y in seen]
+
     if emulate:
         from bonnbot_opt.hardware.dryve import Axis, run_in_thread
+        from bonnbot_opt.hardware.dryve.drive_model import AxisConfig
         from bonnbot_opt.hardware.dryve.emulator_process import run_in_process
 
         serve: Any = run_in_process if emulator == "process" else run_in_thread
-        with serve(axes=heads) as emu:
+        emu_kw = {"config": AxisConfig(trace_maxlen=TRACE_KEEP)} if stream else {}
+        with serve(axes=heads, **emu_kw) as emu:
             emulator_pid = getattr(emu, "pid", None) or os.getpid()
             drives = [Axis(emu.host, port, timeout_s=0.25, connect_timeout_s=0.5, name=f"axis{k}")
                       for k, port in enumerate(emu.ports)]
@@ -190,9 +228,20 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
             schedule: InjectionSchedule | ChaosSchedule = InjectionSchedule(emu, injections, inject_duration_s)
             try:
                 ctl.start(home=True, home_speed_mps=0.5)
+                if gc_freeze:  # the start-up heap (imports, the controller) out of the cyclic collector's walks
+                    gc.collect()
+                    gc.freeze()
                 t0 = time.monotonic()
                 trace_since = t0
-                injector = _Injector(ctl, injections, inject_duration_s, t0, reset_trips=reset_trips)
+                if lane is not None:
+                    streamed = FieldStream(lane, len(weeds), valves, ctl, offsets, radius,
+                                       lambda t: x_start + speed * (np.asarray(t) - t0),
+                                       lambda i, since: emu.trace(i, since=since),
+                                       lambda: len(emu.trace(0)[0]))  # axis 0's (the emulator may be a child)
+                if pauses is not None:
+                    pauses.start()
+                injector = _Injector(ctl, injections, inject_duration_s, t0, reset_trips=reset_trips,
+                                     stops=stops)
                 if chaos is not None:
                     schedule = ChaosSchedule(emu, chaos, injector.caught_up, inject_duration_s,
                                              until_s=t_total - _CHAOS_RUN_OUT_S)
@@ -207,21 +256,32 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                     if t_rel > t_total:
                         break
                     pose = (x_start + speed * t_rel, 0.0, 0.0)
-                    dets = _visible(weeds, pose[0], camera)
-                    rep = ctl.step([WeedSighting(float(x), float(y), int(i)) for i, x, y in dets], pose, now=now)
+                    rep = ctl.step(sightings(pose[0]), pose, now=now)
                     cycle_ms.append(rep.elapsed_s * 1e3)
                     overruns += rep.overrun
                     fallbacks += rep.fallbacks
                     if on_cycle is not None:
                         on_cycle(ctl, t_rel, emu)
                     injector.after_cycle(time.monotonic())
+                    if streamed is not None:
+                        streamed.after_cycle(now, t_rel)
                     if sampler is not None:
                         sampler.maybe_sample()
                     k += 1
                     time.sleep(max(0.0, t0 + k * period_s - time.monotonic()))
+                if pauses is not None:
+                    pauses.stop()
                 time.sleep(0.05)
-                traces: list[tuple[Any, Any]] = [emu.trace(i, since=trace_since) for i in range(heads)]
+                traces: list[tuple[Any, Any]] = []
+                if streamed is not None:
+                    streamed.finish()
+                else:
+                    traces = [emu.trace(i, since=trace_since) for i in range(heads)]
             finally:
+                if pauses is not None:
+                    pauses.stop()
+                if gc_freeze:  # back into the collector: the run's own cycles (threads, loops) die with it
+                    gc.unfreeze()
                 schedule.stop()
                 injector.applied = [(j, ta) for j, ta, _ in schedule.log]
                 ctl.shutdown()
@@ -244,20 +304,33 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
         late = valves.late_commands
         t_base = t0
     else:
+        from bonnbot_opt.sim.soak import _SimClock
+
         clock = _SimClock()
         stand_ins = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
         valves = vcfg.bank(heads, clock=clock, threaded=False)
         ctl = InterventionController(stand_ins, valves, cfg, clock=clock)
         ctl.start(home=True)
+        if gc_freeze:
+            gc.collect()
+            gc.freeze()
         injector = _Injector(ctl, injections, inject_duration_s, 0.0, axes=stand_ins, chaos=chaos,
-                             until_s=t_total - _CHAOS_RUN_OUT_S, reset_trips=reset_trips)
+                             until_s=t_total - _CHAOS_RUN_OUT_S, reset_trips=reset_trips, stops=stops)
         faulty = bool(injections) or chaos is not None
         watch_every = 5 if faulty else 0  # the watchdog judges every 5 ms (inline: it polls then too)
         tick = 0.001
         n_ticks = int(t_total / tick) + 1
         per = max(1, round(period_s / tick))
         ts = np.arange(n_ticks) * tick
-        pos = np.zeros((heads, n_ticks))
+        trace = _Trace(heads, forget=True) if stream else None
+        pos = np.zeros((heads, 0 if stream else n_ticks))
+        if lane is not None:
+            assert trace is not None
+            streamed = FieldStream(lane, len(weeds), valves, ctl, offsets, radius,
+                                   lambda t: x_start + speed * np.asarray(t), trace.since,
+                                   lambda: max(len(t) for t in trace.t))
+        if pauses is not None:
+            pauses.start()
         for k in range(n_ticks):
             clock.t = float(ts[k])
             if faulty:
@@ -266,19 +339,29 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                     ctl.watch()
             if k % per == 0:
                 pose = (x_start + speed * clock.t, 0.0, 0.0)
-                dets = _visible(weeds, pose[0], camera)
-                rep = ctl.step([WeedSighting(float(x), float(y), int(i)) for i, x, y in dets], pose)
+                rep = ctl.step(sightings(pose[0]), pose)
                 cycle_ms.append(rep.elapsed_s * 1e3)
                 overruns += rep.overrun
                 fallbacks += rep.fallbacks
                 if on_cycle is not None:
                     on_cycle(ctl, clock.t, None)
                 injector.after_cycle(clock.t)
+                if streamed is not None:
+                    streamed.after_cycle(clock.t, clock.t)
                 if sampler is not None:
                     sampler.maybe_sample()
             valves.run_pending(clock.t)
             for i, stand_in in enumerate(stand_ins):
-                pos[i, k] = stand_in.position_at(clock.t)
+                if trace is not None:
+                    trace.add(i, clock.t, stand_in.position_at(clock.t))
+                else:
+                    pos[i, k] = stand_in.position_at(clock.t)
+        if pauses is not None:
+            pauses.stop()
+        if gc_freeze:
+            gc.unfreeze()
+        if streamed is not None:
+            streamed.finish()
         ctl.shutdown()
 
         def head_y(i: int, t: Any) -> Any:
@@ -295,7 +378,7 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
     # which weeds were sprayed within the footprint
     hit = np.zeros(len(weeds), dtype=bool)
     spray_t = np.full(len(weeds), np.inf)
-    for i in range(heads):
+    for i in range(heads if streamed is None else 0):  # (streamed: scored as the run went)
         for a, b in valves.spray_intervals(i):
             if not math.isfinite(b):
                 continue
@@ -316,23 +399,37 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
                                   lambda i, t: (float(robot_x(t)) - offsets[i], float(head_y(i, t))), t_base,
                                   faults=list(ctl.faults))
     recs = ctl.targets
-    planned_ids = [tid for tid, r in recs.items() if r.status in ("sprayed", "committed")]
-    planned_hit = sum(bool(hit[int(t)]) for t in planned_ids)
-    unhit = [t for t in planned_ids if not hit[int(t)]]
+    planned_mask = np.zeros(len(weeds), dtype=bool)
+    for tid, r in recs.items():
+        if r.status in ("sprayed", "committed"):
+            planned_mask[int(tid)] = True
+    if streamed is not None:  # and those forgotten as the run went
+        hit, planned_mask = streamed.hit, planned_mask | streamed.planned
+        counts = ctl.counts()
+        missed, seen = int(counts.get("missed", 0)), sum(counts.values())
+        more: dict[str, Any] = {"buffers_peak": streamed.peak, "gc": pauses.to_dict() if pauses is not None else None}
+    else:
+        missed, seen = sum(1 for r in recs.values() if r.status == "missed"), len(recs)
+        more = crossing_speed_errors(recs.values(), head_samples, {h.id: h.index for h in ctl.heads},
+                                     cfg.plan_spray_time)
+    planned_ids = [int(t) for t in np.nonzero(planned_mask)[0]]
+    unhit = [t for t in planned_ids if not hit[t]]
+    n_weeds = len(weeds)
     return FieldRunResult(
-        weeds=len(weeds), planned=len(planned_ids), hit=int(hit.sum()), planned_hit=planned_hit,
-        missed=sum(1 for r in recs.values() if r.status == "missed"), cycles=len(cycle_ms), overruns=int(overruns),
+        weeds=n_weeds, planned=len(planned_ids), hit=int(hit.sum()), planned_hit=len(planned_ids) - len(unhit),
+        missed=missed, cycles=len(cycle_ms), overruns=int(overruns),
         fallbacks=int(fallbacks), cycle_p95_ms=float(np.percentile(cycle_ms, 95)) if cycle_ms else 0.0,
         faults=[f for _, f in ctl.faults], unhit_planned=unhit, emulated=emulate, duration_s=t_total,
-        late_valve_commands=int(late), injections=injector.report(valves, period_s),
-        extra={"never_seen": int(len(weeds) - len(recs)), "profile_fallbacks_solver": ctl.solver.counters["fallbacks"],
+        late_valve_commands=int(late),
+        injections=injector.report(valves, period_s, opens=streamed.opens if streamed is not None else None),
+        extra={"never_seen": n_weeds - seen, "profile_fallbacks_solver": ctl.solver.counters["fallbacks"],
                "refused_opens": len(valves.refused), "holds": [f"{t - t_base:.3f}: {r}" for t, r in ctl.holds],
                "notes": [f"{t - t_base:.3f}: {r}" for t, r in ctl.notes], "pass_speed": pass_speed,
                **({"emulator": emulator, "emulator_pid": emulator_pid, "qp_worker": qp_worker} if emulate else {}),
-               **crossing_speed_errors(recs.values(), head_samples, {h.id: h.index for h in ctl.heads},
-                                       cfg.plan_spray_time)},
-        weed_hit=[bool(h) for h in hit],
-        weed_spray_t=[float(t - t_base) if math.isfinite(t) else None for t in spray_t],
+               **more},
+        weed_hit=[bool(h) for h in hit], weed_planned=[bool(p) for p in planned_mask],
+        weed_spray_t=[] if streamed is not None else
+        [float(t - t_base) if math.isfinite(t) else None for t in spray_t],
         weed_pass_t=[(float((x - x_start) / speed), float((x + max(offsets) - x_start) / speed)) for x in weeds[:, 0]],
         resources=sampler.to_dicts() if sampler is not None else [],
         as_applied=rows,
@@ -341,16 +438,6 @@ def run_field(*, emulate: bool = False, length: float = 3.0, density: float = 10
 
 #: A campaign's last fault starts this long (s) before the run ends, so that the run can recover from it.
 _CHAOS_RUN_OUT_S = 1.5
-
-
-class _SimClock:
-    """A settable clock (s) for the simulated-time loop."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 def _visible(weeds: Any, x_robot: float, camera: tuple[float, float]) -> list[tuple[int, float, float]]:
@@ -367,7 +454,8 @@ class _Injector:
 
     def __init__(self, ctl: Any, injections: list[Injection], duration_s: float, t0: float,
                  axes: Sequence[Any] | None = None, chaos: ChaosDraws | None = None, until_s: float = math.inf,
-                 reset_trips: bool = False) -> None:
+                 reset_trips: bool = False, stops: Sequence[tuple[float, float, str]] = ()) -> None:
+        self.stops = sorted(stops)
         self.ctl, self.injections, self.duration_s, self.t0, self.axes = ctl, injections, duration_s, t0, axes
         self.applied: list[tuple[Injection, float]] = []  # (injection, clock time applied)
         self.recovered: dict[int, float] = {}  # injection index → clock time the controller ran again
@@ -415,6 +503,18 @@ class _Injector:
         """After each injection's duration: reset a tripped controller; note when it runs (and sprays) again."""
         from bonnbot_opt.control.controller import ControllerFaultError, ControllerState
 
+        t, valves = now - self.t0, self.ctl.valves
+        while self.stops and self.stops[0][1] <= t:
+            if self.stops.pop(0)[2] == "hold":
+                valves.release()
+        if self.stops and self.stops[0][0] <= t:  # an operator's stop: tripped (no reset) or held until it ends
+            lo, hi, how = self.stops[0]
+            why = f"stop {lo:.3f}-{hi:.3f} s"
+            if how == "hold" and valves.inhibited is None:
+                valves.inhibit(why)
+            elif how != "hold" and self.ctl.state is ControllerState.RUNNING:
+                self.ctl.trip(why, now=now, level=logging.INFO)
+            return
         for k, inj in enumerate(list(self.injections)):  # a campaign's thread appends to it
             if k in self.recovered or now < self.t0 + inj.t_s + self.duration_s:
                 continue
@@ -440,11 +540,14 @@ class _Injector:
         tc, reason = max(closes, key=lambda c: c[0])
         return None if any(tc <= tr < t for tr, _ in self.ctl.resumes) else str(reason)
 
-    def report(self, valves: Any, period_s: float) -> list[dict[str, Any]]:
+    def report(self, valves: Any, period_s: float, opens: Sequence[float] | None = None) -> list[dict[str, Any]]:
         """Per injection: when applied (s from the start), the first hold or trip after it, how long that took,
-        and the valve openings commanded after the fault and after the valves closed, until the run recovered."""
+        and the valve openings commanded after the fault and after the valves closed, until the run recovered.
+        ``opens``: the openings' commanded times (default: from the bank's events)."""
         actions = sorted([(t, "hold", r) for t, r in self.ctl.holds] + [(t, "trip", r) for t, r in self.ctl.faults])
-        opens = sorted(e.commanded_t for e in getattr(valves, "events", ()) if e.action == "open")
+        if opens is None:
+            opens = [e.commanded_t for e in getattr(valves, "events", ()) if e.action == "open"]
+        opens = sorted(opens)
         out: list[dict[str, Any]] = []
         times = [ta for _, ta in self.applied]
         prev: tuple[float, str] | None = None  # (time the run recovered, why closed) of the injection before

@@ -22,6 +22,7 @@ rows against issue 23's targets. Positions in the lane frame (m, x along, y acro
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections import deque
@@ -135,6 +136,18 @@ class LazyLane:
         self.hit = np.zeros(0, dtype=bool)
         self.settled = np.zeros(0, dtype=bool)
 
+    @classmethod
+    def of(cls, ids: Any, x: Any, y: Any) -> LazyLane:
+        """A lane of the given weeds only (a field made beforehand; nothing generated): ``ids`` (ints), ``x``,
+        ``y`` (m) in the lane frame, in the order the camera should report them."""
+        lane = cls(1.0, (0.0, 0.0), 0)
+        lane.end = math.inf
+        lane.ids = np.asarray(ids, dtype=np.int64)
+        lane.x, lane.y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        lane.hit = np.zeros(len(lane.ids), dtype=bool)
+        lane.settled = np.zeros(len(lane.ids), dtype=bool)
+        return lane
+
     def upto(self, x: float) -> None:
         """Generate segments until the lane reaches ``x``."""
         from bonnbot_opt.sim.fields import FieldSpec, make_field
@@ -187,6 +200,9 @@ class _Scorer:
         self._start: list[float | None] = [None] * heads  # an open spray's start per valve
         self.intervals = 0
         self._cache: dict[int, tuple[Any, Any]] = {}
+        #: When a list: each consumed opening's commanded time is appended (a fault campaign counts the openings
+        #: after each fault from these, not from the events it forgot).
+        self.opens: Any = None
 
     def score(self, cutoff: float, lane: LazyLane) -> float:
         """Score the events commanded before ``cutoff``; return the time up to which every spray is scored."""
@@ -195,6 +211,8 @@ class _Scorer:
         while k < len(events) and events[k].commanded_t < cutoff:
             k += 1
         batch = events[self._seen:k]
+        if self.opens is not None:
+            self.opens.extend(e.commanded_t for e in batch if e.action == "open")
         if self.forget:
             del events[:k]  # the valve thread only appends: the prefix is ours
             self._seen = 0
@@ -265,6 +283,97 @@ def _trim(ctl: Any, valves: Any, keep: int) -> int:
         ctl._refused_seen -= n
         gone += n
     return gone
+
+
+class _SimClock:
+    """A settable clock (s) for the simulated-time loop."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class GcPauses:
+    """The cyclic garbage collector's pauses while started (``gc.callbacks``; s on ``time.perf_counter``)."""
+
+    def __init__(self) -> None:
+        self.count = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+        self.over_10ms = 0
+        self._t = 0.0
+
+    def _cb(self, phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            self._t = time.perf_counter()
+            return
+        g, dt = int(info.get("generation", 2)), time.perf_counter() - self._t
+        self.count[g] += 1
+        self.max_s[g] = max(self.max_s[g], dt)
+        self.over_10ms += dt > 0.01
+
+    def start(self) -> None:
+        if self._cb not in gc.callbacks:
+            gc.callbacks.append(self._cb)
+
+    def stop(self) -> None:
+        if self._cb in gc.callbacks:
+            gc.callbacks.remove(self._cb)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"frozen": gc.get_freeze_count(), "collections": list(self.count),
+                "max_pause_ms": [round(1e3 * m, 3) for m in self.max_s], "pauses_over_10ms": self.over_10ms}
+
+
+class FieldStream:
+    """``run_field(stream=True)``: the soak's scorer (:class:`_Scorer`) on the field's weeds as the run goes; a weed
+    settles (and is forgotten) once every nozzle is past it. Kept: per weed of the field ``hit`` and ``planned``
+    (a target's status read as the controller forgets it), per valve opening its commanded time (``opens``), and
+    the buffers' peak sizes (``peak``)."""
+
+    def __init__(self, lane: Any, n_field: int, valves: Any, ctl: Any, offsets: tuple[float, ...], radius: float,
+                 robot_x: Any, trace: Any, trace_len: Any) -> None:
+        self.lane, self.valves, self.ctl, self.robot_x, self.trace_len = lane, valves, ctl, robot_x, trace_len
+        self.hit = np.zeros(n_field, dtype=bool)
+        self.planned = np.zeros(n_field, dtype=bool)
+        self.opens: list[float] = []
+        self.scorer = _Scorer(valves, len(offsets), offsets, radius, robot_x, trace, True)
+        self.scorer.opens = self.opens
+        self.behind = max(offsets) + radius + 0.02  # a weed this far behind the robot is past every nozzle
+        self.peak: dict[str, int] = {}
+        self._next = 0.0
+        ctl.map.on_forget = self._forgotten
+
+    def _forgotten(self, rec: Any) -> None:
+        if rec.status == "sprayed":
+            self.planned[int(rec.id)] = True
+
+    def _settled(self, ids: Any, hit: Any) -> None:
+        self.hit[ids] = hit
+
+    def _score(self, cutoff: float) -> None:
+        t = self.scorer.score(cutoff, self.lane)
+        self.lane.settle(float(self.robot_x(t)) - self.behind if math.isfinite(t) else math.inf, True, self._settled)
+
+    def after_cycle(self, now: float, t_rel: float) -> None:
+        """Every :data:`SCORE_EVERY_S` s: score what the valves did until
+        :data:`SCORE_LAG_S` ago (``now``: the run's clock), settle the weeds behind."""
+        if t_rel < self._next:
+            return
+        self._next = t_rel + SCORE_EVERY_S
+        self._score(now - SCORE_LAG_S)
+        ctl = self.ctl
+        sizes = {"trace_samples": int(self.trace_len()), "valve_events": len(self.valves.events),
+                 "targets": len(ctl.targets), "lane_weeds": len(self.lane.x), "opens": len(self.opens),
+                 "logs": len(ctl.holds) + len(ctl.resumes) + len(ctl.notes) + len(ctl.faults)
+                 + len(self.valves.refused)}
+        self.peak = {k: max(v, self.peak.get(k, 0)) for k, v in sizes.items()}
+
+    def finish(self) -> None:
+        """Score everything left (the run is over)."""
+        self._score(math.inf)
+        self.lane.settle(math.inf, True, self._settled)
 
 
 def run_soak(*, duration_s: float, emulate: bool = False, density: float = 20.0, heads: int = 4,
@@ -408,8 +517,6 @@ def run_soak(*, duration_s: float, emulate: bool = False, density: float = 20.0,
                     d.close()
                 valves.shutdown()
     else:
-        from bonnbot_opt.sim.field_run import _SimClock
-
         clock = _SimClock()
         stand_ins = [KinematicAxis(0.0, clock=clock) for _ in range(heads)]
         valves = SimulatedValveBank(heads, clock=clock, threaded=False)
@@ -437,4 +544,5 @@ def run_soak(*, duration_s: float, emulate: bool = False, density: float = 20.0,
                              "log_entries_trimmed": state["trimmed"], "lane_m": round(lane.end, 1)})
 
 
-__all__ = ["COLUMNS", "LazyLane", "SoakResult", "run_soak", "soak_table", "verdict"]
+__all__ = ["COLUMNS", "FieldStream", "GcPauses", "LazyLane", "SoakResult", "run_soak", "soak_table",
+           "verdict"]
