@@ -302,6 +302,7 @@ class GcPauses:
         self.count = [0, 0, 0]
         self.max_s = [0.0, 0.0, 0.0]
         self.over_10ms = 0
+        self.frozen = 0  # objects in the permanent generation (gc.freeze) when the loop started
         self._t = 0.0
 
     def _cb(self, phase: str, info: dict[str, Any]) -> None:
@@ -314,6 +315,7 @@ class GcPauses:
         self.over_10ms += dt > 0.01
 
     def start(self) -> None:
+        self.frozen = gc.get_freeze_count()
         if self._cb not in gc.callbacks:
             gc.callbacks.append(self._cb)
 
@@ -322,7 +324,7 @@ class GcPauses:
             gc.callbacks.remove(self._cb)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"frozen": gc.get_freeze_count(), "collections": list(self.count),
+        return {"frozen": self.frozen, "collections": list(self.count),
                 "max_pause_ms": [round(1e3 * m, 3) for m in self.max_s], "pauses_over_10ms": self.over_10ms}
 
 
