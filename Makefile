@@ -74,9 +74,10 @@ typecheck: $(TEST_VENV)
 bench: $(STAMP)
 	$(PY) -m benchmarks
 
-# make soak (DESIGN §17; not part of make test, ~65 min, real time: run it on a quiet machine): the fault campaign of
-# >= 200 random faults on 4 emulated axes against a clean run, 20 SIGKILLs of a controller with a valve open, the
-# controller node behind the lossy link, and the full chain behind it against a clean run (build/soak/lossy.json),
+# make soak (DESIGN §17; not part of make test, ~80 min, real time: run it on a quiet machine): the fault campaign of
+# >= 200 random faults on 4 emulated axes, its reference and the whole field clean (3 x 15 min), 20 SIGKILLs of a
+# controller with a valve open, the controller node behind the lossy link, and the full chain behind it against a
+# clean run (build/soak/lossy.json),
 # then the 30-minute soak at λ = 20 (SOAK_MINUTES; per-minute table printed, build/soak/soak.json). Short versions
 # of each run in make test.
 SOAK_OUT ?= build/soak
