@@ -346,7 +346,8 @@ def _campaign(args: argparse.Namespace) -> int:
           f"{c['opens_after_trip']}); recovered: {'all' if c['all_recovered'] else 'NOT ALL'} (p50 {rec['p50']} ms, "
           f"max {rec['max']} ms)")
     print(f"weeds {out['weeds']} ({out['exposed_weeds']} exposed to a fault), planned {out['planned']}, hit "
-          f"{out['hit']}" + (f"; reference (without the exposed) hit {out['reference_hit']}" if res.reference else "")
+          f"{out['hit']}" + (f"; reference (stopped in the fault windows) hit {out['reference_hit']}"
+                             if res.reference else "")
           + (f"; whole field clean hit {out['clean_hit']}, lost to faults {out['lost_to_faults']}" if res.clean
              else "") + f"; {out['cycles']} cycles, {out['overruns']} overruns")
     if bf["weeds"]:
