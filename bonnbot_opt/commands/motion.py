@@ -7,9 +7,9 @@
   emulated dryve D1 axes over Modbus TCP on 127.0.0.1 and simulated valves, in real time; prints the hit
   rate. Without ``--emulate`` the same loop runs on in-process kinematic axes and a simulated clock (fast).
 * ``bonnbot-opt run --emulate --chaos SEED --duration S``: a fault campaign (random faults of every kind, one at a
-  time, each cleared and reset), then the reference (the field without the weeds exposed to a fault) and the whole
-  field clean; exit 1 unless every fault was caught within one cycle, no valve opened from a fault until the run
-  recovered, and every reset recovered (DESIGN §17.1).
+  time, each cleared and reset), then the reference (the field without faults, stopped in the fault windows) and
+  the whole field clean; exit 1 unless every fault was caught within one cycle, no valve opened from a fault until
+  the run recovered, and every reset recovered (DESIGN §17.1).
 * ``bonnbot-opt run --emulate --soak MINUTES``: a long run at λ = 20 (``--density``) that scores its hits as it goes
   and forgets (:mod:`bonnbot_opt.sim.soak`): per minute cycle p95/max, rss, fds, threads; exit 1 unless issue 23's
   targets hold (DESIGN §17, "Long runs").
@@ -99,8 +99,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     r.add_argument("--chaos", type=int, default=None, metavar="SEED",
                    help="fault campaign: random faults of every kind on random axes for --duration, one at a time "
                         "(1.5-3 s clean between them), each cleared and reset; then the reference (the same field "
-                        "without the weeds exposed to a fault) and the whole field clean, for the hit rate between "
-                        "faults; every run streamed (memory bounded)")
+                        "without faults, stopped in the fault windows) and the whole field clean, for the hit rate "
+                        "between faults; every run streamed (memory bounded)")
     r.add_argument("--no-clean-run", action="store_true",
                    help="with --chaos: skip the fault-free runs (the reference and the whole field)")
     r.add_argument("--no-whole-field-run", action="store_true",

@@ -5,17 +5,21 @@ streamed (memory bounded whatever the length: sprays scored as the run goes, eac
 is past it, keeping per weed only hit and planned; DESIGN §17.1): first under a campaign
 (:class:`~bonnbot_opt.hardware.dryve.injection.ChaosDraws`: every injection kind in turn, on random axes, one at a
 time after a random clean gap, each cleared after ``inject_duration_s`` and the controller reset as an operator
-would); then the *reference*: the same field without the weeds *exposed* to a fault, so that the weeds between
-faults compete for the heads with the same weeds as in the campaign; then the whole field clean (the earlier,
-unfair comparison, kept as ``whole_field_clean``). In all, any other trip (a starved cycle) is reset at once too.
+would); then the *reference*: the same field without faults, stopped in the campaign's fault windows (from the
+valves' closing to the recovery: tripped, or its valves held, as the fault was first met), so that the weeds
+between faults compete for the heads with the same weeds, lost at the same moments, as in the campaign; then the
+whole field clean (the earlier, unfair comparison, kept as ``whole_field_clean``). In all, any other trip (a
+starved cycle) is reset at once too.
 
 A weed is *between faults* when its passage under the heads (from the first head to the last, widened by ``lead_s``
 before — a head starts its move to a weed up to that long before the spray — and ``after_s`` after) lies clear of
 every fault, from the injection to the run's recovery; otherwise it is exposed (lost or half-served in the
-campaign). Why a reference without them: at λ = 10 four heads are past capacity, and in a clean run of the whole
-field the heads are still busy with the exposed weeds the campaign lost, so the weeds after each reset faced less
-competition in the campaign (+6.6 points for the campaign, seed 29, 700 s emulated). (The passage, not the clean
-run's spray time: under joint assignment the faulted run may give a weed to a later head than the clean run did.)
+campaign). Why the stops: at λ = 10 four heads are past capacity, and in a clean run of the whole field the heads
+are still busy with the exposed weeds the campaign lost, so the weeds after each reset faced less competition in
+the campaign (+6.6 points for the campaign, seed 29, 700 s emulated); a field *without* the exposed weeds frees
+the heads before each fault as well (−1.6 to −2.3 points on the simulated clock, where the truth is 0). (The
+passage, not the clean run's spray time: under joint assignment the faulted run may give a weed to a later head
+than the clean run did.)
 
 The result holds, per fault, the ``--inject`` record (``trip_latency_s``, ``within_one_cycle``,
 ``opens_after_fault``, ``opens_after_trip``, ``recovered_after_s``), over the run the weeds planned, hit and lost to
@@ -46,7 +50,7 @@ _RUN_MARGIN_M = 1.1 + 0.05 + 0.36 + 0.15
 
 @dataclass
 class CampaignResult:
-    """The campaign's run, the reference (the field without the exposed weeds) and the whole field clean (each
+    """The campaign's run, the reference (the field stopped in the fault windows) and the whole field clean (each
     ``None`` when skipped), and how they compare."""
 
     seed: int
@@ -201,9 +205,10 @@ def run_campaign(seed: int, duration_s: float, *, emulate: bool = True, heads: i
                  sample_every_s: float | None = 5.0, clean: bool = True, whole_field: bool = True,
                  **run_kwargs: Any) -> CampaignResult:
     """A campaign of ``duration_s`` s (module docstring) with draws from ``seed`` on the field of ``field_seed``,
-    then (``clean``) the reference, the field without the weeds exposed to a fault, and (``clean`` and
-    ``whole_field``) the whole field without faults. ``run_kwargs`` go to :func:`run_field` for every run; each is
-    streamed, and with ``emulate`` runs with the heap frozen once its controller started (``gc.freeze``)."""
+    then (``clean``) the reference, the field stopped in the fault windows (:meth:`CampaignResult.stops`), and
+    (``clean`` and ``whole_field``) the whole field without faults. ``run_kwargs`` go to :func:`run_field` for
+    every run; each is streamed, and with ``emulate`` runs with the heap frozen once its controller started
+    (``gc.freeze``)."""
     if not (math.isfinite(duration_s) and 5.0 <= duration_s <= 86400):
         raise InvalidInputError("--duration", f"must be in [5, 86400] s, got {duration_s}")
     if not (math.isfinite(speed) and speed > 0):
