@@ -228,9 +228,13 @@ class _Sweep:
             Vf = W[:nl + 1]
             V = Vf[:-1].reshape(n, L, C)
             PM = W[self.p0:]  # PM[c]: best value of any state of nodes 0..c-1 (no movement cost); PM[0] = -inf
+            # each state's best predecessor value (its arcs' maximum, before its reward), kept for the backtrack
+            top = np.empty((nl, C))
             for (a, b, _, _, _), (gt, gseg) in zip(self.groups, self.gcount, strict=True):
                 blk = V[a:b]
-                np.add(reduceat(W[gt], gseg, axis=0).reshape(b - a, L, C), radd[a:b], out=blk)
+                gtop = top[a * L:b * L]
+                reduceat(W[gt], gseg, axis=0, out=gtop)
+                np.add(gtop.reshape(b - a, L, C), radd[a:b], out=blk)
                 mreduce(blk, axis=1, out=NB[a:b])
                 pm = PM[a + 1:b + 1]
                 accumulate(NB[a:b], axis=0, out=pm)
@@ -254,44 +258,69 @@ class _Sweep:
                 accumulate(NB[a:b], axis=0, out=pm)
                 maximum(pm, PM[a], out=pm)
         values = np.maximum(PM[n], 0.0)
-        paths = [self._backtrack(Vf, NB, PM, start, c, cost_weight) if PM[n, c] > 0 else [] for c in range(C)]
+        if withcost:
+            paths = [self._backtrack(Vf, NB, start, c, cost_weight) if PM[n, c] > 0 else [] for c in range(C)]
+        else:
+            paths = [self._backtrack_count(W, top, c) if PM[n, c] > 0 else [] for c in range(C)]
         return values, paths
 
-    def _backtrack(self, Vf: np.ndarray, NB: np.ndarray, PM: np.ndarray, start: np.ndarray, c: int,
-                   cost_weight: float) -> list[int]:
-        """Column ``c``'s best route, recovered from the values: at each state the candidate that gave its value
-        (its start arc, a far predecessor, a near arc), recomputed with the same floating-point operations as the
-        sweep (plain floats here: a route has a few hundred states, a state a few dozen arcs)."""
+    def _backtrack_count(self, W: np.ndarray, top: np.ndarray, c: int) -> list[int]:
+        """Column ``c``'s best route under the count objective, from the sweep's array ``W`` (state values, the
+        padding state, the start arcs ``s0 + u``, the prefix maxima ``p0 + c``) and each state's best predecessor
+        value ``top[u]`` (the maximum the sweep took): the choice of the recomputing :meth:`_backtrack` — the start
+        arc if it gave ``top``, else the first far predecessor (the first node whose best reaches ``PM[far[k]]``, at
+        its first best level), else the first near arc in arc order — with no maximum taken again."""
+        L, nl, s0, p0 = self.L, self.n * self.L, self.s0, self.p0
+        arcs_l, sl, far = self._arcs_l, self._sl, self.far
+        w = W[:, c].tolist()
+        tc = top[:, c]
+        u = int(W[:nl, c].argmax())
+        k = u // L
+        path = [k]
+        while True:
+            t = tc.item(u)
+            if t == _NEG:
+                raise SolverError("lagrange: a route state without a predecessor (inconsistent sweep)")
+            if w[s0 + u] == t:
+                break
+            fk = far[k]
+            if fk and w[p0 + fk] == t:
+                j = bisect.bisect_left(w, t, p0 + 1, p0 + fk + 1) - p0 - 1
+                row = w[j * L:(j + 1) * L]
+                u = j * L + row.index(max(row))
+            else:
+                lo = sl[u]
+                near = [w[a] for a in arcs_l[lo:sl[u + 1]]]
+                u = arcs_l[lo + near.index(t)]
+            k = u // L
+            path.append(k)
+        return path[::-1]
+
+    def _backtrack(self, Vf: np.ndarray, NB: np.ndarray, start: np.ndarray, c: int, cost_weight: float) -> list[int]:
+        """Column ``c``'s best route under the cost-weighted objective, recovered from the values: at each state the
+        candidate that gave its value (its start arc, a far predecessor, a near arc), recomputed with the same
+        floating-point operations as the sweep (plain floats here: a route has a few hundred states, a state a few
+        dozen arcs)."""
         L = self.L
         Vc = Vf[:, c].tolist()
-        get = Vc.__getitem__
-        PMc = PM[:, c].tolist()
         NBc = NB[:, c]
         stc = start[:, :, c].ravel().tolist()  # stc[u]: the start arc's value of state u = k·L + l
         u = int(Vf[:-1, c].argmax())
-        k, lvl = divmod(u, L)
+        k = u // L
         path = [k]
         arcs_l, cost_l, sl, far, y = self._arcs_l, self._cost_l, self._sl, self.far, self.y
-        withcost = cost_weight > 0
         while True:
             fk = far[k]
             lo, hi = sl[u], sl[u + 1]
             arcs = arcs_l[lo:hi]
-            if withcost:
-                near = [Vc[t] - cost_weight * cc for t, cc in zip(arcs, cost_l[lo:hi], strict=True)]
-            else:
-                near = list(map(get, arcs))
+            near = [Vc[t] - cost_weight * cc for t, cc in zip(arcs, cost_l[lo:hi], strict=True)]
             best_near = max(near)
             far_val, j = _NEG, -1
             if fk:
-                if withcost:
-                    d = y[:fk] - y[k]
-                    fv = NBc[:fk] - cost_weight * d * d
-                    j = int(fv.argmax())
-                    far_val = float(fv[j])
-                else:
-                    far_val = PMc[fk]
-                    j = bisect.bisect_left(PMc, far_val, 1, fk + 1) - 1
+                d = y[:fk] - y[k]
+                fv = NBc[:fk] - cost_weight * d * d
+                j = int(fv.argmax())
+                far_val = float(fv[j])
             st = stc[u]
             top = max(best_near, far_val, st)
             if top == _NEG:
@@ -303,7 +332,7 @@ class _Sweep:
                 u = j * L + row.index(max(row))
             else:
                 u = arcs[near.index(best_near)]
-            k, lvl = divmod(u, L)
+            k = u // L
             path.append(k)
         return path[::-1]
 

@@ -350,3 +350,70 @@ def test_the_grouped_sweep_equals_a_state_by_state_longest_path(weight: float) -
             assert values[h] == _reference_values(graph, reward, h, weight)
             assert routes[h] and graph.crossing.route_levels(h, routes[h]) is not None
             assert np.isfinite(reward[routes[h]]).all()
+
+
+def _plain_count_backtrack(graph: RoutingGraph, V: np.ndarray, start: np.ndarray) -> list[int]:
+    """One column's route recovered from the count sweep's state values ``V`` (n, L) and start-arc values ``start``
+    (n, L) alone, every candidate recomputed from the crossing graph's arcs: at a state the start arc if it gives
+    the state's best predecessor value, else the first node ``j < far[k]`` whose best level reaches it (that level,
+    the first of them), else the first near arc in the graph's order."""
+    cg = graph.crossing
+    assert cg is not None
+    L = cg.n_levels
+    near: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for t, tl, k, kl in zip(cg.near_tail.tolist(), cg.near_tail_level.tolist(), cg.near_head.tolist(),
+                            cg.near_head_level.tolist(), strict=True):
+        near.setdefault((k, kl), []).append((t, tl))
+    flat = V.ravel().tolist()
+    u = flat.index(max(flat))
+    k, lv = divmod(u, L)
+    path = [k]
+    while True:
+        node_best = [max(V[j].tolist()) for j in range(int(cg.far[k]))]
+        near_vals = [float(V[j, lj]) for j, lj in near.get((k, lv), [])]
+        top = max([float(start[k, lv]), *node_best, *near_vals])
+        assert top > -np.inf
+        if start[k, lv] == top:
+            return path[::-1]
+        if top in node_best:
+            k = node_best.index(top)
+            lv = V[k].tolist().index(top)
+        else:
+            k, lv = near[(k, lv)][near_vals.index(top)]
+        path.append(k)
+
+
+def test_the_count_backtrack_equals_a_plain_recomputing_one() -> None:
+    """The count sweep's backtrack (each state's best predecessor value kept by the sweep, only the search left)
+    against :func:`_plain_count_backtrack` on a 150-weed lane at λ = 40, 1 m/s, ``m = 2``: the same route to the
+    node for every head, with all-equal rewards (ties everywhere: the tie rule decides), random ones, and 85 % of the
+    weeds unavailable (far predecessors decide); each route is worth the sweep's value."""
+    inst = random_instance(150, 4, 40.0, "kinematic", seed=7).with_pass_speed(1.0)
+    graph = RoutingGraph.build(inst)
+    sweep = _Sweep(graph)
+    n, L, H = graph.n, sweep.L, graph.n_heads
+    seen: list[tuple[np.ndarray, int]] = []
+    count_backtrack = sweep._backtrack_count
+
+    def spy(W: np.ndarray, top: np.ndarray, c: int) -> list[int]:
+        seen.append((W[:, c].copy(), c))
+        return count_backtrack(W, top, c)
+
+    sweep._backtrack_count = spy  # type: ignore[method-assign]
+    rng = np.random.default_rng(3)
+    rewards = [np.ones(n), rng.choice([0.2, 1.0, 5.0], n), rng.choice([-0.5, 0.0, 0.0, 1.0], n),
+               np.where(rng.uniform(size=n) < 0.85, -np.inf, 1.0), np.where(rng.uniform(size=n) < 0.3, -np.inf, 1.0),
+               np.where(rng.uniform(size=n) < 0.6, -np.inf, rng.choice([0.0, 1.0], n))]
+    checked = 0
+    for reward in rewards:
+        for heads in (list(range(H)), [2]):
+            seen.clear()
+            values, routes = sweep.longest(np.repeat(reward[:, None], len(heads), axis=1), heads)
+            assert len(seen) == sum(1 for r in routes if r)
+            for w, c in seen:
+                V = w[:n * L].reshape(n, L)
+                start = w[sweep.s0:sweep.p0].reshape(n, L)
+                assert routes[c] == _plain_count_backtrack(graph, V, start)
+                assert float(np.sum(reward[routes[c]])) == pytest.approx(values[c])
+                checked += 1
+    assert checked == len(rewards) * (H + 1)  # every column has a route
