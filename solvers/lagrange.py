@@ -273,6 +273,7 @@ class _Sweep:
         L, nl, s0, p0 = self.L, self.n * self.L, self.s0, self.p0
         arcs_l, sl, far = self._arcs_l, self._sl, self.far
         w = W[:, c].tolist()
+        get = w.__getitem__
         tc = top[:, c]
         u = int(W[:nl, c].argmax())
         k = u // L
@@ -290,7 +291,7 @@ class _Sweep:
                 u = j * L + row.index(max(row))
             else:
                 lo = sl[u]
-                near = [w[a] for a in arcs_l[lo:sl[u + 1]]]
+                near = list(map(get, arcs_l[lo:sl[u + 1]]))
                 u = arcs_l[lo + near.index(t)]
             k = u // L
             path.append(k)
