@@ -218,7 +218,6 @@ class _Sweep:
             start = start - cost_weight * self.start_cost[:, :, heads]
         maximum, reduceat, mreduce = np.maximum, np.maximum.reduceat, np.maximum.reduce
         accumulate = np.maximum.accumulate
-        NB = np.full((n, C), _NEG)  # best value over each node's levels
         nl = n * L
         if not withcost:
             # one array: state values, the padding state, the start arcs (s0 + u), the prefix maxima (p0 + c); a
@@ -235,12 +234,14 @@ class _Sweep:
                 gtop = top[a * L:b * L]
                 reduceat(W[gt], gseg, axis=0, out=gtop)
                 np.add(gtop.reshape(b - a, L, C), radd[a:b], out=blk)
-                mreduce(blk, axis=1, out=NB[a:b])
-                pm = PM[a + 1:b + 1]
-                accumulate(NB[a:b], axis=0, out=pm)
-                maximum(pm, PM[a], out=pm)
+                # the nodes' best values go where their prefix maxima will be (no arc of the group reads those),
+                # then one running maximum from PM[a] on
+                pm = PM[a:b + 1]
+                mreduce(blk, axis=1, out=pm[1:])
+                accumulate(pm, axis=0, out=pm)
         else:
             Vf = np.full((nl + 1, C), _NEG)  # state values; the last row is the padding state
+            NB = np.full((n, C), _NEG)  # best value over each node's levels
             V = Vf[:-1].reshape(n, L, C)
             PM = np.full((n + 1, C), _NEG)
             for (a, b, gt, gseg, _), (gc, f, gd, gmask) in zip(self.groups, self.gcost, strict=True):
